@@ -1,0 +1,290 @@
+"""B copies of one compiled arena, stepped in C on a thread pool by mujoco.batch.
+
+The world is the physics layer: it knows robots, wheels and rays, nothing of RL.
+All inputs and outputs are numpy arrays batched over arenas (B) and robots (R).
+"""
+
+from __future__ import annotations
+
+import mujoco
+import mujoco.batch  # noqa: F401  (the submodule is not imported by `import mujoco`)
+import numpy as np
+
+from hgap_mj.sim.builder import ArenaModel, WHEEL_RADIUS, SPAWN_CLEARANCE, build_arena
+from hgap_mj.sim.spec import ArenaSpec, RobotSpec, SimConfig
+from hgap_mj.sim.units import UNIT_NAMES, UnitType, get_unit
+
+SIGHT_GROUP = 0  # geom group that blocks sight rays: walls, obstacles, wrecks
+LIVE_GROUP = 1  # living chassis: solid, but transparent to sight
+SENSOR_HEIGHT = 0.03  # sensor site above the chassis body origin (robot.xml)
+WRECK_BRAKE = 1.0  # N·m·s/rad of wheel-joint damping on a wreck (50 made contact-heavy scenes unstable)
+WRECK_CASTER_PRIORITY = -1  # below the floor's 0: a wreck's casters take the floor's friction and skid
+
+
+def _check_ids(ids: np.ndarray | None, num_envs: int) -> np.ndarray:
+    if ids is None:
+        return np.arange(num_envs)
+    ids = np.asarray(ids, dtype=np.int64).reshape(-1)
+    if ids.size and (ids.min() < 0 or ids.max() >= num_envs):
+        raise ValueError(f"arena ids must be in [0, {num_envs}), got {ids.tolist()}")
+    return ids
+
+
+# Model fields that a unit type sets on one robot, read from a compiled one-robot arena so that they are
+# exactly what the builder would have compiled. (field, which index array of ArenaModel selects them)
+_UNIT_FIELDS = (
+    ("geom_size", "chassis_geom"), ("geom_rbound", "chassis_geom"), ("geom_aabb", "chassis_geom"),
+    ("body_mass", "chassis_body"), ("body_inertia", "chassis_body"), ("body_ipos", "chassis_body"),
+    ("body_pos", "wheel_bodies"), ("geom_pos", "caster_geoms"),
+    ("actuator_ctrlrange", "actuators"), ("actuator_forcerange", "actuators"),
+)
+
+
+def _unit_values(unit: UnitType, sim: SimConfig) -> dict[str, np.ndarray]:
+    one = build_arena(ArenaSpec(2.0, 2.0, (RobotSpec(0, unit.name, 0.0, 0.0),)), sim)
+    return {f: getattr(one.model, f)[getattr(one, idx)[0]].copy() for f, idx in _UNIT_FIELDS}
+
+
+def yaw_from_quat(quat: np.ndarray) -> np.ndarray:
+    """Yaw (radians) of (..., 4) unit quaternions in MuJoCo's (w, x, y, z) order."""
+    w, x, y, z = quat[..., 0], quat[..., 1], quat[..., 2], quat[..., 3]
+    return np.arctan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+
+
+class BatchedWorld:
+    """B arenas of one model.
+
+    Args:
+        arena: the compiled arena.
+        num_envs: B, the number of arenas.
+        sim: physics timing; `substeps` physics steps per `step()`.
+        nthread: threads for mujoco.batch (0: all cores).
+    """
+
+    def __init__(self, arena: ArenaModel, num_envs: int, sim: SimConfig | None = None, nthread: int = 0):
+        if num_envs < 1:
+            raise ValueError(f"num_envs must be >= 1, got {num_envs}")
+        self.arena = arena
+        self.sim = sim or SimConfig()
+        if not np.isclose(arena.model.opt.timestep, self.sim.timestep):
+            raise ValueError(
+                f"model timestep {arena.model.opt.timestep} differs from SimConfig.timestep {self.sim.timestep}; "
+                "build the arena with the same SimConfig"
+            )
+        self.num_envs = num_envs
+        self.num_robots = arena.num_robots
+        self.batch = mujoco.batch.Batch(arena.model, num_envs, nthread)
+        self._qpos = self.batch.bind("qpos")
+        self._qvel = self.batch.bind("qvel")
+        self._ctrl = self.batch.bind("ctrl")
+        self._act = arena.actuators  # (R, 2)
+        self._wheel_speed_b = np.array([[u.top_wheel_speed for u in arena.units]] * num_envs)  # (B, R)
+        # per-arena model fields that change when a robot becomes a wreck
+        self._geom_group = self.batch.expand("geom_group")
+        self._wheel_damping = self.batch.expand("dof_damping")
+        self._geom_priority = self.batch.expand("geom_priority")
+        self._unit_fields: dict[str, np.ndarray] = {}
+        self.units = np.array([[UNIT_NAMES.index(u.name) for u in arena.units]] * num_envs)  # (B, R)
+        self._unit_table: dict[str, np.ndarray] | None = None
+        self._ray_groups = np.zeros(mujoco.mjNGROUP, np.uint8)
+        self._ray_groups[SIGHT_GROUP] = 1
+        self._root_pos = np.stack([arena.qpos_adr + k for k in range(3)], axis=-1)  # (R, 3)
+        self._root_quat = np.stack([arena.qpos_adr + 3 + k for k in range(4)], axis=-1)  # (R, 4)
+        self._root_vel = np.stack([arena.qvel_adr + k for k in range(6)], axis=-1)  # (R, 6)
+        self.disabled = np.zeros((num_envs, self.num_robots), dtype=bool)
+        self._warnings_seen = np.zeros(num_envs, dtype=np.int64)
+        self.reset()
+
+    # ------------------------------------------------------------------ state
+    def reset(self, ids: np.ndarray | None = None, poses: np.ndarray | None = None) -> None:
+        """Reset arenas to rest at spawn poses, bit-exactly (state rows are mjSTATE_INTEGRATION).
+
+        Args:
+            ids: arenas to reset, or None for all (the VMAS `env_index` convention).
+            poses: (n, R, 3) x, y, yaw for each reset arena, or None for the spec's spawns.
+        """
+        ids = _check_ids(ids, self.num_envs)
+        if ids.size == 0:
+            return
+        if poses is None:
+            poses = np.array([[r.x, r.y, r.yaw] for r in self.arena.spec.robots])[None].repeat(len(ids), 0)
+        poses = np.asarray(poses, dtype=np.float64)
+        if poses.shape != (len(ids), self.num_robots, 3) or not np.isfinite(poses).all():
+            raise ValueError(f"poses must be finite with shape {(len(ids), self.num_robots, 3)}, got {poses.shape}")
+        self.batch.reset(ids, stage=mujoco.mjtStage.mjSTAGE_NONE)
+        self._set_disabled(ids, np.zeros((len(ids), self.num_robots), dtype=bool))
+        qpos = self._qpos[ids]
+        qpos[:, self._root_pos] = np.concatenate(
+            [poses[..., :2], np.full((*poses.shape[:2], 1), WHEEL_RADIUS + SPAWN_CLEARANCE)], axis=-1
+        )
+        half = poses[..., 2] / 2
+        quat = np.zeros((*poses.shape[:2], 4))
+        quat[..., 0], quat[..., 3] = np.cos(half), np.sin(half)
+        qpos[:, self._root_quat] = quat
+        self._qpos[ids] = qpos
+        self.batch.forward(ids)
+        self._warnings_seen[ids] = self.batch.warning[ids, :, 1].sum(axis=1)
+
+    def disable(self, mask: np.ndarray) -> None:
+        """Turn robots into wrecks: wheels braked, casters dragging, chassis opaque to sight.
+
+        Args:
+            mask: (B, R) bool, robots to disable (already-disabled ones stay so).
+        """
+        mask = np.asarray(mask, dtype=bool)
+        if mask.shape != self.disabled.shape:
+            raise ValueError(f"mask shape: expected {self.disabled.shape}, got {mask.shape}")
+        ids = np.flatnonzero((mask & ~self.disabled).any(axis=1))
+        if ids.size:
+            self._set_disabled(ids, self.disabled[ids] | mask[ids])
+
+    def _set_disabled(self, ids: np.ndarray, disabled: np.ndarray) -> None:
+        self.disabled[ids] = disabled
+        d = disabled[:, :, None]  # (n, R, 1)
+        self._geom_group[np.ix_(ids, self.arena.chassis_geom)] = np.where(disabled, SIGHT_GROUP, LIVE_GROUP)
+        dofs = self.arena.wheel_dofs.reshape(-1)
+        default = self.arena.model.dof_damping[dofs].reshape(1, -1, 2)
+        self._wheel_damping[np.ix_(ids, dofs)] = np.where(d, WRECK_BRAKE, default).reshape(len(ids), -1)
+        # Braked wheels alone let a pushed wreck tip onto its frictionless casters and slide; a wreck's
+        # casters drag on the floor instead.
+        casters = self.arena.caster_geoms.reshape(-1)
+        default = self.arena.model.geom_priority[casters].reshape(1, -1, 2)
+        self._geom_priority[np.ix_(ids, casters)] = np.where(d, WRECK_CASTER_PRIORITY, default).reshape(len(ids), -1)
+
+    def set_units(self, ids: np.ndarray, units: np.ndarray) -> None:
+        """Give robots other unit types in some arenas (per-arena model fields, as SMACv2 redraws unit mixes).
+
+        Chassis size and mass, wheel track, casters and wheel actuator limits change; derived constants are
+        recomputed with mj_setConst. Call before `reset` of the same arenas.
+
+        Args:
+            ids: (n,) arenas.
+            units: (n, R) unit-type indices into `hgap_mj.sim.UNIT_NAMES`.
+        """
+        ids = _check_ids(ids, self.num_envs)
+        units = np.asarray(units, dtype=np.int64)
+        if units.shape != (len(ids), self.num_robots) or units.min(initial=0) < 0 or units.max(initial=0) >= len(UNIT_NAMES):
+            raise ValueError(f"units must be indices into {UNIT_NAMES} with shape {(len(ids), self.num_robots)}")
+        if self._unit_table is None:  # one small compile per unit type, once
+            values = [_unit_values(get_unit(n), self.sim) for n in UNIT_NAMES]
+            self._unit_table = {f: np.stack([v[f] for v in values]) for f, _ in _UNIT_FIELDS}
+            for f, _ in _UNIT_FIELDS:
+                self._unit_fields[f] = self.batch.expand(f)
+        for f, idx in _UNIT_FIELDS:
+            cols = getattr(self.arena, idx)  # (R,) or (R, 2)
+            table = self._unit_table[f][units]  # (n, R, ...)
+            field = self._unit_fields[f]
+            if cols.ndim == 1:
+                field[np.ix_(ids, cols)] = table
+            else:
+                field[np.ix_(ids, cols.reshape(-1))] = table.reshape(len(ids), -1, *table.shape[3:])
+        self.units[ids] = units
+        self._wheel_speed_b[ids] = self._unit_table["actuator_ctrlrange"][units][..., 0, 1]
+        self.batch.set_const(ids)
+
+    # --------------------------------------------------------------- stepping
+    def set_commands(self, commands: np.ndarray) -> None:
+        """Set wheel commands for the next step.
+
+        Args:
+            commands: (B, R, 2) left/right wheel velocity as a fraction of each unit's top wheel speed, in [-1, 1].
+                Wrecks ignore their commands and brake.
+
+        Raises:
+            ValueError: wrong shape, NaN/inf, or outside [-1, 1]; the state is unchanged.
+        """
+        commands = np.asarray(commands, dtype=np.float64)
+        expected = (self.num_envs, self.num_robots, 2)
+        if commands.shape != expected:
+            raise ValueError(f"wheel commands: expected shape {expected} (arenas, robots, wheels), got {commands.shape}")
+        if not np.isfinite(commands).all():
+            bad = np.argwhere(~np.isfinite(commands))[0]
+            raise ValueError(f"wheel commands must be finite; got {commands[tuple(bad)]} at index {tuple(bad)}")
+        if np.abs(commands).max(initial=0.0) > 1.0 + 1e-6:
+            raise ValueError(f"wheel commands must lie in [-1, 1]; got max |command| {np.abs(commands).max():.4g}")
+        target = np.where(self.disabled[..., None], 0.0, commands) * self._wheel_speed_b[..., None]
+        self._ctrl[:, self._act] = target
+
+    def step(self, commands: np.ndarray | None = None) -> np.ndarray:
+        """Advance every arena by one control step (`substeps` physics steps).
+
+        Args:
+            commands: optional (B, R, 2) wheel commands, as set_commands.
+
+        Returns:
+            (B,) bool, arenas that blew up in this step (MuJoCo error or warning, or a non-finite state).
+            MuJoCo already reset a blown-up simulation's data; the caller should reset it to spawn poses.
+        """
+        if commands is not None:
+            self.set_commands(commands)
+        faulted = np.zeros(self.num_envs, dtype=bool)
+        try:
+            self.batch.step(nstep=self.sim.substeps)
+        except mujoco.batch.SimulationError as err:
+            faulted[err.ids] = True
+        warnings = self.batch.warning[:, :, 1].sum(axis=1)
+        faulted |= warnings > self._warnings_seen
+        self._warnings_seen = warnings
+        faulted |= ~np.isfinite(self._qpos).all(axis=1) | ~np.isfinite(self._qvel).all(axis=1)
+        return faulted
+
+    # ---------------------------------------------------------------- readout
+    def robot_poses(self) -> np.ndarray:
+        """(B, R, 3): x, y (metres) and yaw (radians) of every robot."""
+        pos = self._qpos[:, self._root_pos[:, :2]]
+        yaw = yaw_from_quat(self._qpos[:, self._root_quat])
+        return np.concatenate([pos, yaw[..., None]], axis=-1)
+
+    def robot_heights(self) -> np.ndarray:
+        """(B, R): chassis body origin height (metres)."""
+        return self._qpos[:, self._root_pos[:, 2]]
+
+    def robot_up(self) -> np.ndarray:
+        """(B, R): z component of each chassis' up axis (1 upright, 0 on its side)."""
+        q = self._qpos[:, self._root_quat]
+        return 1.0 - 2.0 * (q[..., 1] ** 2 + q[..., 2] ** 2)
+
+    def robot_velocities(self) -> np.ndarray:
+        """(B, R, 3): world-frame vx, vy (m/s) and yaw rate (rad/s) of every robot."""
+        v = self._qvel[:, self._root_vel]
+        return v[..., [0, 1, 5]]  # free joint: linear velocity in world frame, angular in body frame
+
+    def sensor_positions(self) -> np.ndarray:
+        """(B, R, 3): each robot's sight origin in world coordinates."""
+        pos = self._qpos[:, self._root_pos].copy()
+        pos[..., 2] += SENSOR_HEIGHT
+        return pos
+
+    # ------------------------------------------------------------------- rays
+    def ray(self, origins: np.ndarray, vectors: np.ndarray, exclude_body: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Cast rays against sight-blocking geoms (walls, obstacles, wrecks) in every arena.
+
+        Args:
+            origins: (B, K, 3) ray origins.
+            vectors: (B, K, 3) ray vectors; distances are returned in units of |vector|.
+            exclude_body: (B, K) body id each ray ignores, or -1.
+
+        Returns:
+            dist (B, K), -1 for a miss; geom id (B, K), -1 for a miss.
+        """
+        return self.batch.ray(origins, vectors, self._ray_groups, True, exclude_body)
+
+    def line_of_sight(self, observers: np.ndarray, targets: np.ndarray) -> np.ndarray:
+        """Whether nothing opaque lies between robots' sensors.
+
+        Args:
+            observers: (K,) robot indices.
+            targets: (K,) robot indices.
+
+        Returns:
+            (B, K) bool: true where the segment from observer k's sensor to target k's sensor is clear
+            of walls, obstacles and wrecks other than the target itself.
+        """
+        sensors = self.sensor_positions()
+        origins = sensors[:, observers]
+        vectors = sensors[:, targets] - origins
+        exclude = np.broadcast_to(self.arena.chassis_body[observers], (self.num_envs, len(observers)))
+        dist, geom = self.ray(origins, vectors, exclude)
+        hit_body = self.arena.model.geom_bodyid[geom]
+        blocked = (dist >= 0) & (dist < 1) & (hit_body != self.arena.chassis_body[targets])
+        return ~blocked

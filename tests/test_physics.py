@@ -1,0 +1,230 @@
+"""Physics of the wheeled robot and the batched world (issue: foundation)."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import mujoco
+import numpy as np
+import pytest
+
+from hgap_mj.sim import ArenaSpec, BatchedWorld, Obstacle, RobotSpec, SimConfig, build_arena, get_unit
+from hgap_mj.sim.units import WHEEL_RADIUS
+
+SIM = SimConfig()
+
+
+def world(robots, num_envs=1, obstacles=(), size=(12.0, 12.0), nthread=1) -> BatchedWorld:
+    spec = ArenaSpec(size[0], size[1], tuple(robots), tuple(obstacles))
+    return BatchedWorld(build_arena(spec, SIM), num_envs, SIM, nthread)
+
+
+def drive(w: BatchedWorld, command, seconds: float) -> list[np.ndarray]:
+    cmd = np.broadcast_to(np.asarray(command, float), (w.num_envs, w.num_robots, 2))
+    poses = []
+    for _ in range(round(seconds / SIM.control_dt)):
+        w.step(cmd)
+        poses.append(w.robot_poses().copy())
+    return poses
+
+
+def test_drives_straight_at_wheel_speed():
+    w = world([RobotSpec(0, "trooper", -5.0, 0.0, 0.0)])
+    poses = np.array(drive(w, [1, 1], 8.0))[:, 0, 0]
+    spin_up = round(1.0 / SIM.control_dt)
+    dist = poses[-1, 0] - poses[spin_up, 0]
+    speed = dist / ((len(poses) - 1 - spin_up) * SIM.control_dt)
+    expected = WHEEL_RADIUS * get_unit("trooper").top_wheel_speed
+    assert abs(speed - expected) / expected < 0.05, (speed, expected)
+    assert abs(poses[-1, 1] - poses[0, 1]) < 0.02 * (poses[-1, 0] - poses[0, 0])
+    assert np.all(w.robot_up() > 0.99)
+
+
+def test_turns_in_place():
+    w = world([RobotSpec(0, "trooper", 0.0, 0.0, 0.0)])
+    poses = np.array(drive(w, [-1, 1], 4.0))[:, 0, 0]
+    spin_up = round(1.0 / SIM.control_dt)
+    yaw = np.unwrap(poses[:, 2])
+    rate = (yaw[-1] - yaw[spin_up]) / ((len(poses) - 1 - spin_up) * SIM.control_dt)
+    unit = get_unit("trooper")
+    track = 2 * w.arena.model.body("r0/wheel_left").pos[1]
+    expected = 2 * WHEEL_RADIUS * unit.top_wheel_speed / track
+    assert abs(rate - expected) / expected < 0.10, (rate, expected)
+    assert np.hypot(*poses[-1, :2]) < 0.05
+
+
+@pytest.mark.parametrize("unit", ["trooper", "scout", "tank"])
+def test_top_speed_and_hard_braking_stay_stable(unit):
+    w = world([RobotSpec(0, unit, -5.0, 0.0, 0.0)])
+    drive(w, [1, 1], 3.0)
+    heights = []
+    for cmd in ([-1, -1], [0, 0], [1, 1], [0, 0]):  # reverse hard, brake, sprint, brake
+        for _ in range(round(1.0 / SIM.control_dt)):
+            w.step(np.broadcast_to(np.asarray(cmd, float), (1, 1, 2)))
+            heights.append(w.robot_heights()[0, 0])
+            assert w.robot_up()[0, 0] > 0.98  # no tipping
+    assert np.ptp(heights) < 0.002  # no bounce or jitter beyond 2 mm
+
+
+def test_wall_stops_robot_upright():
+    w = world([RobotSpec(0, "scout", 0.0, 0.0, 0.0)], size=(4.0, 4.0))
+    radius = get_unit("scout").chassis_radius
+    for _ in range(round(8.0 / SIM.control_dt)):
+        w.step(np.ones((1, 1, 2)))
+        assert w.robot_poses()[0, 0, 0] + radius < 2.0 + 0.01  # never through the east wall
+    assert w.robot_poses()[0, 0, 0] + radius > 2.0 - 0.02  # it reached the wall
+    assert w.robot_up()[0, 0] > 0.98
+
+
+def test_head_on_collision_does_not_interpenetrate():
+    w = world([RobotSpec(0, "trooper", -1.0, 0.0, 0.0), RobotSpec(1, "trooper", 1.0, 0.0, math.pi)])
+    radius = get_unit("trooper").chassis_radius
+    gaps = []
+    for _ in range(round(6.0 / SIM.control_dt)):
+        w.step(np.ones((1, 2, 2)))
+        p = w.robot_poses()[0]
+        gaps.append(np.hypot(*(p[0, :2] - p[1, :2])) - 2 * radius)
+    assert min(gaps) > -0.01, min(gaps)
+    assert gaps[-1] < 0.02  # they met and are pushing
+    assert np.all(w.robot_up() > 0.98)
+
+
+def test_wreck_resists_gentle_push_and_blocks_rays():
+    w = world([
+        RobotSpec(0, "trooper", -1.0, 0.0, 0.0),  # pusher
+        RobotSpec(1, "trooper", 0.0, 0.0, 0.0),  # wreck
+        RobotSpec(0, "trooper", 1.5, 0.0, math.pi),  # observer beyond the wreck
+    ])
+    assert w.line_of_sight(np.array([2]), np.array([0]))[0, 0]  # living robots do not block sight
+    w.disable(np.array([[False, True, False]]))
+    assert not w.line_of_sight(np.array([2]), np.array([0]))[0, 0]
+    assert w.line_of_sight(np.array([2]), np.array([1]))[0, 0]  # the wreck itself is seen
+    start = w.robot_poses()[0, 1].copy()
+    cmd = np.zeros((1, 3, 2))
+    cmd[0, 0] = 0.3
+    for _ in range(round(6.0 / SIM.control_dt)):
+        w.step(cmd)
+    p = w.robot_poses()[0]
+    assert p[0, 0] > -0.5  # the pusher reached the wreck
+    assert np.hypot(*(p[1, :2] - start[:2])) < 0.02
+    assert abs(p[1, 2] - start[2]) < 0.05
+
+
+def _random_commands(seed: int, steps: int, shape) -> np.ndarray:
+    return np.random.default_rng(seed).uniform(-1, 1, (steps, *shape))
+
+
+def _5v5(num_envs: int, nthread: int) -> BatchedWorld:
+    robots = [RobotSpec(t, "trooper", -2.0 if t == 0 else 2.0, -2.0 + i, 0.0 if t == 0 else math.pi)
+              for t in (0, 1) for i in range(5)]
+    return BatchedWorld(build_arena(ArenaSpec(8.0, 6.0, tuple(robots)), SIM), num_envs, SIM, nthread)
+
+
+def test_determinism_across_runs_and_threads():
+    cmds = _random_commands(0, 500, (4, 10, 2))
+    finals = []
+    for nthread in (1, 2, 2):
+        w = _5v5(4, nthread)
+        for c in cmds:
+            w.step(c)
+        finals.append(w.robot_poses().copy())
+    assert np.array_equal(finals[0], finals[1]) and np.array_equal(finals[1], finals[2])
+
+
+def test_reset_mid_batch_leaves_other_arenas_unchanged():
+    cmds = _random_commands(1, 200, (3, 10, 2))
+    ref, w = _5v5(3, 2), _5v5(3, 2)
+    for t, c in enumerate(cmds):
+        ref.step(c)
+        w.step(c)
+        if t == 100:
+            w.reset(np.array([1]))
+    assert np.array_equal(ref.robot_poses()[[0, 2]], w.robot_poses()[[0, 2]])
+    assert not np.array_equal(ref.robot_poses()[1], w.robot_poses()[1])
+    # a reset arena replays bit-exactly from spawn
+    fresh = _5v5(3, 2)
+    for c in cmds[101:]:
+        fresh.step(c)
+    assert np.array_equal(fresh.robot_poses()[1], w.robot_poses()[1])
+
+
+def test_batch_ray_agrees_with_mj_ray():
+    rng = np.random.default_rng(3)
+    obstacles = [Obstacle("cylinder", 0.0, 0.0, (0.5,)), Obstacle("box", 2.0, 1.5, (0.6, 0.3), yaw=0.4),
+                 Obstacle("box", -2.0, -1.5, (0.3, 0.8))]
+    spots = []
+    while len(spots) < 8:
+        p = rng.uniform(-4.5, 4.5, 2)
+        if all(o.clearance(*p) > 0.25 for o in obstacles) and all(np.hypot(*(p - q)) > 0.35 for q in spots):
+            spots.append(p)
+    w = world([RobotSpec(0, "trooper", *p) for p in spots], obstacles=obstacles, size=(10.0, 10.0))
+    w.disable(np.array([[False] * 6 + [True, True]]))  # wrecks block too
+    pairs = np.array([(i, j) for i in range(8) for j in range(8) if i != j])
+    fast = w.line_of_sight(pairs[:, 0], pairs[:, 1])[0]
+    model = w.arena.model
+    for g in w.arena.chassis_geom[6:]:
+        model.geom_group[g] = 0  # the same wrecks, in a plain MjModel
+    data = w.batch.get_data(0)
+    mujoco.mj_forward(model, data)
+    sensors = w.sensor_positions()[0]
+    groups = np.zeros(6, np.uint8)
+    groups[0] = 1
+    geomid = np.zeros(1, np.int32)
+    for k, (i, j) in enumerate(pairs):
+        vec = sensors[j] - sensors[i]
+        d = mujoco.mj_ray(model, data, sensors[i], vec, groups, 1, int(w.arena.chassis_body[i]), geomid)
+        slow = not (0 <= d < 1 and model.geom_bodyid[geomid[0]] != w.arena.chassis_body[j])
+        assert slow == fast[k], (i, j)
+    assert 0 < fast.sum() < len(pairs)  # the scene has both clear and blocked lines
+
+
+@pytest.mark.parametrize(
+    "commands, match",
+    [(np.full((1, 1, 2), np.nan), "finite"), (np.full((1, 1, 2), np.inf), "finite"),
+     (np.ones((1, 2, 2)), "expected shape"), (np.full((1, 1, 2), 1.5), r"\[-1, 1\]")],
+)
+def test_bad_commands_raise_and_leave_state(commands, match):
+    w = world([RobotSpec(0, "trooper", 0.0, 0.0)])
+    before = w.batch.state.copy()
+    with pytest.raises(ValueError, match=match):
+        w.step(commands)
+    assert np.array_equal(before, w.batch.state)
+
+
+@pytest.mark.parametrize(
+    "robots, obstacles, match",
+    [([RobotSpec(0, "wizard", 0.0, 0.0)], (), "unknown unit type 'wizard'; valid unit types: trooper"),
+     ([RobotSpec(0, "trooper", 0.0, 0.0), RobotSpec(1, "trooper", 0.1, 0.0)], (), "spawn inside each other"),
+     ([RobotSpec(0, "trooper", 5.95, 0.0)], (), "outside the"),
+     ([RobotSpec(0, "trooper", 0.0, 0.0)], (Obstacle("cylinder", 0.2, 0.0, (0.3,)),), "inside obstacle")],
+)
+def test_bad_specs_raise(robots, obstacles, match):
+    with pytest.raises(ValueError, match=match):
+        build_arena(ArenaSpec(12.0, 12.0, tuple(robots), tuple(obstacles)))
+
+
+def test_resting_contacts_per_robot():
+    w = _5v5(2, 1)
+    w.step(np.zeros((2, 10, 2)))
+    ncon = w.batch.get_data(0).ncon
+    assert ncon / 10 <= 6, ncon
+
+
+def test_set_units_matches_a_model_built_with_those_units():
+    """A unit mix applied per arena drives exactly like an arena compiled with that mix."""
+    from hgap_mj.sim import UNIT_NAMES
+
+    mix = ["scout", "tank", "medic", "sniper"]
+    robots = [RobotSpec(0, "trooper", -2.0 + 1.2 * i, 0.0, 0.3 * i) for i in range(4)]
+    swapped = world(robots, num_envs=2)
+    swapped.set_units(np.array([1]), np.array([[UNIT_NAMES.index(u) for u in mix]]))
+    swapped.reset(np.array([1]))
+    built = world([dataclasses.replace(r, unit=u) for r, u in zip(robots, mix)])
+    cmds = _random_commands(4, 150, (2, 4, 2))
+    for c in cmds:
+        swapped.step(c)
+        built.step(c[1:])
+    np.testing.assert_allclose(swapped.robot_poses()[1], built.robot_poses()[0], atol=1e-6)
+    assert not np.allclose(swapped.robot_poses()[0], built.robot_poses()[0], atol=1e-3)
+
