@@ -1,0 +1,145 @@
+"""Benchmark: raw MuJoCo batch stepping vs the project's world and env on the same model.
+
+    python -m hgap_mj.bench [--envs 1 16 64] [--seconds 3] [--json bench.json] [--peer vmas]
+
+All figures of one run come from the same process, model and thread count, so their ratios are
+meaningful; absolute rates depend on the machine. Per arena count B it reports:
+
+- raw_physics_steps_per_s: `mujoco.batch.Batch.step` alone, summed over arenas, with the same
+  wheel commands written straight into `ctrl`;
+- world_physics_steps_per_s: `BatchedWorld.step` (command checks, wreck braking, fault detection);
+- world_over_raw: their ratio (target >= 0.9 at B = 64);
+- sim_seconds_per_wall_second: simulated time advanced per second, summed over arenas;
+- contacts_per_robot and us_per_physics_step (single arena, single thread);
+- env_steps_per_s, env_over_physics (env step time / physics time, target <= 1.25) once the env exists;
+- with --peer vmas, VMAS navigation (10 agents, 64 envs, CPU, random actions) and ours_over_vmas.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import time
+from typing import Callable
+
+import mujoco
+import numpy as np
+
+from hgap_mj.sim import BatchedWorld, SimConfig
+
+
+def _rate(fn: Callable[[int], None], seconds: float, warmup: int = 5) -> float:
+    """Calls per second of fn(i), timed for about `seconds` after a warm-up."""
+    for i in range(warmup):
+        fn(i)
+    n, start = 0, time.perf_counter()
+    while time.perf_counter() - start < seconds:
+        fn(n)
+        n += 1
+    return n / (time.perf_counter() - start)
+
+
+def bench_world(task: str, num_envs: int, seconds: float, nthread: int) -> dict[str, float]:
+    """Raw Batch.step against BatchedWorld.step on the task's compiled arena."""
+    from hgap_mj.env.tasks import load_task
+
+    spec = load_task(task)
+    arena, sim = spec.build_arena(), spec.sim
+    rng = np.random.default_rng(0)
+    commands = rng.uniform(-1, 1, (64, num_envs, arena.num_robots, 2))
+
+    world = BatchedWorld(arena, num_envs, sim, nthread)
+    world_rate = _rate(lambda i: world.step(commands[i % 64]), seconds)
+
+    raw = mujoco.batch.Batch(arena.model, num_envs, nthread)
+    ctrl = raw.bind("ctrl")
+    scale = np.array([u.top_wheel_speed for u in arena.units])[None, :, None]
+    targets = commands * scale
+    act = arena.actuators
+
+    def raw_step(i: int) -> None:
+        ctrl[:, act] = targets[i % 64]
+        raw.step(nstep=sim.substeps)
+
+    raw_rate = _rate(raw_step, seconds)
+    phys = sim.substeps * num_envs
+    return {
+        "raw_physics_steps_per_s": raw_rate * phys,
+        "world_physics_steps_per_s": world_rate * phys,
+        "world_over_raw": world_rate / raw_rate,
+        "sim_seconds_per_wall_second": world_rate * num_envs * sim.control_dt,
+        "raw_env_steps_per_s": raw_rate * num_envs,
+    }
+
+
+def bench_model(task: str) -> dict[str, float]:
+    """Contacts per resting robot and the cost of one physics step, one arena on one thread."""
+    from hgap_mj.env.tasks import load_task
+
+    spec = load_task(task)
+    arena = spec.build_arena()
+    model, data = arena.model, mujoco.MjData(arena.model)
+    world = BatchedWorld(arena, 1, spec.sim, 1)
+    world.step(np.zeros((1, arena.num_robots, 2)))
+    data = world.batch.get_data(0, data)
+    mujoco.mj_forward(model, data)
+    contacts = data.ncon / arena.num_robots
+    rng = np.random.default_rng(0)
+    n = 2000
+    start = time.perf_counter()
+    for i in range(n):
+        if i % spec.sim.substeps == 0:
+            data.ctrl[:] = rng.uniform(-1, 1, model.nu) * model.actuator_ctrlrange[:, 1]
+        mujoco.mj_step(model, data)
+    return {
+        "contacts_per_resting_robot": contacts,
+        "us_per_physics_step": (time.perf_counter() - start) / n * 1e6,
+        "timestep_s": spec.sim.timestep,
+        "substeps": spec.sim.substeps,
+        "control_hz": 1.0 / spec.sim.control_dt,
+    }
+
+
+def main(argv: list[str] | None = None) -> dict:
+    parser = argparse.ArgumentParser(prog="python -m hgap_mj.bench", description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--task", default="arena_5v5", help="task preset to measure (default arena_5v5)")
+    parser.add_argument("--envs", type=int, nargs="+", default=[1, 16, 64], help="arena counts B")
+    parser.add_argument("--seconds", type=float, default=3.0, help="timing window per figure")
+    parser.add_argument("--threads", type=int, default=0, help="mujoco.batch threads (0: all cores)")
+    parser.add_argument("--json", metavar="PATH", help="also write the figures as JSON")
+    parser.add_argument("--peer", choices=["vmas"], help="also run a peer simulator side by side")
+    args = parser.parse_args(argv)
+
+    nthread = args.threads or os.cpu_count() or 1
+    results: dict = {"task": args.task, "cores": os.cpu_count(), "threads": nthread,
+                     "mujoco": mujoco.__version__, "model": bench_model(args.task)}
+    for b in args.envs:
+        results[f"B={b}"] = bench_world(args.task, b, args.seconds, nthread)
+    _extend(results, args, nthread)
+
+    print(f"task {args.task}, {results['cores']} cores, {nthread} threads, mujoco {mujoco.__version__}")
+    for k, v in results["model"].items():
+        print(f"  {k:32s} {v:12.3f}")
+    keys = sorted({k for b in args.envs for k in results[f"B={b}"]})
+    print(f"{'':34s}" + "".join(f"{'B=' + str(b):>14s}" for b in args.envs))
+    for k in keys:
+        print(f"  {k:32s}" + "".join(f"{results[f'B={b}'].get(k, float('nan')):14.3f}" for b in args.envs))
+    for k, v in results.get("peer", {}).items():
+        print(f"  {k:32s} {v:12.3f}")
+    if args.json:
+        tmp = f"{args.json}.tmp"
+        with open(tmp, "w") as f:
+            json.dump(results, f, indent=2)
+        os.replace(tmp, args.json)
+        print(f"wrote {args.json}")
+    return results
+
+
+def _extend(results: dict, args: argparse.Namespace, nthread: int) -> None:
+    """Env-level figures and the peer comparison (filled in by the env layer)."""
+
+
+if __name__ == "__main__":
+    main()

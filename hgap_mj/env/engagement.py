@@ -1,0 +1,93 @@
+"""Engagement rules: which targets each robot may attack or heal, and the outcome of a step's engagements.
+
+An engagement is instantaneous. Target j is engageable by shooter i only when all hold (DESIGN §3):
+the shooter is alive, its cooldown is ready, the target is alive and sensed, within weapon range, inside
+the firing arc around the shooter's heading, nothing opaque blocks the line, and the target is an enemy
+for an attacker or a damaged ally for a healer.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+from hgap_mj.env.sensing import wrap_angle
+
+
+@dataclasses.dataclass
+class UnitStats:
+    """Per-robot game parameters, (B, R) each (they change with unit mixes)."""
+
+    max_health: np.ndarray
+    weapon_range: np.ndarray
+    damage: np.ndarray
+    cooldown: np.ndarray
+    firing_arc: np.ndarray
+    sight: np.ndarray
+    fov: np.ndarray
+    heals: np.ndarray
+
+
+def engage_mask(
+    poses: np.ndarray,
+    alive: np.ndarray,
+    health: np.ndarray,
+    cooldown_left: np.ndarray,
+    seen: np.ndarray,
+    clear: np.ndarray,
+    stats: UnitStats,
+    team: np.ndarray,
+    slots: np.ndarray,
+) -> np.ndarray:
+    """(B, R, M+1) bool: column 0 ("none") is always allowed, column k+1 targets robot slots[i, k].
+
+    Args:
+        poses: (B, R, 3); alive: (B, R) bool; health, cooldown_left: (B, R).
+        seen, clear: (B, R, R) bool sensed and line-of-sight.
+        stats: unit stats; team: (R,); slots: (R, M) robot index of each entity slot.
+    """
+    B, R = alive.shape
+    rows = np.arange(R)[:, None]
+    delta = poses[:, slots, :2] - poses[:, :, None, :2]  # (B, R, M, 2)
+    dist = np.linalg.norm(delta, axis=-1)
+    bearing = wrap_angle(np.arctan2(delta[..., 1], delta[..., 0]) - poses[:, :, None, 2])
+    ally = (team[slots] == team[:, None])[None]  # (1, R, M)
+    heals = stats.heals[..., None]
+    wanted = np.where(heals, ally & (health[:, slots] < stats.max_health[:, slots]), ~ally)
+    ok = (
+        alive[..., None]
+        & (cooldown_left <= 0)[..., None]
+        & alive[:, slots]
+        & seen[:, rows, slots]
+        & clear[:, rows, slots]
+        & (dist <= stats.weapon_range[..., None])
+        & (np.abs(bearing) <= stats.firing_arc[..., None] / 2)
+        & wanted
+    )
+    return np.concatenate([np.ones((B, R, 1), dtype=bool), ok], axis=-1)
+
+
+def resolve(
+    engage: np.ndarray, mask: np.ndarray, health: np.ndarray, stats: UnitStats, slots: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Apply one step's engagements simultaneously.
+
+    Args:
+        engage: (B, R) chosen column of each robot's mask (0 = none).
+        mask: (B, R, M+1) engage_mask at decision time.
+        health: (B, R) current health.
+        stats: unit stats; slots: (R, M).
+
+    Returns:
+        new health (B, R); fired (B, R) bool (valid, non-zero engagements); invalid (B, R) bool (forbidden ones, ignored).
+    """
+    B, R = engage.shape
+    allowed = np.take_along_axis(mask, engage[..., None], axis=-1)[..., 0]
+    fired = allowed & (engage > 0)
+    invalid = ~allowed
+    target = slots[np.arange(R)[None, :], np.maximum(engage - 1, 0)]  # (B, R)
+    amount = np.where(fired, np.where(stats.heals, -stats.damage, stats.damage), 0.0)
+    change = np.zeros((B, R))
+    np.add.at(change, (np.arange(B)[:, None].repeat(R, 1), target), amount)
+    return np.clip(health - change, 0.0, stats.max_health), fired, invalid

@@ -1,0 +1,104 @@
+"""PettingZoo ParallelEnv over one arena of the VecEnv (same implementation, dict interface).
+
+Dead learners leave `agents` on the step they die, as PettingZoo requires.
+"""
+
+from __future__ import annotations
+
+import functools
+from typing import Any
+
+import numpy as np
+from gymnasium import spaces
+from pettingzoo import ParallelEnv
+
+from hgap_mj.env.task import TaskSpec
+from hgap_mj.env.vec_env import VecEnv
+
+
+class ArenaParallelEnv(ParallelEnv):
+    """One arena as a PettingZoo ParallelEnv. Agents are named `agent_0` ... `agent_{N-1}`."""
+
+    metadata = {"name": "hgap_mj_arena_v0", "render_modes": []}
+
+    def __init__(self, task: TaskSpec, nthread: int = 1):
+        self.task = task
+        self.vec = VecEnv(task, 1, nthread)
+        self.possible_agents = [f"agent_{i}" for i in range(task.num_agents)]
+        self.agents: list[str] = []
+        self._index = {a: i for i, a in enumerate(self.possible_agents)}
+        M, d_own, d_ent = self.vec.num_entities, self.vec.own_dim, self.vec.entity_dim
+        self._obs_space = spaces.Dict({
+            "own": spaces.Box(-np.inf, np.inf, (d_own,), np.float32),
+            "entities": spaces.Box(-np.inf, np.inf, (M, d_ent), np.float32),
+            "entity_mask": spaces.MultiBinary(M),
+            "engage_mask": spaces.MultiBinary(M + 1),
+        })
+        self._act_space = spaces.Dict({"move": spaces.Box(-1.0, 1.0, (2,), np.float32), "engage": spaces.Discrete(M + 1)})
+        self.state_space = spaces.Box(-np.inf, np.inf, (self.vec.num_agents * self._flat_state_dim(),), np.float32)
+
+    def _flat_state_dim(self) -> int:
+        return self.vec.own_dim + self.vec.num_entities * self.vec.entity_dim
+
+    @functools.cache
+    def observation_space(self, agent: str) -> spaces.Space:
+        return self._obs_space
+
+    @functools.cache
+    def action_space(self, agent: str) -> spaces.Space:
+        return self._act_space
+
+    def feature_names(self) -> dict[str, list[str]]:
+        return self.vec.feature_names()
+
+    def _split(self, obs: dict[str, np.ndarray]) -> dict[str, dict[str, np.ndarray]]:
+        return {
+            a: {"own": obs["own"][0, i], "entities": obs["entities"][0, i],
+                "entity_mask": obs["entity_mask"][0, i].astype(np.int8),
+                "engage_mask": obs["engage_mask"][0, i].astype(np.int8)}
+            for a, i in ((a, self._index[a]) for a in self.agents)
+        }
+
+    def _infos(self, obs: dict[str, np.ndarray], extra: dict[str, Any]) -> dict[str, dict]:
+        return {a: {"action_mask": {"move": None, "engage": obs["engage_mask"][0, self._index[a]].astype(np.int8)}, **extra}
+                for a in self.agents}
+
+    def reset(self, seed: int | None = None, options: dict | None = None):
+        obs, _ = self.vec.reset(seed)
+        self.agents = list(self.possible_agents)
+        return self._split(obs), self._infos(obs, {})
+
+    def step(self, actions: dict[str, dict]):
+        missing = [a for a in self.agents if a not in actions]
+        unknown = [a for a in actions if a not in self.agents]
+        if missing or unknown:
+            raise ValueError(f"actions must cover exactly the live agents {self.agents}; missing {missing}, unexpected {unknown}")
+        N = self.task.num_agents
+        move, engage = np.zeros((1, N, 2)), np.zeros((1, N), dtype=np.int64)
+        for a, act in actions.items():
+            if not isinstance(act, dict) or set(act) != {"move", "engage"}:
+                raise ValueError(f"action of {a} must be a dict with keys 'move' and 'engage', got {act!r}")
+            move[0, self._index[a]] = np.asarray(act["move"], dtype=np.float64).reshape(2)
+            engage[0, self._index[a]] = int(np.asarray(act["engage"]))
+        obs, reward, term, trunc, info = self.vec.step(move, engage)
+        done = bool(info["episode_done"][0])
+        view = info["final_obs"] if done else obs
+        alive = view["alive"][0]
+        live = list(self.agents)
+        rewards = {a: float(reward[0, self._index[a]]) for a in live}
+        terminations = {a: bool(term[0, 0]) or not alive[self._index[a]] for a in live}
+        truncations = {a: bool(trunc[0, 0]) for a in live}
+        extra: dict[str, Any] = {"invalid_engagements": int(info["invalid_engagements"][0].sum())}
+        if done:
+            extra.update({k: info[k][0].item() for k in
+                          ("battle_won", "dead_allies", "dead_enemies", "episode_return", "episode_length")})
+        observations = self._split(view)
+        infos = self._infos(view, extra)
+        self.agents = [] if done else [a for a in live if alive[self._index[a]]]
+        return observations, rewards, terminations, truncations, infos
+
+    def state(self) -> np.ndarray:
+        return self.vec.state()["flat"][0].reshape(-1).astype(np.float32)
+
+    def robot_poses(self) -> np.ndarray:
+        return self.vec.robot_poses()[0]

@@ -1,0 +1,308 @@
+"""VecEnv: B arenas of one task in batched numpy arrays — the training path.
+
+Shapes: B arenas, N learners, E opponents, R = N + E robots, M = R - 1 entity slots per agent
+(allies N-1 first, then enemies). Dead learners keep their slot and are flagged in `alive`.
+Each arena auto-resets when its episode ends; the last observation is kept in `info["final_obs"]`.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from hgap_mj.env.engagement import UnitStats, engage_mask, resolve
+from hgap_mj.env.opponents import DIFFICULTIES, TeamView, random_policy, scripted, static_policy
+from hgap_mj.env.sensing import (
+    ENTITY_FEATURES, OWN_FEATURES, YAW_RATE_SCALE, SPEED_SCALE, body_frame, entity_rows, lidar_directions, visibility,
+)
+from hgap_mj.env.spawns import draw_layout
+from hgap_mj.env.task import TaskSpec
+from hgap_mj.sim import UNIT_NAMES, BatchedWorld, get_unit
+from hgap_mj.sim.world import SENSOR_HEIGHT
+
+Obs = dict[str, np.ndarray]
+
+
+class VecEnv:
+    """B arenas of one task.
+
+    Args:
+        task: the task spec.
+        num_envs: B.
+        nthread: mujoco.batch threads (0: all cores).
+        seed: seed for spawns, unit mixes and opponent noise (reset(seed) reseeds).
+    """
+
+    def __init__(self, task: TaskSpec, num_envs: int, nthread: int = 0, seed: int | None = None):
+        self.task = task
+        self.num_envs = B = num_envs
+        self.num_agents = N = task.num_agents
+        self.num_opponents = E = task.num_opponents
+        self.num_robots = R = N + E
+        self.num_entities = M = R - 1
+        self.world = BatchedWorld(task.build_arena(), B, task.sim, nthread)
+        self.team = self.world.arena.team
+        # entity slots of every robot: its own team (minus itself) first, then the other team
+        self.slots = np.array(
+            [[j for j in range(R) if j != i and self.team[j] == self.team[i]]
+             + [j for j in range(R) if self.team[j] != self.team[i]] for i in range(R)]
+        )
+        self._pairs = np.array([(i, j) for i in range(R) for j in range(i + 1, R)])
+        self._lidar_dirs = lidar_directions(task.lidar_rays)
+        self._rng = np.random.default_rng(seed)
+        self._difficulty = DIFFICULTIES[task.opponent_difficulty]
+        self.units = np.array([[UNIT_NAMES.index(u) for u in (*task.learner_units, *task.opponent_units)]] * B)
+        self.stats = self._stats(self.units)
+        self.health = self.stats.max_health.copy()
+        self.cooldown_left = np.zeros((B, R))
+        self.steps = np.zeros(B, dtype=np.int64)
+        self.episode_return = np.zeros(B)
+        self._held = (np.zeros((B, E, 2)), np.zeros((B, E), dtype=np.int64))
+        self._rally = np.zeros((B, 2, 2))  # per team: where to head when no enemy is known
+        self._obs: Obs | None = None
+
+    # ------------------------------------------------------------ properties
+    @property
+    def alive(self) -> np.ndarray:
+        """(B, R) bool."""
+        return ~self.world.disabled
+
+    def feature_names(self) -> dict[str, list[str]]:
+        """Column names of `own` and `entities`."""
+        lidar = [f"lidar_{k}" for k in range(self.task.lidar_rays)]
+        return {"own": [*OWN_FEATURES, *lidar], "entities": list(ENTITY_FEATURES)}
+
+    @property
+    def own_dim(self) -> int:
+        return len(OWN_FEATURES) + self.task.lidar_rays
+
+    @property
+    def entity_dim(self) -> int:
+        return len(ENTITY_FEATURES)
+
+    def robot_poses(self) -> np.ndarray:
+        """(B, R, 3) x, y, yaw of every robot, learners first."""
+        return self.world.robot_poses()
+
+    def _stats(self, units: np.ndarray) -> UnitStats:
+        table = [get_unit(n) for n in UNIT_NAMES]
+
+        def col(attr: str) -> np.ndarray:
+            return np.array([getattr(u, attr) for u in table], dtype=float)[units]
+
+        sight = col("sight_radius") if self.task.sight_radius is None else np.full(units.shape, self.task.sight_radius)
+        fov = col("fov") if self.task.fov_deg is None else np.full(units.shape, np.radians(self.task.fov_deg))
+        return UnitStats(col("health"), col("weapon_range"), col("damage"), col("cooldown"), col("firing_arc"),
+                         sight, fov, col("heals").astype(bool))
+
+    # ----------------------------------------------------------------- reset
+    def reset(self, seed: int | None = None) -> tuple[Obs, dict[str, Any]]:
+        """Reset every arena. Returns obs and an (empty) info dict."""
+        if seed is not None:
+            self._rng = np.random.default_rng(seed)
+        self._reset_arenas(np.arange(self.num_envs))
+        self._obs = self._observe()
+        return self._obs, {}
+
+    def _reset_arenas(self, ids: np.ndarray) -> None:
+        if ids.size == 0:
+            return
+        task, rng = self.task, self._rng
+        if task.unit_pool:
+            probs = np.asarray(task.unit_probs) if task.unit_probs else None
+            pool = np.array([UNIT_NAMES.index(u) for u in task.unit_pool])
+            units = rng.choice(pool, size=(len(ids), self.num_robots), p=probs)
+            self.world.set_units(ids, units)
+            self.units[ids] = units
+            fresh = self._stats(self.units)
+            for f in fresh.__dataclass_fields__:
+                getattr(self.stats, f)[ids] = getattr(fresh, f)[ids]
+        poses = np.stack([draw_layout(task, rng) for _ in ids])
+        self.world.reset(ids, poses)
+        self.health[ids] = self.stats.max_health[ids]
+        self.cooldown_left[ids] = 0.0
+        self.steps[ids] = 0
+        self.episode_return[ids] = 0.0
+        self._held[0][ids], self._held[1][ids] = 0.0, 0
+        N = self.num_agents
+        self._rally[ids, 0] = poses[:, N:, :2].mean(axis=1)  # learners' side heads for the opponents' spawn
+        self._rally[ids, 1] = poses[:, :N, :2].mean(axis=1)
+
+    # ----------------------------------------------------------- observation
+    def _line_of_sight(self) -> np.ndarray:
+        """(B, R, R) symmetric clear-line matrix from one batched ray query."""
+        i, j = self._pairs[:, 0], self._pairs[:, 1]
+        clear = np.ones((self.num_envs, self.num_robots, self.num_robots), dtype=bool)
+        ok = self.world.line_of_sight(i, j)
+        clear[:, i, j] = ok
+        clear[:, j, i] = ok
+        return clear
+
+    def _lidar(self, poses: np.ndarray) -> np.ndarray:
+        """(B, N, rays) normalised range readings (1 = nothing within lidar_range)."""
+        N, K = self.num_agents, self.task.lidar_rays
+        angles = poses[:, :N, 2:3] + self._lidar_dirs  # (B, N, K)
+        vec = np.stack([np.cos(angles), np.sin(angles), np.zeros_like(angles)], axis=-1) * self.task.lidar_range
+        origin = self.world.sensor_positions()[:, :N, None, :].repeat(K, axis=2)
+        exclude = np.broadcast_to(self.world.arena.chassis_body[:N, None], (self.num_envs, N, K))
+        dist, _ = self.world.ray(origin.reshape(self.num_envs, -1, 3), vec.reshape(self.num_envs, -1, 3),
+                                 exclude.reshape(self.num_envs, -1))
+        dist = np.where(dist < 0, 1.0, np.minimum(dist, 1.0))
+        return dist.reshape(self.num_envs, N, K)
+
+    def _observe(self) -> Obs:
+        """Sense, and build every learner's observation and the engage masks of all robots."""
+        task, N = self.task, self.num_agents
+        poses = self.world.robot_poses()
+        vel = self.world.robot_velocities()
+        alive = self.alive
+        clear = self._line_of_sight()
+        seen = visibility(poses, alive, self.stats.sight, self.stats.fov, clear)
+        if task.opponent_full_info:
+            seen[:, N:] = alive[:, N:, None]
+            seen[:, np.arange(N, self.num_robots), np.arange(N, self.num_robots)] = False
+        health_frac = self.health / self.stats.max_health
+        cool_frac = np.clip(self.cooldown_left / self.stats.cooldown, 0.0, 1.0)
+        mask = engage_mask(poses, alive, self.health, self.cooldown_left, seen, clear, self.stats, self.team, self.slots)
+        learners = np.arange(N)
+        rows = entity_rows(poses, vel, health_frac, cool_frac, self.team, self.units, alive, self.stats.sight,
+                           learners, self.slots[:N])
+        sensed = seen[:, learners[:, None], self.slots[:N]]  # (B, N, M)
+        own_v = body_frame(poses[:, :N], vel[:, :N, None, :2])[:, :, 0] / SPEED_SCALE
+        own = np.concatenate([
+            health_frac[:, :N, None], cool_frac[:, :N, None], own_v, vel[:, :N, 2:3] / YAW_RATE_SCALE,
+            np.sin(poses[:, :N, 2:3]), np.cos(poses[:, :N, 2:3]),
+            poses[:, :N, 0:1] / (task.arena_width / 2), poses[:, :N, 1:2] / (task.arena_height / 2),
+            np.eye(len(UNIT_NAMES))[self.units[:, :N]],
+            self.stats.weapon_range[:, :N, None] / 3.0, self.stats.sight[:, :N, None] / 5.0,
+        ], axis=-1)
+        if task.lidar_rays:
+            own = np.concatenate([own, self._lidar(poses)], axis=-1)
+        own = own * alive[:, :N, None]
+        self._seen, self._mask, self._health_frac = seen, mask, health_frac
+        self._state_rows = rows.astype(np.float32)
+        return {
+            "own": own.astype(np.float32),
+            "entities": (rows * sensed[..., None]).astype(np.float32),
+            "entity_mask": sensed,
+            "engage_mask": mask[:, :N],
+            "alive": alive[:, :N].copy(),
+        }
+
+    def state(self) -> dict[str, np.ndarray]:
+        """Agent-specific global state for a centralised critic: each agent's own features and the true,
+        unmasked rows of every entity, (B, N, d_own) and (B, N, M, d_ent), plus `flat` (B, N, d_state)."""
+        assert self._obs is not None, "call reset() first"
+        own, ents = self._obs["own"], self._state_rows
+        flat = np.concatenate([own, ents.reshape(*ents.shape[:2], -1)], axis=-1)
+        return {"own": own, "entities": ents, "entity_mask": np.ones(ents.shape[:3], dtype=bool), "flat": flat}
+
+    # ------------------------------------------------------------------ step
+    def _check_actions(self, move: np.ndarray, engage: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        B, N, M = self.num_envs, self.num_agents, self.num_entities
+        move = np.asarray(move, dtype=np.float64)
+        engage = np.asarray(engage)
+        if move.shape != (B, N, 2):
+            raise ValueError(f"move: expected shape {(B, N, 2)} (arenas, agents, wheels), got {move.shape}")
+        if engage.shape != (B, N):
+            raise ValueError(f"engage: expected shape {(B, N)} (arenas, agents), got {engage.shape}")
+        if not np.isfinite(move).all():
+            raise ValueError("move contains NaN or inf; wheel commands must be finite numbers in [-1, 1]")
+        if np.abs(move).max(initial=0.0) > 1.0 + 1e-6:
+            raise ValueError(f"move must lie in [-1, 1] (got max |move| {np.abs(move).max():.4g}); clip policy outputs")
+        if not np.issubdtype(engage.dtype, np.integer):
+            if not (np.isfinite(engage).all() and np.all(engage == np.round(engage))):
+                raise ValueError(f"engage must hold integers in [0, {M}], got dtype {engage.dtype}")
+            engage = engage.astype(np.int64)
+        if engage.min(initial=0) < 0 or engage.max(initial=0) > M:
+            raise ValueError(f"engage must lie in [0, {M}] (0 = none, j+1 = entity row j), got {engage.min()}..{engage.max()}")
+        return move, engage.astype(np.int64)
+
+    def opponent_actions(self) -> tuple[np.ndarray, np.ndarray]:
+        """The opponents' moves (B, E, 2) and engagements (B, E) for this step."""
+        return self.team_actions(1, self.task.opponent, hold=True)
+
+    def team_actions(self, team: int, controller: str = "scripted", hold: bool = False) -> tuple[np.ndarray, np.ndarray]:
+        """Built-in controller actions for one team's robots (team 0 = learners), from the last observation."""
+        N, R = self.num_agents, self.num_robots
+        members = np.arange(N) if team == 0 else np.arange(N, R)
+        view = TeamView(
+            members=members, poses=self.world.robot_poses(), alive=self.alive, health_frac=self._health_frac,
+            known=self._seen[:, members], mask=self._mask[:, members], slots=self.slots[members],
+            enemy=self.team != team, heals=self.stats.heals[:, members],
+            weapon_range=self.stats.weapon_range[:, members], rally=self._rally[:, team],
+        )
+        if controller == "static":
+            return static_policy(view, self._rng)
+        if controller == "random":
+            return random_policy(view, self._rng)
+        move, engage = scripted(view, self._difficulty, self._rng)
+        if hold and self._difficulty.reaction_steps > 1:  # reaction delay: decide only every few steps
+            decide = (self.steps % self._difficulty.reaction_steps == 0)[:, None]
+            move = np.where(decide[..., None], move, self._held[0])
+            engage = np.where(decide, engage, 0)
+            self._held = (move, self._held[1])
+        return move, engage
+
+    def step(self, move: np.ndarray, engage: np.ndarray) -> tuple[Obs, np.ndarray, np.ndarray, np.ndarray, dict]:
+        """Advance every arena by one control step.
+
+        Args:
+            move: (B, N, 2) wheel commands in [-1, 1] (fraction of each unit's top wheel speed).
+            engage: (B, N) ints in [0, M]: 0 none, j+1 engages entity row j. Forbidden ones are ignored and counted.
+
+        Returns:
+            obs, reward (B, N), terminated (B, N), truncated (B, N), info. Ended arenas are already reset;
+            `info["final_obs"]` holds their last observation and `info["episode_done"]` (B,) marks them.
+
+        Raises:
+            ValueError: bad shapes, NaN/inf or out-of-range moves, engage indices out of range; the state is unchanged.
+        """
+        assert self._obs is not None, "call reset() before step()"
+        move, engage = self._check_actions(move, engage)
+        N, E = self.num_agents, self.num_opponents
+        opp_move, opp_engage = self.opponent_actions()
+        all_engage = np.concatenate([engage, opp_engage], axis=1)
+        alive_before = self.alive
+        enemy_health_before = self.health[:, N:].copy()
+        self.health, fired, invalid = resolve(all_engage, self._mask, self.health, self.stats, self.slots)
+        self.cooldown_left = np.where(fired, self.stats.cooldown, self.cooldown_left - self.task.sim.control_dt)
+        self.world.disable(alive_before & (self.health <= 0))
+        faulted = self.world.step(np.concatenate([move, opp_move], axis=1))
+        self.steps += 1
+        alive = self.alive
+        # SMAC-style reward: damage dealt, kill bonus, win bonus; normalised so a perfect episode sums to reward_scale
+        kills = (alive_before & ~alive)[:, N:].sum(axis=1)
+        damage = np.maximum(enemy_health_before - self.health[:, N:], 0.0).sum(axis=1)
+        won = ~alive[:, N:].any(axis=1)
+        lost = ~alive[:, :N].any(axis=1)
+        max_reward = self.stats.max_health[:, N:].sum(axis=1) + self.task.reward_kill * E + self.task.reward_win
+        raw = damage + self.task.reward_kill * kills + self.task.reward_win * (won & ~lost)
+        reward = raw / max_reward * self.task.reward_scale
+        reward = np.where(faulted, 0.0, reward)
+        self.episode_return += reward
+        terminated = (won | lost) & ~faulted
+        truncated = ((self.steps >= self.task.episode_limit) | faulted) & ~terminated
+        done = terminated | truncated
+        info: dict[str, Any] = {
+            "invalid_engagements": invalid[:, :N].astype(np.int64),
+            "engaged": fired[:, :N].copy(),
+            "physics_faults": faulted,
+            "episode_done": done,
+            "battle_won": won & ~lost & done,
+            "dead_allies": (~alive[:, :N]).sum(axis=1),
+            "dead_enemies": (~alive[:, N:]).sum(axis=1),
+            "episode_return": self.episode_return.copy(),
+            "episode_length": self.steps.copy(),
+        }
+        obs = self._observe()
+        if done.any():
+            ids = np.flatnonzero(done)
+            info["final_obs"] = {k: v.copy() for k, v in obs.items()}
+            info["final_state"] = {k: v.copy() for k, v in self.state().items()}
+            self._reset_arenas(ids)
+            obs = self._observe()
+        self._obs = obs
+        team_reward = np.repeat(reward[:, None], N, axis=1).astype(np.float32)
+        return (obs, team_reward, np.repeat(terminated[:, None], N, axis=1), np.repeat(truncated[:, None], N, axis=1), info)
