@@ -7,5 +7,5 @@ obstacles:
   - {kind: cylinder, x: 0.0, y: 0.0, size: [0.35]}
   - {kind: box, x: 0.0, y: 1.9, size: [0.15, 0.6]}
   - {kind: box, x: 0.0, y: -1.9, size: [0.15, 0.6]}
-  - {kind: cylinder, x: -1.2, y: 1.0, size: [0.2]}
-  - {kind: cylinder, x: 1.2, y: -1.0, size: [0.2]}
+  - {kind: cylinder, x: -0.6, y: 1.0, size: [0.2]}
+  - {kind: cylinder, x: 0.6, y: -1.0, size: [0.2]}

@@ -28,7 +28,7 @@ def formation_poses(task: "TaskSpec", formation: str, rng: np.random.Generator |
     n, e = task.num_agents, task.num_opponents
     hw, hh = task.arena_width / 2, task.arena_height / 2
     if formation == "lines":
-        x = 0.6 * hw
+        x = min(0.4 * hw, 1.4)  # teams start just beyond sight of each other's flanks
         poses = np.concatenate([_column(n, -x, 0.0, 0.0), _column(e, x, 0.0, math.pi)])
     elif formation == "reflect":
         cx = -0.6 * hw if rng is None else rng.uniform(-0.7 * hw, -0.4 * hw)

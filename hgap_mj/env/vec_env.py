@@ -102,8 +102,16 @@ class VecEnv:
         if seed is not None:
             self._rng = np.random.default_rng(seed)
         self._reset_arenas(np.arange(self.num_envs))
-        self._obs = self._observe()
+        self._obs = self.observe()
         return self._obs, {}
+
+    def reset_to(self, poses: np.ndarray) -> Obs:
+        """Place every arena's robots at `poses` (B, R, 3) at rest with full health: hand-made scenes for tests and demos."""
+        ids = np.arange(self.num_envs)
+        self._reset_arenas(ids)
+        self.world.reset(ids, poses)
+        self._obs = self.observe()
+        return self._obs
 
     def _reset_arenas(self, ids: np.ndarray) -> None:
         if ids.size == 0:
@@ -151,8 +159,8 @@ class VecEnv:
         dist = np.where(dist < 0, 1.0, np.minimum(dist, 1.0))
         return dist.reshape(self.num_envs, N, K)
 
-    def _observe(self) -> Obs:
-        """Sense, and build every learner's observation and the engage masks of all robots."""
+    def observe(self) -> Obs:
+        """Sense, and build every learner's observation and the engage masks of all robots, from the current state."""
         task, N = self.task, self.num_agents
         poses = self.world.robot_poses()
         vel = self.world.robot_velocities()
@@ -296,13 +304,13 @@ class VecEnv:
             "episode_return": self.episode_return.copy(),
             "episode_length": self.steps.copy(),
         }
-        obs = self._observe()
+        obs = self.observe()
         if done.any():
             ids = np.flatnonzero(done)
             info["final_obs"] = {k: v.copy() for k, v in obs.items()}
             info["final_state"] = {k: v.copy() for k, v in self.state().items()}
             self._reset_arenas(ids)
-            obs = self._observe()
+            obs = self.observe()
         self._obs = obs
         team_reward = np.repeat(reward[:, None], N, axis=1).astype(np.float32)
         return (obs, team_reward, np.repeat(terminated[:, None], N, axis=1), np.repeat(truncated[:, None], N, axis=1), info)

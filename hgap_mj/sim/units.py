@@ -56,11 +56,11 @@ class UnitType:
 UNIT_TYPES: dict[str, UnitType] = {
     u.name: u
     for u in (
-        UnitType("trooper", 0.15, 2.5, 10.0, 0.3, 100.0, 1.5, 10.0, 1.0, math.radians(60), 3.0, math.radians(180)),
-        UnitType("scout", 0.12, 1.6, 16.0, 0.25, 60.0, 1.2, 6.0, 0.6, math.radians(90), 4.5, math.radians(240)),
-        UnitType("tank", 0.19, 4.5, 6.0, 0.45, 220.0, 1.0, 14.0, 1.2, math.radians(60), 2.5, math.radians(150)),
-        UnitType("sniper", 0.14, 2.2, 8.0, 0.3, 70.0, 3.0, 25.0, 2.5, math.radians(20), 4.0, math.radians(120)),
-        UnitType("medic", 0.14, 2.2, 10.0, 0.3, 90.0, 1.2, 12.0, 1.5, math.radians(120), 3.0, math.radians(200), heals=True),
+        UnitType("trooper", 0.15, 2.5, 10.0, 0.3, 100.0, 2.0, 20.0, 0.8, math.radians(60), 3.0, math.radians(180)),
+        UnitType("scout", 0.12, 1.6, 16.0, 0.25, 60.0, 1.6, 12.0, 0.5, math.radians(90), 4.5, math.radians(240)),
+        UnitType("tank", 0.19, 4.5, 6.0, 0.45, 220.0, 1.4, 28.0, 1.0, math.radians(60), 2.5, math.radians(150)),
+        UnitType("sniper", 0.14, 2.2, 8.0, 0.3, 70.0, 3.5, 45.0, 2.0, math.radians(20), 4.0, math.radians(120)),
+        UnitType("medic", 0.14, 2.2, 10.0, 0.3, 90.0, 1.6, 20.0, 1.2, math.radians(120), 3.0, math.radians(200), heals=True),
     )
 }
 UNIT_NAMES: tuple[str, ...] = tuple(UNIT_TYPES)

@@ -1,0 +1,285 @@
+"""Arena environment: API conformance, seeding, sensing, engagement, faults and bad input."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from pettingzoo.test import parallel_api_test
+
+import hgap_mj
+from hgap_mj.env import VecEnv, load_task
+from hgap_mj.sim import get_unit
+
+TASKS = hgap_mj.list_tasks()
+
+
+@pytest.mark.parametrize("task", TASKS)
+def test_parallel_api(task):
+    parallel_api_test(hgap_mj.make_env(task), num_cycles=60)
+
+
+@pytest.mark.parametrize("task", TASKS)
+def test_every_task_resets_and_steps_finite(task):
+    env = hgap_mj.make_vec_env(task, 2, seed=0)
+    obs, _ = env.reset(0)
+    names = env.feature_names()
+    assert obs["own"].shape == (2, env.num_agents, len(names["own"]))
+    assert obs["entities"].shape == (2, env.num_agents, env.num_entities, len(names["entities"]))
+    for _ in range(20):
+        move, engage = env.team_actions(0, "random")
+        obs, reward, term, trunc, info = env.step(move, engage)
+        assert all(np.isfinite(v).all() for v in obs.values() if v.dtype != bool)
+        assert np.isfinite(reward).all()
+
+
+def _rollout(task: str, seed: int, steps: int = 300):
+    env = hgap_mj.make_vec_env(task, 2, seed=seed)
+    obs, _ = env.reset(seed)
+    trace = [obs]
+    for _ in range(steps):
+        move, engage = env.team_actions(0, "random")
+        obs, reward, term, trunc, info = env.step(move, engage)
+        trace.append((obs, reward, term, trunc, {k: v for k, v in info.items() if not isinstance(v, dict)}))
+    return trace
+
+
+def _equal(a, b) -> bool:
+    if isinstance(a, dict):
+        return a.keys() == b.keys() and all(_equal(a[k], b[k]) for k in a)
+    if isinstance(a, (tuple, list)):
+        return len(a) == len(b) and all(_equal(x, y) for x, y in zip(a, b))
+    return np.array_equal(a, b)
+
+
+def test_same_seed_same_300_steps():
+    assert _equal(_rollout("arena_hetero_5v5", 7), _rollout("arena_hetero_5v5", 7))
+
+
+def test_different_seed_different_spawns():
+    a = hgap_mj.make_vec_env("arena_hetero_5v5", 2, seed=1)
+    b = hgap_mj.make_vec_env("arena_hetero_5v5", 2, seed=2)
+    a.reset(1)
+    b.reset(2)
+    assert not np.allclose(a.robot_poses(), b.robot_poses())
+    assert not np.array_equal(a.units, b.units) or not np.allclose(a.robot_poses(), b.robot_poses())
+
+
+# ---------------------------------------------------------------- sensing
+def _scene(learners, opponents, poses, **overrides) -> VecEnv:
+    task = load_task("arena_5v5", learner_units=learners, opponent_units=opponents, opponent="static", **overrides)
+    env = VecEnv(task, 1, 1)
+    env.reset(0)
+    env.reset_to(np.asarray(poses, float)[None])
+    return env
+
+
+def test_sight_radius_fov_and_occlusion():
+    # observer at the origin facing +x; A in front and in range, B behind (outside the 180° FOV),
+    # C in range but behind the pillar, D in front but beyond the 3 m sight radius.
+    poses = [(-2.0, 0.0, 0.0), (-1.0, 0.0, 0.0), (-3.5, 0.0, 0.0), (-2.0, 1.8, 0.0), (1.3, 0.0, 0.0)]
+    env = _scene(("trooper", "trooper"), ("trooper", "trooper", "trooper"), poses,
+                 obstacles=({"kind": "cylinder", "x": -2.0, "y": 0.9, "size": [0.3]},))
+    mask = env.observe()["entity_mask"][0, 0]  # slots: ally A, enemies B, C, D
+    assert mask.tolist() == [True, False, False, False]
+
+
+def test_masked_rows_are_zero_and_sensed_rows_follow_body_frame():
+    env = _scene(("trooper",), ("trooper", "trooper"), [(0.0, 0.0, 0.0), (1.0, 0.5, 0.3), (-2.0, 0.0, 0.0)])
+    obs = env.observe()
+    cols = env.feature_names()["entities"]
+    assert obs["entity_mask"][0, 0].tolist() == [True, False]
+    assert not obs["entities"][0, 0, 1].any()
+    sight = get_unit("trooper").sight_radius
+    row = obs["entities"][0, 0, 0]
+    np.testing.assert_allclose(row[[cols.index("rel_x"), cols.index("rel_y")]], np.array([1.0, 0.5]) / sight, atol=2e-3)
+    np.testing.assert_allclose(row[cols.index("rel_sin_heading")], math.sin(0.3), atol=2e-3)
+    # rotate the observer by +90°: the target now lies to its right (negative body y) and ahead
+    yaw = math.pi / 2
+    env.reset_to(np.array([[(0.0, 0.0, yaw), (1.0, 0.5, 0.3), (-2.0, 0.0, 0.0)]]))
+    row = env.observe()["entities"][0, 0, 0]
+    c, s = math.cos(yaw), math.sin(yaw)
+    expected = np.array([c * 1.0 + s * 0.5, -s * 1.0 + c * 0.5]) / sight
+    np.testing.assert_allclose(row[[cols.index("rel_x"), cols.index("rel_y")]], expected, atol=2e-3)
+    np.testing.assert_allclose(row[cols.index("rel_sin_heading")], math.sin(0.3 - yaw), atol=2e-3)
+    # move the observer 0.5 m forward along its heading: the target's body-frame x shrinks by 0.5
+    env.reset_to(np.array([[(0.0, 0.5, yaw), (1.0, 0.5, 0.3), (-2.0, 0.0, 0.0)]]))
+    row2 = env.observe()["entities"][0, 0, 0]
+    np.testing.assert_allclose(row2[cols.index("rel_x")] * sight, expected[0] * sight - 0.5, atol=2e-3)
+
+
+def test_lidar_sees_walls():
+    env = _scene(("trooper",), ("trooper",), [(0.0, 0.0, 0.0), (-3.0, 2.0, 0.0)], lidar_rays=4, lidar_range=5.0)
+    lidar = env.observe()["own"][0, 0, -4:]
+    # rays ahead (+x), left (+y), behind, right: walls at 4, 3, 4, 3 m, minus the sensor's offset of 0
+    np.testing.assert_allclose(lidar * 5.0, [4.0, 3.0, 4.0, 3.0], atol=0.02)
+
+
+# ------------------------------------------------------------- engagement
+def _engage_scene(shooter=(0.0, 0.0, 0.0), target=(1.5, 0.0, 0.0), shooter_unit="trooper", target_team=1, **kw):
+    """Shooter is learner 0; the target is an enemy (team 1) or an ally (team 0); a far enemy pads the teams."""
+    far = (-3.5, -2.5, 0.0)
+    if target_team == 1:
+        env = _scene((shooter_unit,), ("trooper", "trooper"), [shooter, target, far], **kw)
+    else:
+        env = _scene((shooter_unit, "trooper"), ("trooper",), [shooter, target, far], **kw)
+    return env
+
+
+def test_engageable_in_the_open():
+    env = _engage_scene()
+    assert env.observe()["engage_mask"][0, 0].tolist() == [True, True, False]
+
+
+@pytest.mark.parametrize(
+    "change",
+    ["dead", "unsensed", "range", "arc", "cooldown", "blocked"],
+)
+def test_each_condition_alone_blocks(change):
+    kw = {}
+    target = (1.5, 0.0, 0.0)
+    if change == "range":
+        target = (2.3, 0.0, 0.0)  # sensed (3 m sight) but beyond the 2 m weapon range
+    if change == "arc":
+        target = (1.0, 0.9, 0.0)  # 42° off the heading: inside the FOV, outside the ±30° arc
+    if change == "unsensed":
+        kw["fov_deg"] = 10.0
+        target = (1.0, 0.3, 0.0)  # in range and inside the 60° arc but outside a 10° FOV
+    if change == "blocked":
+        kw["obstacles"] = ({"kind": "box", "x": 0.75, "y": 0.0, "size": [0.05, 0.3]},)
+    env = _engage_scene(target=target, **kw)
+    if change == "dead":
+        env.health[0, 1] = 0.0
+        env.world.disable(np.array([[False, True, False]]))
+    if change == "cooldown":
+        env.cooldown_left[0, 0] = 0.3
+    assert not env.observe()["engage_mask"][0, 0, 1]
+    if change in ("dead", "cooldown"):  # the same scene without the change is engageable
+        return
+    assert env.observe()["entity_mask"][0, 0, 0] == (change in ("range", "arc"))
+
+
+def test_damage_cooldown_and_kill_make_a_wreck():
+    env = _engage_scene()
+    unit = get_unit("trooper")
+    move = np.zeros((1, 1, 2))
+    _, reward, *_ , info = env.step(move, np.array([[1]]))
+    assert env.health[0, 1] == unit.health - unit.damage
+    assert info["engaged"][0, 0] and reward[0, 0] > 0
+    _, _, _, _, info = env.step(move, np.array([[1]]))  # cooldown not ready: ignored and counted
+    assert env.health[0, 1] == unit.health - unit.damage
+    assert info["invalid_engagements"][0, 0] == 1
+    for _ in range(200):  # keep firing whenever the mask allows, until the target dies
+        obs = env.observe()
+        env.step(move, np.array([[1]]) if obs["engage_mask"][0, 0, 1] else np.array([[0]]))
+        if not env.alive[0, 1]:
+            break
+    assert env.health[0, 1] == 0 and env.world.disabled[0, 1]
+    assert env.observe()["entities"][0, 0, 0, env.feature_names()["entities"].index("alive")] == 0
+
+
+def test_medic_heals_damaged_ally_only():
+    env = _engage_scene(shooter_unit="medic", target_team=0)
+    assert not env.observe()["engage_mask"][0, 0, 1]  # full-health ally: nothing to heal
+    env.health[0, 1] = 50.0
+    assert env.observe()["engage_mask"][0, 0, 1]
+    env.step(np.zeros((1, 2, 2)), np.array([[1, 0]]))
+    assert env.health[0, 1] == 50.0 + get_unit("medic").damage
+
+
+# ---------------------------------------------------------------- faults
+def test_blow_up_resets_only_that_arena():
+    env = hgap_mj.make_vec_env("arena_5v5", 3, seed=0, opponent="static")
+    ref = hgap_mj.make_vec_env("arena_5v5", 3, seed=0, opponent="static")
+    env.reset(0)
+    ref.reset(0)
+    move = np.full((3, 5, 2), 0.5)
+    engage = np.zeros((3, 5), dtype=np.int64)
+    for _ in range(5):
+        env.step(move, engage)
+        ref.step(move, engage)
+    env.world.batch.bind("qvel")[1, 0] = np.nan  # inject a blow-up in arena 1
+    _, _, term, trunc, info = env.step(move, engage)
+    _, _, _, _, _ = ref.step(move, engage)
+    assert info["physics_faults"].tolist() == [False, True, False]
+    assert trunc[1].all() and not term[1].any() and not trunc[[0, 2]].any()
+    assert env.steps[1] == 0  # reset
+    np.testing.assert_array_equal(env.robot_poses()[[0, 2]], ref.robot_poses()[[0, 2]])
+
+
+# ------------------------------------------------------------- bad input
+@pytest.mark.parametrize(
+    "move, engage, match",
+    [
+        (np.full((2, 5, 2), np.nan), np.zeros((2, 5), int), "NaN or inf"),
+        (np.full((2, 5, 2), np.inf), np.zeros((2, 5), int), "NaN or inf"),
+        (np.zeros((2, 4, 2)), np.zeros((2, 5), int), "expected shape"),
+        (np.full((2, 5, 2), 2.0), np.zeros((2, 5), int), r"\[-1, 1\]"),
+        (np.zeros((2, 5, 2)), np.full((2, 5), 10), r"\[0, 9\]"),
+        (np.zeros((2, 5, 2)), np.full((2, 5), -1), r"\[0, 9\]"),
+    ],
+)
+def test_bad_actions_raise_and_keep_state(move, engage, match):
+    env = hgap_mj.make_vec_env("arena_5v5", 2, seed=0)
+    env.reset(0)
+    before = env.world.batch.state.copy(), env.health.copy(), env.steps.copy()
+    with pytest.raises(ValueError, match=match):
+        env.step(move, engage)
+    assert np.array_equal(before[0], env.world.batch.state)
+    assert np.array_equal(before[1], env.health) and np.array_equal(before[2], env.steps)
+
+
+def test_parallel_env_rejects_missing_agents():
+    env = hgap_mj.make_env("arena_3v3")
+    env.reset(seed=0)
+    actions = {a: {"move": np.zeros(2), "engage": 0} for a in env.agents[:-1]}
+    with pytest.raises(ValueError, match="missing"):
+        env.step(actions)
+
+
+def test_masked_engage_is_ignored_and_counted():
+    env = hgap_mj.make_vec_env("arena_5v5", 1, seed=0)
+    obs, _ = env.reset(0)
+    assert not obs["engage_mask"][0, 0, 9]  # enemies start out of range
+    _, _, _, _, info = env.step(np.zeros((1, 5, 2)), np.array([[9, 0, 0, 0, 0]]))
+    assert info["invalid_engagements"][0].tolist() == [1, 0, 0, 0, 0]
+    assert (env.health == env.stats.max_health).all()
+
+
+def test_unknown_task_and_key_list_valid_choices():
+    with pytest.raises(ValueError, match="available tasks: arena_3v3"):
+        hgap_mj.make_env("arena_99v99")
+    with pytest.raises(ValueError, match="valid keys: .*sight_radius"):
+        hgap_mj.make_env("arena_5v5", sight_radus=3.0)
+    with pytest.raises(ValueError, match="opponent"):
+        hgap_mj.make_env("arena_5v5", opponent="genius")
+    env = hgap_mj.make_env("arena_5v5", sight_radius=1.0)
+    assert env.vec.stats.sight.max() == 1.0
+
+
+# ------------------------------------------------------- opponent strength
+def _play(controller: str, episodes: int, **overrides) -> tuple[float, float]:
+    env = hgap_mj.make_vec_env("arena_5v5", episodes, seed=1, **overrides)
+    env.reset(1)
+    done = np.zeros(episodes, bool)
+    won = np.zeros(episodes, bool)
+    while not done.all():
+        move, engage = env.team_actions(0, controller)
+        *_, info = env.step(move, engage)
+        new = info["episode_done"] & ~done
+        won |= new & info["battle_won"]
+        done |= new
+    return won.mean(), 1.0 - won.mean()
+
+
+@pytest.mark.slow
+def test_scripted_beats_random():
+    learner_wins, _ = _play("random", 50)
+    assert learner_wins <= 0.10  # the scripted opponent wins >= 90%
+
+
+@pytest.mark.slow
+def test_scripted_mirror_is_even():
+    wins, _ = _play("scripted", 100, opponent_difficulty="hard")  # hard: no reaction delay, as the learner side
+    assert 0.40 <= wins <= 0.60, wins
