@@ -42,7 +42,7 @@ def _rate(fn: Callable[[int], None], seconds: float, warmup: int = 5) -> float:
 
 def bench_world(task: str, num_envs: int, seconds: float, nthread: int) -> dict[str, float]:
     """Raw Batch.step against BatchedWorld.step on the task's compiled arena."""
-    from hgap_mj.env.tasks import load_task
+    from hgap_mj.env.task import load_task
 
     spec = load_task(task)
     arena, sim = spec.build_arena(), spec.sim
@@ -75,7 +75,7 @@ def bench_world(task: str, num_envs: int, seconds: float, nthread: int) -> dict[
 
 def bench_model(task: str) -> dict[str, float]:
     """Contacts per resting robot and the cost of one physics step, one arena on one thread."""
-    from hgap_mj.env.tasks import load_task
+    from hgap_mj.env.task import load_task
 
     spec = load_task(task)
     arena = spec.build_arena()
@@ -137,8 +137,66 @@ def main(argv: list[str] | None = None) -> dict:
     return results
 
 
+def bench_env(task: str, num_envs: int, seconds: float, nthread: int) -> dict[str, float]:
+    """VecEnv.step (sensing, engagement, opponents, rewards) against the physics it contains."""
+    import hgap_mj
+
+    env = hgap_mj.make_vec_env(task, num_envs, nthread=nthread, seed=0)
+    env.reset(0)
+    rng = np.random.default_rng(0)
+    moves = rng.uniform(-1, 1, (64, num_envs, env.num_agents, 2))
+    engage = np.zeros((num_envs, env.num_agents), dtype=np.int64)
+    physics = 0.0
+    step = env.world.step
+
+    def timed_step(*a, **k):  # time the physics inside the env step, side by side in one run
+        nonlocal physics
+        t = time.perf_counter()
+        out = step(*a, **k)
+        physics += time.perf_counter() - t
+        return out
+
+    env.world.step = timed_step
+    for i in range(5):  # warm-up
+        env.step(moves[i], engage)
+    physics, n, start = 0.0, 0, time.perf_counter()
+    while time.perf_counter() - start < seconds:
+        env.step(moves[n % 64], engage)
+        n += 1
+    total = time.perf_counter() - start
+    env.world.step = step
+    return {
+        "env_steps_per_s": n * num_envs / total,
+        "agent_steps_per_s": n * num_envs * env.num_agents / total,
+        "env_over_physics": total / physics,
+    }
+
+
+def bench_vmas(num_envs: int, seconds: float) -> float:
+    """VMAS navigation, 10 agents (collisions and lidar on, as by default), CPU, random actions: env-steps/s."""
+    import torch
+    import vmas
+
+    torch.set_num_threads(os.cpu_count() or 1)
+    env = vmas.make_env("navigation", num_envs=num_envs, device="cpu", continuous_actions=True, n_agents=10, seed=0)
+    env.reset()
+
+    def step(i: int) -> None:
+        env.step([env.get_random_action(a) for a in env.agents])
+
+    return _rate(step, seconds) * num_envs
+
+
 def _extend(results: dict, args: argparse.Namespace, nthread: int) -> None:
-    """Env-level figures and the peer comparison (filled in by the env layer)."""
+    """Env-level figures per B and the peer comparison at the largest B."""
+    for b in args.envs:
+        results[f"B={b}"].update(bench_env(args.task, b, args.seconds, nthread))
+    if args.peer == "vmas":
+        b = max(args.envs)
+        vmas_rate = bench_vmas(b, args.seconds)
+        ours = results[f"B={b}"]["env_steps_per_s"]
+        results["peer"] = {"vmas_env_steps_per_s": vmas_rate, "ours_env_steps_per_s": ours,
+                           "ours_over_vmas": ours / vmas_rate, "peer_num_envs": b}
 
 
 if __name__ == "__main__":
