@@ -1,0 +1,244 @@
+"""The agent-network interface shared by HGAP and the baselines (DESIGN §2, "Agent networks")."""
+
+from __future__ import annotations
+
+import abc
+import dataclasses
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+from typing import Any, ClassVar
+
+import torch
+from torch import Tensor, nn
+
+from hgap_mj.nets.layers import POLICY_HEAD_GAIN, orthogonal_linear
+
+MOVE_DIM = 2
+"""Size of the ``move`` action (left and right wheel command), fixed by the action contract."""
+
+
+@dataclass(frozen=True)
+class ObsDims:
+    """Sizes read from an agent's observation space.
+
+    Attributes:
+        own_dim: ``d_own``, size of the agent's own feature vector.
+        num_entities: ``M``, number of entity rows the space was built for.
+        entity_dim: ``d_ent``, size of one entity row.
+    """
+
+    own_dim: int
+    num_entities: int
+    entity_dim: int
+
+    @classmethod
+    def from_space(cls, obs_space: Any) -> ObsDims:
+        """Reads the sizes from a ``gymnasium.spaces.Dict`` (or a mapping of spaces) with ``own (d_own,)`` and ``entities (M, d_ent)``.
+
+        Raises:
+            ValueError: If a key is missing or a shape has the wrong rank.
+        """
+        keys = set(obs_space.keys())  # not `in obs_space`: for a gymnasium Space that tests membership of a sample
+        for key, rank in (("own", 1), ("entities", 2)):
+            if key not in keys:
+                raise ValueError(f"observation space needs key {key!r}; got keys {sorted(keys)}")
+            shape = tuple(obs_space[key].shape)
+            if len(shape) != rank:
+                raise ValueError(f"observation space {key!r} must have rank {rank}; got shape {shape}")
+        (own_dim,) = obs_space["own"].shape
+        num_entities, entity_dim = obs_space["entities"].shape
+        return cls(int(own_dim), int(num_entities), int(entity_dim))
+
+
+@dataclass
+class NetConfig:
+    """Fields every agent and critic config has; subclasses add their hyperparameters.
+
+    Every positive-int field is validated in ``__post_init__``.
+    """
+
+    feature_names: dict[str, list[str]] | None = None
+    """``env.feature_names()``: column names of ``own`` and ``entities``. Checked against the
+    observation sizes when given; required by nets that look columns up by name (HPN)."""
+
+    def __post_init__(self) -> None:
+        for field in dataclasses.fields(self):
+            value = getattr(self, field.name)
+            if isinstance(value, int) and not isinstance(value, bool) and value < 1:
+                raise ValueError(f"{type(self).__name__}.{field.name} must be >= 1; got {value}")
+
+
+@dataclass
+class AgentConfig(NetConfig):
+    """Fields every agent network has."""
+
+    hidden_dim: int = 64
+    """``H``, size of the GRU hidden state."""
+    init_log_std: float = -0.5
+    """Initial value of the state-independent move log-std (std ≈ 0.61 of the wheel range)."""
+
+
+def check_feature_names(feature_names: Mapping[str, list[str]] | None, dims: ObsDims) -> None:
+    """Checks that ``feature_names`` (if given) matches the observation sizes.
+
+    Raises:
+        ValueError: On a missing key or a length mismatch.
+    """
+    if feature_names is None:
+        return
+    for key, size in (("own", dims.own_dim), ("entities", dims.entity_dim)):
+        if key not in feature_names:
+            raise ValueError(f"feature_names needs key {key!r}; got keys {sorted(feature_names)}")
+        if len(feature_names[key]) != size:
+            raise ValueError(
+                f"feature_names[{key!r}] has {len(feature_names[key])} names but the observation has {size} columns"
+            )
+
+
+def build_config(config_cls: Callable[..., NetConfig], net_name: str, cfg: Mapping[str, Any]) -> NetConfig:
+    """Instantiates ``config_cls(**cfg)``, turning unknown keys into a ValueError listing valid ones."""
+    valid = sorted(f.name for f in dataclasses.fields(config_cls))  # type: ignore[arg-type]
+    unknown = sorted(set(cfg) - set(valid))
+    if unknown:
+        raise ValueError(f"unknown config key(s) {unknown} for {net_name!r}; valid keys: {valid}")
+    return config_cls(**cfg)
+
+
+@dataclass
+class AgentOut:
+    """Output of ``AgentNet.forward`` for a batch of ``B`` agents observing ``M`` entities.
+
+    Attributes:
+        move_mean: ``(B, 2)`` Gaussian mean of the wheel commands.
+        move_log_std: ``(B, 2)`` Gaussian log-std of the wheel commands.
+        engage_logits: ``(B, M+1)`` unmasked logits; index 0 is "none", ``j+1`` targets row ``j``.
+        hidden: ``(B, H)`` new recurrent state.
+        attention: ``(B, M+1, M+1)`` node-to-node weights of the last attention layer averaged
+            over heads (node 0 is the agent itself), or None for nets without attention.
+    """
+
+    move_mean: Tensor
+    move_log_std: Tensor
+    engage_logits: Tensor
+    hidden: Tensor
+    attention: Tensor | None = None
+
+
+class EgoHeads(nn.Module):
+    """Move Gaussian and "none" logit from the recurrent state ``h``.
+
+    The move log-std is a state-independent learned parameter (MAPPO convention): it cannot be
+    exploited by the policy to shrink exploration in visited states only, and keeps PPO stable.
+
+    Args:
+        hidden_dim: ``H``.
+        init_log_std: Initial log-std.
+    """
+
+    def __init__(self, hidden_dim: int, init_log_std: float) -> None:
+        super().__init__()
+        self.move_mean = orthogonal_linear(hidden_dim, MOVE_DIM, gain=POLICY_HEAD_GAIN)
+        self.move_log_std = nn.Parameter(torch.full((MOVE_DIM,), float(init_log_std)))
+        self.none_logit = orthogonal_linear(hidden_dim, 1, gain=POLICY_HEAD_GAIN)
+
+    def forward(self, h: Tensor) -> tuple[Tensor, Tensor, Tensor]:
+        """Maps ``h (B, H)`` to ``move_mean (B, 2)``, ``move_log_std (B, 2)``, ``none_logit (B, 1)``."""
+        return self.move_mean(h), self.move_log_std.expand(h.shape[0], -1), self.none_logit(h)
+
+
+class AgentNet(nn.Module, abc.ABC):
+    """Base class of the agent networks: recurrent, per-agent, shared across agents.
+
+    Subclasses set ``name`` and ``config_cls`` and implement ``forward``.
+
+    Args:
+        dims: Observation sizes.
+        cfg: The net's config dataclass.
+    """
+
+    name: ClassVar[str]
+    config_cls: ClassVar[type[AgentConfig]]
+
+    def __init__(self, dims: ObsDims, cfg: AgentConfig) -> None:
+        super().__init__()
+        check_feature_names(cfg.feature_names, dims)
+        self.dims = dims
+        self.cfg = cfg
+
+    @property
+    def hidden_dim(self) -> int:
+        """``H``, size of the recurrent state."""
+        return self.cfg.hidden_dim
+
+    @property
+    def config(self) -> dict[str, Any]:
+        """The hyperparameters as a plain dict: ``build_agent(net.name, space, **net.config)`` rebuilds the net."""
+        return dataclasses.asdict(self.cfg)
+
+    def initial_state(self, batch: int) -> Tensor:
+        """Zero recurrent state ``(batch, H)`` on the parameters' device and dtype."""
+        p = next(self.parameters())
+        return torch.zeros(batch, self.hidden_dim, device=p.device, dtype=p.dtype)
+
+    def prepare_inputs(self, own: Tensor, entities: Tensor, entity_mask: Tensor, hidden: Tensor) -> tuple[Tensor, Tensor]:
+        """Validates shapes, and zeroes unsensed rows so their features cannot reach any output.
+
+        Returns:
+            ``entities (B, M, d_ent)`` with unsensed rows zeroed, and ``entity_mask (B, M)`` as bool.
+
+        Raises:
+            ValueError: With expected vs got shapes.
+        """
+        check_entity_inputs(self.dims, own, entities, entity_mask)
+        if hidden.shape != (own.shape[0], self.hidden_dim):
+            raise ValueError(f"hidden: expected shape {(own.shape[0], self.hidden_dim)}, got {tuple(hidden.shape)}")
+        mask = entity_mask.to(torch.bool)
+        return entities * mask.unsqueeze(-1).to(entities.dtype), mask
+
+    @abc.abstractmethod
+    def forward(self, own: Tensor, entities: Tensor, entity_mask: Tensor, hidden: Tensor) -> AgentOut:
+        """One recurrent step.
+
+        Args:
+            own: ``(B, d_own)`` own features.
+            entities: ``(B, M, d_ent)`` entity rows (allies, enemies, landmarks).
+            entity_mask: ``(B, M)`` bool, true where the row is sensed.
+            hidden: ``(B, H)`` previous recurrent state.
+
+        Returns:
+            The step's ``AgentOut``.
+        """
+
+
+def check_entity_inputs(dims: ObsDims, own: Tensor, entities: Tensor, entity_mask: Tensor) -> None:
+    """Raises ValueError unless ``own (B, d_own)``, ``entities (B, M, d_ent)``, ``entity_mask (B, M)``."""
+    batch = own.shape[0]
+    if own.ndim != 2 or own.shape[1] != dims.own_dim:
+        raise ValueError(f"own: expected shape (B, {dims.own_dim}), got {tuple(own.shape)}")
+    if entities.ndim != 3 or entities.shape[0] != batch or entities.shape[2] != dims.entity_dim:
+        raise ValueError(f"entities: expected shape ({batch}, M, {dims.entity_dim}), got {tuple(entities.shape)}")
+    if entity_mask.shape != entities.shape[:2]:
+        raise ValueError(f"entity_mask: expected shape {tuple(entities.shape[:2])}, got {tuple(entity_mask.shape)}")
+
+
+def scatter_rows(values: Tensor, index: tuple[Tensor, ...], shape: tuple[int, ...]) -> Tensor:
+    """Inverse of ``rows[index]``: places ``values (n, d)`` at ``index`` in a zero ``(*shape, d)`` tensor.
+
+    The nets run their per-row work (hypernetworks) only on sensed rows, gathered with
+    ``index = entity_mask.nonzero(as_tuple=True)``: unsensed rows are discarded downstream
+    anyway, so this saves their cost and makes "a masked row cannot leak" hold by construction.
+
+    Args:
+        values: ``(n, d)`` per-row results, ``n = len(index[0])``.
+        index: Advanced index of the rows, e.g. from ``mask.nonzero(as_tuple=True)``.
+        shape: Leading shape of the result, e.g. ``(B, M)``.
+
+    Returns:
+        ``(*shape, d)``.
+    """
+    return values.new_zeros(*shape, values.shape[-1]).index_put(index, values)
+
+
+def with_none_logit(none_logit: Tensor, entity_logits: Tensor) -> Tensor:
+    """Joins ``none_logit (B, 1)`` and ``entity_logits (B, M)`` into ``(B, M+1)``, "none" first."""
+    return torch.cat([none_logit, entity_logits], dim=-1)

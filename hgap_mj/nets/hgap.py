@@ -1,0 +1,69 @@
+"""HGAP: Hyper Graphical Attention Policy (paper §3, DESIGN §4)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from torch import Tensor
+
+from hgap_mj.nets.base import AgentConfig, AgentNet, AgentOut, EgoHeads, ObsDims, with_none_logit
+from hgap_mj.nets.graph_attention import EntityGraphEncoder
+from hgap_mj.nets.layers import POLICY_HEAD_GAIN, orthogonal_gru_cell, orthogonal_linear
+
+
+@dataclass
+class HGAPConfig(AgentConfig):
+    """HGAP hyperparameters."""
+
+    embed_dim: int = 64
+    """``e``, size of the entity embeddings ``τ``."""
+    num_layers: int = 1
+    """Number of hyper-GATv2 relation layers."""
+    num_heads: int = 1
+    """Attention heads per relation layer."""
+    hyper_hidden_dim: int = 64
+    """Hidden width of the hypernetworks ``H_tran`` and ``H_atten`` (the rank of ``W(o_j)``)."""
+
+
+class HGAPAgent(AgentNet):
+    """Entity-graph encoder, GRU, and permutation-equivariant engagement head.
+
+    * ``z`` = mean of ``τ'`` over the agent and its sensed entities; ``h = GRUCell(z, h_prev)``.
+    * Move Gaussian and "none" logit from ``h``.
+    * Engagement logit of row ``j``: ``τ'[j+1]ᵀ P h`` (paper: ``τ'[j]ᵀ h``). ``P`` maps ``H`` to
+      ``e`` and is kept even when ``H = e``: as a small-gain output layer it starts the
+      engagement distribution near uniform, like the other heads; it does not change PE.
+      Unsensed rows have ``τ' = 0``, hence logit 0 (the engage mask removes them).
+
+    Args:
+        dims: Observation sizes (``M`` is not used: any ``M`` runs).
+        cfg: Hyperparameters.
+    """
+
+    name = "hgap"
+    config_cls = HGAPConfig
+
+    def __init__(self, dims: ObsDims, cfg: HGAPConfig) -> None:
+        super().__init__(dims, cfg)
+        self.encoder = EntityGraphEncoder(
+            dims.own_dim, dims.entity_dim, cfg.embed_dim, cfg.num_layers, cfg.num_heads, cfg.hyper_hidden_dim
+        )
+        self.rnn = orthogonal_gru_cell(cfg.embed_dim, cfg.hidden_dim)
+        self.ego = EgoHeads(cfg.hidden_dim, cfg.init_log_std)
+        self.engage_query = orthogonal_linear(cfg.hidden_dim, cfg.embed_dim, gain=POLICY_HEAD_GAIN, bias=False)
+
+    def forward(self, own: Tensor, entities: Tensor, entity_mask: Tensor, hidden: Tensor) -> AgentOut:
+        """See ``AgentNet.forward``; ``attention`` is ``(B, M+1, M+1)``."""
+        entities, mask = self.prepare_inputs(own, entities, entity_mask, hidden)
+        graph = self.encoder(own, entities, mask)
+        h = self.rnn(graph.pooled, hidden)
+        move_mean, move_log_std, none_logit = self.ego(h)
+        engage = (graph.nodes[:, 1:] @ self.engage_query(h).unsqueeze(-1)).squeeze(-1)  # (B, M)
+        return AgentOut(
+            move_mean=move_mean,
+            move_log_std=move_log_std,
+            engage_logits=with_none_logit(none_logit, engage),
+            hidden=h,
+            attention=graph.attention,
+        )
+

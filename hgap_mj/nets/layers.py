@@ -1,0 +1,120 @@
+"""Layer builders shared by the agent networks and critics.
+
+Orthogonal initialisation follows the MAPPO convention: hidden layers use gain sqrt(2) (ReLU),
+policy output heads a small gain so the initial policy is near uniform / centred, and value
+heads gain 1. Biases start at zero.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import torch
+from torch import Tensor, nn
+from torch.nn import functional as F
+
+RELU_GAIN = math.sqrt(2.0)
+"""Gain for layers followed by a ReLU (``nn.init.calculate_gain("relu")``)."""
+POLICY_HEAD_GAIN = 0.01
+"""Gain for policy output heads: near-zero initial logits and move means."""
+VALUE_HEAD_GAIN = 1.0
+"""Gain for value / Q output heads."""
+
+
+def orthogonal_linear(in_dim: int, out_dim: int, gain: float = RELU_GAIN, bias: bool = True) -> nn.Linear:
+    """A ``nn.Linear`` with orthogonal weights of the given gain and zero bias."""
+    layer = nn.Linear(in_dim, out_dim, bias=bias)
+    nn.init.orthogonal_(layer.weight, gain=gain)
+    if bias:
+        nn.init.zeros_(layer.bias)
+    return layer
+
+
+def mlp(dims: Sequence[int], out_gain: float = RELU_GAIN, activate_last: bool = True) -> nn.Sequential:
+    """A ReLU MLP through ``dims`` (``dims[0]`` is the input size).
+
+    Args:
+        dims: Layer sizes, at least two.
+        out_gain: Orthogonal gain of the last layer.
+        activate_last: Whether a ReLU follows the last layer (False for output heads).
+    """
+    layers: list[nn.Module] = []
+    for i, (d_in, d_out) in enumerate(zip(dims[:-1], dims[1:])):
+        last = i == len(dims) - 2
+        layers.append(orthogonal_linear(d_in, d_out, gain=out_gain if last else RELU_GAIN))
+        if not last or activate_last:
+            layers.append(nn.ReLU())
+    return nn.Sequential(*layers)
+
+
+def orthogonal_gru_cell(input_dim: int, hidden_dim: int) -> nn.GRUCell:
+    """A ``nn.GRUCell`` with orthogonal input/recurrent weights and zero biases (MAPPO)."""
+    cell = nn.GRUCell(input_dim, hidden_dim)
+    nn.init.orthogonal_(cell.weight_ih)
+    nn.init.orthogonal_(cell.weight_hh)
+    nn.init.zeros_(cell.bias_ih)
+    nn.init.zeros_(cell.bias_hh)
+    return cell
+
+
+class Hypernet(nn.Module):
+    """A two-layer MLP that maps a row's raw features to a flat parameter vector.
+
+    Args:
+        in_dim: Size of the conditioning features.
+        hyper_hidden_dim: Hidden width of the hypernetwork.
+        out_dim: Number of generated parameters.
+        out_gain: Orthogonal gain of the output layer.
+    """
+
+    def __init__(self, in_dim: int, hyper_hidden_dim: int, out_dim: int, out_gain: float = 1.0) -> None:
+        super().__init__()
+        self.trunk = orthogonal_linear(in_dim, hyper_hidden_dim)
+        self.head = orthogonal_linear(hyper_hidden_dim, out_dim, gain=out_gain)
+
+    def forward(self, x: Tensor) -> Tensor:
+        """Maps ``x (..., in_dim)`` to parameters ``(..., out_dim)``."""
+        return self.head(F.relu(self.trunk(x)))
+
+
+class HyperLinear(nn.Module):
+    """A per-row linear map whose weight and bias are generated from the row itself.
+
+    ``y = W(x)ᵀ x + b(x)`` with ``[W(x); b(x)] = U ĝ(x)``, ``ĝ(x) = [relu(trunk(x)), 1]``,
+    ``W(x) ∈ R^{in×out}``: a two-layer hypernetwork with a linear output layer ``U``. This is the
+    HPN/HGAP input layer: every entity gets its own weight matrix, so the layer is shared across
+    rows (permutation equivariant) while still specialising per entity.
+
+    ``U`` is stored as ``table[(i, h), o]`` (``i`` over ``x̂ = [x, 1]``, ``h`` over ``ĝ``), so that
+    ``y = (x̂ ⊗ ĝ) table`` is one large GEMM instead of materialising ``W(x)`` for every row and
+    doing a batched vector-matrix product. ``generate`` gives ``W(x)`` and ``b(x)`` explicitly.
+
+    Args:
+        in_dim: Row feature size.
+        out_dim: Output size.
+        hyper_hidden_dim: Hidden width of the hypernetwork (the rank of the family of ``W``).
+    """
+
+    def __init__(self, in_dim: int, out_dim: int, hyper_hidden_dim: int) -> None:
+        super().__init__()
+        self.in_dim, self.out_dim, self.hyper_hidden_dim = in_dim, out_dim, hyper_hidden_dim
+        self.trunk = orthogonal_linear(in_dim, hyper_hidden_dim)
+        head = orthogonal_linear(hyper_hidden_dim, (in_dim + 1) * out_dim, gain=1.0)  # initialised as a Linear
+        table = torch.cat([head.weight, head.bias.unsqueeze(1)], dim=1)  # ((in+1)·out, hh+1)
+        table = table.view(in_dim + 1, out_dim, hyper_hidden_dim + 1).transpose(1, 2)
+        self.table = nn.Parameter(table.reshape(-1, out_dim).contiguous())  # ((in+1)(hh+1), out)
+
+    def _hidden(self, x: Tensor) -> Tensor:
+        return F.pad(F.relu(self.trunk(x)), (0, 1), value=1.0)  # ĝ = [relu(trunk(x)), 1]
+
+    def generate(self, x: Tensor) -> tuple[Tensor, Tensor]:
+        """Returns the generated ``W(x) (..., in, out)`` and ``b(x) (..., out)`` for rows ``x (..., in)``."""
+        table = self.table.view(self.in_dim + 1, self.hyper_hidden_dim + 1, self.out_dim)
+        params = torch.einsum("...h,iho->...io", self._hidden(x), table)
+        return params[..., : self.in_dim, :], params[..., self.in_dim, :]
+
+    def forward(self, x: Tensor) -> Tensor:
+        """Maps rows ``x (..., in)`` to ``W(x)ᵀ x + b(x)``, shape ``(..., out)``."""
+        outer = F.pad(x, (0, 1), value=1.0).unsqueeze(-1) * self._hidden(x).unsqueeze(-2)
+        return outer.flatten(-2) @ self.table
