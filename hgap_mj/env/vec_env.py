@@ -233,6 +233,10 @@ class VecEnv:
 
     def team_actions(self, team: int, controller: str = "scripted", hold: bool = False) -> tuple[np.ndarray, np.ndarray]:
         """Built-in controller actions for one team's robots (team 0 = learners), from the last observation."""
+        if self._obs is None:
+            raise RuntimeError("call reset() before asking for built-in controller actions")
+        if team not in (0, 1) or controller not in ("scripted", "random", "static"):
+            raise ValueError(f"team must be 0 or 1 and controller scripted|random|static, got {team}, {controller!r}")
         N, R = self.num_agents, self.num_robots
         members = np.arange(N) if team == 0 else np.arange(N, R)
         view = TeamView(
