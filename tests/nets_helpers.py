@@ -10,6 +10,7 @@ from typing import Any
 
 import gymnasium as gym
 import numpy as np
+import pytest
 import torch
 from torch import Tensor
 
@@ -39,6 +40,19 @@ SMALL_CFG: dict[str, dict[str, Any]] = {
     "deepset": {"embed_dim": 16, "hidden_dim": 12},
 }
 """Small configs (two layers / heads where the net has them) to keep the suite fast."""
+
+
+@pytest.fixture(autouse=True, scope="module")
+def single_torch_thread():
+    """Runs a test module on one torch thread (import it into the module to activate it).
+
+    The test tensors are tiny, so intra-op threads gain nothing, while on a shared 2-core machine
+    a descheduled OpenMP thread stalls its partner: the suite ran 10× slower on two threads.
+    """
+    previous = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(previous)
 
 
 def feature_names(own_dim: int = OWN_DIM) -> dict[str, list[str]]:
@@ -107,7 +121,9 @@ def group_permutation(layout: Layout, batch: int, gen: torch.Generator) -> Tenso
     """``(B, M)`` row permutations that shuffle rows within each team group, one per batch element."""
     perms = []
     for _ in range(batch):
-        perm = torch.cat([torch.tensor(list(g), dtype=torch.long)[torch.randperm(len(g), generator=gen)] for g in layout.groups])
+        perm = torch.cat(
+            [torch.tensor(list(g), dtype=torch.long)[torch.randperm(len(g), generator=gen)] for g in layout.groups]
+        )
         perms.append(perm)
     return torch.stack(perms)
 

@@ -9,6 +9,7 @@ import pytest
 import torch
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from nets_helpers import single_torch_thread  # noqa: F401  (autouse fixture)
 
 from hgap_mj.nets.distributions import ActionTerms, HybridActionDist, clip_move
 
@@ -60,9 +61,7 @@ def test_entropy_matches_monte_carlo_of_sample_log_probs(seed: int) -> None:
     """H = -E[log p(a)] per part, estimated over 20k samples of each batch element."""
     dist, (mean, log_std, logits, mask), gen = random_dist(seed, batch=3)
     n = 20_000
-    big = HybridActionDist(
-        mean.repeat(n, 1), log_std.repeat(n, 1), logits.repeat(n, 1), mask.repeat(n, 1)
-    )
+    big = HybridActionDist(mean.repeat(n, 1), log_std.repeat(n, 1), logits.repeat(n, 1), mask.repeat(n, 1))
     action = big.sample(generator=gen)
     lp = big.log_prob(action.move, action.engage)
     mc_move = -lp.move.view(n, 3).mean(0)

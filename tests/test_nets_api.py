@@ -6,7 +6,19 @@ import io
 
 import pytest
 import torch
-from nets_helpers import AGENT_NAMES, ATTENTION_NETS, OWN_DIM, SET_NETS, SMALL_CFG, Layout, build, feature_names, obs_space, random_obs
+from nets_helpers import (
+    AGENT_NAMES,
+    ATTENTION_NETS,
+    OWN_DIM,
+    SET_NETS,
+    SMALL_CFG,
+    Layout,
+    build,
+    feature_names,
+    obs_space,
+    random_obs,
+    single_torch_thread,  # noqa: F401  (autouse fixture)
+)
 
 from hgap_mj.nets import AGENTS, AgentNet, AgentOut, build_agent
 
@@ -24,7 +36,10 @@ def test_default_config_forward_shapes(name: str) -> None:
     m, batch = 7, 5
     net = build_agent(name, obs_space(m), feature_names=feature_names())
     assert isinstance(net, AgentNet) and net.name == name
-    own, entities, mask = (t.float() if t.is_floating_point() else t for t in random_obs(Layout(2, 3, 2), batch, torch.Generator().manual_seed(0)))
+    own, entities, mask = (
+        t.float() if t.is_floating_point() else t
+        for t in random_obs(Layout(2, 3, 2), batch, torch.Generator().manual_seed(0))
+    )
     h0 = net.initial_state(batch)
     assert h0.shape == (batch, net.hidden_dim) and (h0 == 0).all()
     out = net(own, entities, mask, h0)
@@ -51,7 +66,7 @@ def test_unknown_name_lists_choices() -> None:
 
 @pytest.mark.parametrize("name", AGENT_NAMES)
 def test_unknown_config_key_lists_valid_keys(name: str) -> None:
-    with pytest.raises(ValueError, match="unknown config key.*'embed_dimm'.*valid keys: \\[.*'hidden_dim'"):
+    with pytest.raises(ValueError, match=r"unknown config key.*'embed_dimm'.*valid keys: \[.*'hidden_dim'"):
         build_agent(name, obs_space(4), feature_names=feature_names(), embed_dimm=3)
 
 
@@ -129,7 +144,10 @@ def test_checkpoint_round_trip_without_pickled_objects(name: str) -> None:
     loaded = torch.load(buffer, weights_only=True)
     rebuilt = build_agent(loaded["model"], obs_space(6), **loaded["config"])
     rebuilt.load_state_dict(loaded["state_dict"])
-    own, entities, mask = (t.float() if t.is_floating_point() else t for t in random_obs(Layout(1, 3, 2), 2, torch.Generator().manual_seed(0)))
+    own, entities, mask = (
+        t.float() if t.is_floating_point() else t
+        for t in random_obs(Layout(1, 3, 2), 2, torch.Generator().manual_seed(0))
+    )
     h = torch.randn(2, net.hidden_dim)
     torch.testing.assert_close(rebuilt(own, entities, mask, h).engage_logits, net(own, entities, mask, h).engage_logits)
     assert loaded["config"] == {**rebuilt.config}
@@ -146,7 +164,10 @@ def test_initial_policy_is_near_uniform_and_centred() -> None:
     """Small-gain output heads: near-zero move means and engagement logits at init."""
     for name in AGENT_NAMES:
         net = build_agent(name, obs_space(6), feature_names=feature_names())
-        own, entities, mask = (t.float() if t.is_floating_point() else t for t in random_obs(Layout(1, 3, 2), 8, torch.Generator().manual_seed(0)))
+        own, entities, mask = (
+            t.float() if t.is_floating_point() else t
+            for t in random_obs(Layout(1, 3, 2), 8, torch.Generator().manual_seed(0))
+        )
         with torch.no_grad():
             out = net(own, entities, mask, net.initial_state(8))
         assert out.move_mean.abs().max() < 0.1, name

@@ -6,7 +6,14 @@ import pytest
 import torch
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from nets_helpers import Layout, any_permutation, obs_space, permute_rows, random_obs
+from nets_helpers import (
+    Layout,
+    any_permutation,
+    obs_space,
+    permute_rows,
+    random_obs,
+    single_torch_thread,  # noqa: F401  (autouse fixture)
+)
 
 from hgap_mj.nets import CRITICS, Q_CRITICS, build_critic, build_q_critic
 

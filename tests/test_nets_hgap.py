@@ -5,7 +5,14 @@ from __future__ import annotations
 import torch
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from nets_helpers import ENTITY_DIM, OWN_DIM, Layout, build, random_obs
+from nets_helpers import (
+    ENTITY_DIM,
+    OWN_DIM,
+    Layout,
+    build,
+    random_obs,
+    single_torch_thread,  # noqa: F401  (autouse fixture)
+)
 from torch.nn import functional as F
 
 from hgap_mj.nets.graph_attention import LEAKY_SLOPE, EntityGraphEncoder, HyperGATv2Layer, NodeScatter
@@ -47,7 +54,7 @@ def naive_layer(layer: HyperGATv2Layer, tau, own, entities, mask):
                 per_head.append(torch.softmax(torch.stack(scores), 0))
             weights = torch.stack(per_head).mean(0)
             omega[b, k, valid] = weights
-            new[b, k] = tau[b, k] + F.relu(sum(w * tau[b, j] for w, j in zip(weights, valid)))
+            new[b, k] = tau[b, k] + F.relu(sum(w * tau[b, j] for w, j in zip(weights, valid, strict=True)))
     return new, omega
 
 
@@ -68,8 +75,8 @@ def test_relation_layer_matches_the_gatv2_equations(layout: Layout, heads: int, 
     index = mask.nonzero(as_tuple=True)
     key_bias = torch.zeros(node_mask.shape, dtype=tau.dtype).masked_fill(~node_mask, torch.finfo(tau.dtype).min)
     with torch.no_grad():
-        gamma = NodeScatter(index, 2, layout.m + 1)(*layer.attention_vectors(own, entities[index]))
-        got_tau, got_omega = layer(tau, gamma, node_mask, key_bias.unsqueeze(1))
+        nodes = NodeScatter(index, 2, layout.m + 1)
+        got_tau, got_omega = layer(tau, own, entities[index], nodes, node_mask, key_bias.unsqueeze(1))
         want_tau, want_omega = naive_layer(layer, tau, own, entities, mask)
     torch.testing.assert_close(got_omega, want_omega)
     torch.testing.assert_close(got_tau, want_tau)

@@ -15,18 +15,19 @@ from nets_helpers import (
     Layout,
     any_permutation,
     build,
+    feature_names,
     group_permutation,
+    obs_space,
     permute_rows,
     random_obs,
+    single_torch_thread,  # noqa: F401  (autouse fixture)
 )
 
-from hgap_mj.nets import AgentOut
+from hgap_mj.nets import AgentOut, build_agent
 
 ATOL = 1e-5
 
-layouts = st.builds(
-    Layout, allies=st.integers(0, 4), enemies=st.integers(1, 5), landmarks=st.integers(0, 3)
-)
+layouts = st.builds(Layout, allies=st.integers(0, 4), enemies=st.integers(1, 5), landmarks=st.integers(0, 3))
 seeds = st.integers(0, 2**31 - 1)
 
 
@@ -105,7 +106,9 @@ def test_masked_rows_cannot_leak(name: str, layout: Layout, seed: int) -> None:
     model = build(name, num_entities=layout.m) if name == "gru" else net(name)
     own, entities, mask = random_obs(layout, 3, gen, sensed=0.5)
     hidden = torch.randn(3, model.hidden_dim, generator=gen, dtype=torch.float64)
-    noisy = torch.where(mask.unsqueeze(-1), entities, 5 * torch.randn(entities.shape, generator=gen, dtype=entities.dtype))
+    noisy = torch.where(
+        mask.unsqueeze(-1), entities, 5 * torch.randn(entities.shape, generator=gen, dtype=entities.dtype)
+    )
     with torch.no_grad():
         base = model(own, entities, mask, hidden)
         other = model(own, noisy, mask, hidden)
@@ -151,9 +154,6 @@ def test_attention_rows_are_distributions_over_sensed_nodes(name: str, layout: L
 @pytest.mark.parametrize("name", SET_NETS)
 def test_float32_default_config_is_permutation_invariant(name: str) -> None:
     """The default-size float32 nets meet atol 1e-5 too (the hypothesis tests use float64)."""
-    from hgap_mj.nets import build_agent
-    from nets_helpers import feature_names, obs_space
-
     torch.manual_seed(0)
     model = build_agent(name, obs_space(8), feature_names=feature_names())
     layout = Layout(2, 4, 2)

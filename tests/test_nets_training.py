@@ -4,7 +4,13 @@ from __future__ import annotations
 
 import pytest
 import torch
-from nets_helpers import AGENT_NAMES, Layout, build, random_obs
+from nets_helpers import (
+    AGENT_NAMES,
+    Layout,
+    build,
+    random_obs,
+    single_torch_thread,  # noqa: F401  (autouse fixture)
+)
 
 from hgap_mj.nets import AgentOut
 from hgap_mj.nets.distributions import HybridActionDist

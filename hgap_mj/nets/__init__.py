@@ -2,6 +2,16 @@
 
 Public API (DESIGN §2): ``build_agent``, ``build_critic``, ``build_q_critic``, ``AgentNet``,
 ``AgentOut``, ``HybridActionDist``.
+
+Choices, each documented where it is made:
+
+* Move log-std: a state-independent learned parameter (``base.EgoHeads``).
+* Move distribution: an unbounded Gaussian whose samples the env-facing code clips
+  (``distributions.clip_move``); no tanh squash.
+* HPN entity type: the team one-hot (``team_ally/team_enemy/team_landmark``); unit type stays a
+  feature of the hypernetworks' input (``hpn``).
+* HGAP attention vectors: ``Γ[k,j] = H_atten(o_j)``, generated per node from its raw features,
+  which keeps the attention dynamic (``graph_attention``).
 """
 
 from hgap_mj.nets.base import MOVE_DIM, AgentNet, AgentOut, ObsDims

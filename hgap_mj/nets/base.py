@@ -33,7 +33,9 @@ class ObsDims:
 
     @classmethod
     def from_space(cls, obs_space: Any) -> ObsDims:
-        """Reads the sizes from a ``gymnasium.spaces.Dict`` (or a mapping of spaces) with ``own (d_own,)`` and ``entities (M, d_ent)``.
+        """Reads the sizes from a ``gymnasium.spaces.Dict`` (or a mapping of spaces).
+
+        The space needs ``own (d_own,)`` and ``entities (M, d_ent)``; other keys are ignored.
 
         Raises:
             ValueError: If a key is missing or a shape has the wrong rank.
@@ -180,7 +182,9 @@ class AgentNet(nn.Module, abc.ABC):
         p = next(self.parameters())
         return torch.zeros(batch, self.hidden_dim, device=p.device, dtype=p.dtype)
 
-    def prepare_inputs(self, own: Tensor, entities: Tensor, entity_mask: Tensor, hidden: Tensor) -> tuple[Tensor, Tensor]:
+    def prepare_inputs(
+        self, own: Tensor, entities: Tensor, entity_mask: Tensor, hidden: Tensor
+    ) -> tuple[Tensor, Tensor]:
         """Validates shapes, and zeroes unsensed rows so their features cannot reach any output.
 
         Returns:
@@ -219,24 +223,6 @@ def check_entity_inputs(dims: ObsDims, own: Tensor, entities: Tensor, entity_mas
         raise ValueError(f"entities: expected shape ({batch}, M, {dims.entity_dim}), got {tuple(entities.shape)}")
     if entity_mask.shape != entities.shape[:2]:
         raise ValueError(f"entity_mask: expected shape {tuple(entities.shape[:2])}, got {tuple(entity_mask.shape)}")
-
-
-def scatter_rows(values: Tensor, index: tuple[Tensor, ...], shape: tuple[int, ...]) -> Tensor:
-    """Inverse of ``rows[index]``: places ``values (n, d)`` at ``index`` in a zero ``(*shape, d)`` tensor.
-
-    The nets run their per-row work (hypernetworks) only on sensed rows, gathered with
-    ``index = entity_mask.nonzero(as_tuple=True)``: unsensed rows are discarded downstream
-    anyway, so this saves their cost and makes "a masked row cannot leak" hold by construction.
-
-    Args:
-        values: ``(n, d)`` per-row results, ``n = len(index[0])``.
-        index: Advanced index of the rows, e.g. from ``mask.nonzero(as_tuple=True)``.
-        shape: Leading shape of the result, e.g. ``(B, M)``.
-
-    Returns:
-        ``(*shape, d)``.
-    """
-    return values.new_zeros(*shape, values.shape[-1]).index_put(index, values)
 
 
 def with_none_logit(none_logit: Tensor, entity_logits: Tensor) -> Tensor:

@@ -2,14 +2,15 @@
 
 Run ``python -m hgap_mj.nets.bench_nets [--json PATH]``. Inputs are synthetic, in the env's
 observation layout: ``B`` = 64 arenas × 5 agents, ``M`` entity rows of which a fraction
-``--sensed`` is sensed (unsensed rows zero, as the env gives them). Times are per call, the best of
-five blocks of ``--reps / 5`` calls after warm-up, on ``--threads`` torch threads.
+``--sensed`` is sensed (unsensed rows zero, as the env gives them). Times are per call, on
+``--threads`` torch threads: the best of ``--rounds`` interleaved blocks of ``--reps`` calls.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass
@@ -28,6 +29,8 @@ ENTITY_COLUMNS = (
     "team_ally team_enemy team_landmark unit_trooper unit_scout unit_tank unit_sniper unit_medic alive"
 ).split()
 """The env's entity columns (``env.feature_names()["entities"]``)."""
+VARIANTS: tuple[tuple[str, dict[str, int]], ...] = (("hgap", {"hyper_hidden_dim": 64}),)
+"""Non-default configs also timed, to show what a knob costs."""
 
 
 @dataclass
@@ -66,26 +69,27 @@ def synthetic_inputs(batch: int, num_entities: int, sensed: float, seed: int = 0
     return own, entities * mask.unsqueeze(-1), mask
 
 
-def best_ms(fn: Callable[[], object], reps: int, blocks: int = 5, warmup: int = 5) -> float:
-    """Wall time of one ``fn()`` call in milliseconds: the best of ``blocks`` block means.
-
-    The best block (as ``timeit`` recommends) rather than a median, because other processes on
-    a shared 2-core machine inflate whole stretches of calls, not single ones.
-    """
-    for _ in range(warmup):
+def block_ms(fn: Callable[[], object], calls: int) -> float:
+    """Mean wall time of ``calls`` back-to-back ``fn()`` calls, in milliseconds."""
+    start = time.perf_counter()
+    for _ in range(calls):
         fn()
-    per_block = max(1, reps // blocks)
-    means = []
-    for _ in range(blocks):
-        start = time.perf_counter()
-        for _ in range(per_block):
-            fn()
-        means.append((time.perf_counter() - start) * 1e3 / per_block)
-    return min(means)
+    return (time.perf_counter() - start) * 1e3 / calls
 
 
-def bench_net(label: str, net: nn.Module, step: Callable[[], Tensor], num_entities: int, reps: int) -> BenchRow:
-    """Times ``step()`` (returns a scalar loss) without grad, and with backward."""
+@dataclass
+class Case:
+    """One net at one entity count, with its two timed closures."""
+
+    net: str
+    entities: int
+    params: int
+    forward: Callable[[], object]
+    forward_backward: Callable[[], object]
+
+
+def make_case(label: str, net: nn.Module, step: Callable[[], Tensor], num_entities: int) -> Case:
+    """Wraps ``step()`` (returns a scalar loss) as a no-grad forward and a forward+backward."""
 
     def forward() -> None:
         with torch.no_grad():
@@ -95,46 +99,64 @@ def bench_net(label: str, net: nn.Module, step: Callable[[], Tensor], num_entiti
         net.zero_grad(set_to_none=True)
         step().backward()
 
-    return BenchRow(
-        net=label,
-        entities=num_entities,
-        params=sum(p.numel() for p in net.parameters()),
-        forward_ms=best_ms(forward, reps),
-        forward_backward_ms=best_ms(forward_backward, reps),
-    )
+    return Case(label, num_entities, sum(p.numel() for p in net.parameters()), forward, forward_backward)
 
 
-def run(batch: int, entity_counts: list[int], sensed: float, reps: int) -> list[BenchRow]:
-    """Benchmarks every agent network and value critic at each entity count."""
+def build_cases(batch: int, entity_counts: list[int], sensed: float) -> list[Case]:
+    """Every agent network (plus ``VARIANTS``) and value critic at each entity count."""
     feature_names = {"own": [f"own_{i}" for i in range(OWN_DIM)], "entities": list(ENTITY_COLUMNS)}
-    rows = []
+    cases = []
     for m in entity_counts:
         space = synthetic_space(m)
-        own, entities, mask = synthetic_inputs(batch, m, sensed)
-        for name in AGENTS:
-            agent = build_agent(name, space, feature_names=feature_names)
+        inputs = synthetic_inputs(batch, m, sensed)
+        agents: list[tuple[str, dict[str, int]]] = [(name, {}) for name in AGENTS] + list(VARIANTS)
+        for name, cfg in agents:
+            agent = build_agent(name, space, feature_names=feature_names, **cfg)
             hidden = agent.initial_state(batch)
 
-            def agent_step(agent: nn.Module = agent, hidden: Tensor = hidden) -> Tensor:
-                out = agent(own, entities, mask, hidden)
+            def agent_step(
+                agent: nn.Module = agent, inputs: tuple[Tensor, ...] = inputs, hidden: Tensor = hidden
+            ) -> Tensor:
+                out = agent(*inputs, hidden)
                 return out.move_mean.sum() + out.engage_logits.sum() + out.hidden.sum()
 
-            rows.append(bench_net(name, agent, agent_step, m, reps))
+            label = name + "".join(f" {k}={v}" for k, v in cfg.items())
+            cases.append(make_case(label, agent, agent_step, m))
         for name in CRITICS:
             critic = build_critic(name, space)
 
-            def critic_step(critic: nn.Module = critic) -> Tensor:
-                return critic(own, entities, mask).sum()
+            def critic_step(critic: nn.Module = critic, inputs: tuple[Tensor, ...] = inputs) -> Tensor:
+                return critic(*inputs).sum()
 
-            rows.append(bench_net(f"critic:{name}", critic, critic_step, m, reps))
-    return rows
+            cases.append(make_case(f"critic:{name}", critic, critic_step, m))
+    return cases
+
+
+def run(batch: int, entity_counts: list[int], sensed: float, reps: int, rounds: int) -> list[BenchRow]:
+    """Times every case; each time is the best over ``rounds`` of a block of ``reps`` calls.
+
+    Rounds interleave all cases, and the best round is kept (as ``timeit`` recommends): on a
+    shared 2-core machine, other processes slow whole stretches of calls, and a descheduled
+    OpenMP thread stalls its partner, so means and medians mostly measure the neighbours.
+    """
+    cases = build_cases(batch, entity_counts, sensed)
+    for case in cases:  # warm-up (allocator, oneDNN primitive caches)
+        block_ms(case.forward, 3)
+        block_ms(case.forward_backward, 3)
+    best = {id(c): [float("inf"), float("inf")] for c in cases}
+    for _ in range(rounds):
+        for case in cases:
+            times = best[id(case)]
+            times[0] = min(times[0], block_ms(case.forward, reps))
+            times[1] = min(times[1], block_ms(case.forward_backward, reps))
+    return [BenchRow(c.net, c.entities, c.params, *best[id(c)]) for c in cases]
 
 
 def format_table(rows: list[BenchRow]) -> str:
     """A Markdown table, with each net's forward time relative to ``gru`` at the same ``M``."""
     gru = {r.entities: r.forward_ms for r in rows if r.net == "gru"}
     lines = [
-        "| net | M | params | forward ms | fwd+bwd ms | forward / gru |",
+        "| net | M | params | forward ms (no grad) | forward+backward ms | forward / gru |",
         "|---|---|---|---|---|---|",
     ]
     for r in rows:
@@ -151,18 +173,29 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--batch", type=int, default=320, help="agents per forward (64 arenas × 5 agents)")
     parser.add_argument("--entities", type=int, nargs="+", default=[9, 24], help="entity counts M")
     parser.add_argument("--sensed", type=float, default=0.7, help="fraction of sensed entity rows")
-    parser.add_argument("--reps", type=int, default=30, help="timed repetitions per measurement")
+    parser.add_argument("--reps", type=int, default=5, help="calls per timed block")
+    parser.add_argument("--rounds", type=int, default=6, help="interleaved rounds; the best block counts")
     parser.add_argument("--threads", type=int, default=2, help="torch threads")
     parser.add_argument("--json", type=str, default=None, help="also write the rows as JSON to this path")
     args = parser.parse_args(argv)
 
     torch.set_num_threads(args.threads)
     torch.manual_seed(0)
-    rows = run(args.batch, args.entities, args.sensed, args.reps)
-    print(f"batch {args.batch}, sensed {args.sensed:.0%}, {args.threads} torch threads, torch {torch.__version__}")
+    load = os.getloadavg()[0]
+    rows = run(args.batch, args.entities, args.sensed, args.reps, args.rounds)
+    print(
+        f"batch {args.batch}, sensed {args.sensed:.0%}, {args.threads} torch threads, torch {torch.__version__}, "
+        f"load average at start {load:.2f}" + (" (other processes running: expect noise)" if load > 0.5 else "")
+    )
     print(format_table(rows))
     if args.json:
-        meta = {"batch": args.batch, "sensed": args.sensed, "threads": args.threads, "torch": torch.__version__}
+        meta = {
+            "batch": args.batch,
+            "sensed": args.sensed,
+            "threads": args.threads,
+            "torch": torch.__version__,
+            "load_average": load,
+        }
         with open(args.json, "w") as f:
             json.dump({"meta": meta, "rows": [asdict(r) for r in rows]}, f, indent=2)
 

@@ -38,8 +38,8 @@ class HGAPCriticConfig(NetConfig):
     """Hyper-GATv2 relation layers."""
     num_heads: int = 1
     """Attention heads per layer."""
-    hyper_hidden_dim: int = 64
-    """Hidden width of ``H_tran`` and ``H_atten``."""
+    hyper_hidden_dim: int = 16
+    """Hidden width of ``H_tran`` and ``H_atten`` (as the HGAP agent)."""
     hidden_dim: int = 128
     """Width of the value MLP."""
 
@@ -56,7 +56,9 @@ class MLPCriticConfig(NetConfig):
 
 def _require_action_dim(cfg: Any) -> None:
     if cfg.action_dim is None:
-        raise ValueError("a Q critic needs cfg action_dim (A, the per-agent action size, e.g. 3 = move 2 + engage flag)")
+        raise ValueError(
+            "a Q critic needs cfg action_dim (A, the per-agent action size, e.g. 3 = move 2 + engage flag)"
+        )
 
 
 @dataclass
@@ -119,7 +121,9 @@ class _HGAPCriticCore(nn.Module):
         self.encoder = EntityGraphEncoder(
             own_dim, entity_dim, cfg.embed_dim, cfg.num_layers, cfg.num_heads, cfg.hyper_hidden_dim
         )
-        self.head = mlp([2 * cfg.embed_dim, cfg.hidden_dim, cfg.hidden_dim, 1], out_gain=VALUE_HEAD_GAIN, activate_last=False)
+        self.head = mlp(
+            [2 * cfg.embed_dim, cfg.hidden_dim, cfg.hidden_dim, 1], out_gain=VALUE_HEAD_GAIN, activate_last=False
+        )
 
     def forward(self, own: Tensor, entities: Tensor, mask: Tensor) -> Tensor:
         graph = self.encoder(own, entities, mask)
@@ -133,7 +137,9 @@ class _MLPCriticCore(nn.Module):
         super().__init__()
         self.num_entities = num_entities
         in_dim = own_dim + num_entities * (entity_dim + 1)
-        self.net = mlp([in_dim] + [cfg.hidden_dim] * cfg.num_layers + [1], out_gain=VALUE_HEAD_GAIN, activate_last=False)
+        self.net = mlp(
+            [in_dim] + [cfg.hidden_dim] * cfg.num_layers + [1], out_gain=VALUE_HEAD_GAIN, activate_last=False
+        )
 
     def forward(self, own: Tensor, entities: Tensor, mask: Tensor) -> Tensor:
         if entities.shape[1] != self.num_entities:
@@ -190,7 +196,9 @@ class QCritic(Critic):
         if own_action.shape != (own.shape[0], a):
             raise ValueError(f"own_action: expected shape {(own.shape[0], a)}, got {tuple(own_action.shape)}")
         if entity_actions.shape != (*entities.shape[:2], a):
-            raise ValueError(f"entity_actions: expected shape {(*entities.shape[:2], a)}, got {tuple(entity_actions.shape)}")
+            raise ValueError(
+                f"entity_actions: expected shape {(*entities.shape[:2], a)}, got {tuple(entity_actions.shape)}"
+            )
         rows, mask = _masked(torch.cat([entities, entity_actions], dim=-1), entity_mask)
         return self.core(torch.cat([own, own_action], dim=-1), rows, mask)
 

@@ -134,7 +134,9 @@ class HybridActionDist:
         if move.shape != self.move_mean.shape:
             raise ValueError(f"move: expected shape {tuple(self.move_mean.shape)}, got {tuple(move.shape)}")
         if engage.shape != self.engage_log_probs.shape[:-1]:
-            raise ValueError(f"engage: expected shape {tuple(self.engage_log_probs.shape[:-1])}, got {tuple(engage.shape)}")
+            raise ValueError(
+                f"engage: expected shape {tuple(self.engage_log_probs.shape[:-1])}, got {tuple(engage.shape)}"
+            )
         z = (move - self.move_mean) * torch.exp(-self.move_log_std)
         move_lp = (-0.5 * z.square() - self.move_log_std - _HALF_LOG_2PI).sum(-1)
         engage_lp = self.engage_log_probs.gather(-1, engage.long().unsqueeze(-1)).squeeze(-1)

@@ -30,7 +30,7 @@ CRITICS: Mapping[str, type[ValueCritic]] = {cls.name: cls for cls in (HGAPValueC
 Q_CRITICS: Mapping[str, type[QCritic]] = {cls.name: cls for cls in (HGAPQCritic, MLPQCritic)}
 """Q critics by name."""
 
-_Net = TypeVar("_Net", AgentNet, Critic)
+_Net = TypeVar("_Net", bound=AgentNet | Critic)
 
 
 def _build(kind: str, registry: Mapping[str, type[_Net]], name: str, obs_space: Any, cfg: Mapping[str, Any]) -> _Net:

@@ -28,8 +28,7 @@ import torch
 from torch import Tensor, nn
 from torch.nn import functional as F
 
-from hgap_mj.nets.base import scatter_rows
-from hgap_mj.nets.layers import Hypernet, HyperLinear, orthogonal_linear
+from hgap_mj.nets.layers import HyperLinear, Hypernet, orthogonal_linear
 
 LEAKY_SLOPE = 0.2
 """LeakyReLU slope of the GATv2 score (Brody et al. 2022)."""
@@ -54,9 +53,10 @@ class EncodedGraph:
 
 
 class NodeScatter:
-    """Assembles node tensors from node 0's values and the sensed rows' values.
+    """Assembles ``(B, N, D)`` node tensors from node 0's values and the sensed rows' values.
 
-    Node ``j+1`` holds entity row ``j``; unsensed nodes are zero.
+    Node ``j+1`` holds entity row ``j``; unsensed nodes are zero. Writes into a fresh buffer
+    instead of concatenating, since memory traffic dominates these small tensors on CPU.
 
     Args:
         entity_index: ``(batch_idx, row_idx)`` of the sensed rows in ``(B, M)``.
@@ -64,24 +64,21 @@ class NodeScatter:
         num_nodes: ``N = M + 1``.
     """
 
-    def __init__(self, entity_index: tuple[Tensor, Tensor], batch: int, num_nodes: int) -> None:
-        own_batch = torch.arange(batch, device=entity_index[0].device)
-        self.index = (
-            torch.cat([own_batch, entity_index[0]]),
-            torch.cat([torch.zeros_like(own_batch), entity_index[1] + 1]),
-        )
+    def __init__(self, entity_index: tuple[Tensor, ...], batch: int, num_nodes: int) -> None:
+        batch_idx, row_idx = entity_index
+        self.index = (batch_idx, row_idx + 1)
         self.shape = (batch, num_nodes)
 
     def __call__(self, own_values: Tensor, row_values: Tensor) -> Tensor:
         """``own_values (B, D)`` and ``row_values (n, D)`` -> ``(B, N, D)``."""
-        return scatter_rows(torch.cat([own_values, row_values]), self.index, self.shape)
+        out = row_values.new_zeros(*self.shape, row_values.shape[-1])
+        out[:, 0] = own_values
+        out[self.index] = row_values
+        return out
 
 
 class HyperGATv2Layer(nn.Module):
     """One relation layer: GATv2 scores whose attention vectors ``Γ`` come from ``H_atten``.
-
-    ``Γ`` depends only on raw node features, so the encoder computes it for every layer up
-    front (``attention_vectors``) and assembles all node tensors in one scatter.
 
     Args:
         own_dim: ``d_own``; node 0's ``Γ`` is a linear map of the own features.
@@ -98,17 +95,16 @@ class HyperGATv2Layer(nn.Module):
         self.own_gamma = orthogonal_linear(own_dim, self.gamma_dim, gain=1.0)
         self.entity_gamma = Hypernet(entity_dim, hyper_hidden_dim, self.gamma_dim)  # H_atten
 
-    def attention_vectors(self, own: Tensor, entity_rows: Tensor) -> tuple[Tensor, Tensor]:
-        """``Γ`` of node 0 ``(B, 2·e·heads)`` from ``own (B, d_own)`` and of the sensed rows
-        ``(n, 2·e·heads)`` from ``entity_rows (n, d_ent)``; layout ``(query/neighbour half, head, e)``."""
-        return self.own_gamma(own), self.entity_gamma(entity_rows)
-
-    def forward(self, tau: Tensor, gamma: Tensor, node_mask: Tensor, key_bias: Tensor) -> tuple[Tensor, Tensor]:
+    def forward(
+        self, tau: Tensor, own: Tensor, entity_rows: Tensor, nodes: NodeScatter, node_mask: Tensor, key_bias: Tensor
+    ) -> tuple[Tensor, Tensor]:
         """Updates node embeddings.
 
         Args:
             tau: ``(B, N, e)`` node embeddings, ``N = M + 1``; zero on invalid nodes.
-            gamma: ``(B, N, 2·e·heads)`` attention vectors ``Γ[·, j]`` of every node ``j``.
+            own: ``(B, d_own)`` raw own features (node 0's ``Γ``).
+            entity_rows: ``(n, d_ent)`` raw features of the sensed rows (their ``Γ``, by ``H_atten``).
+            nodes: Assembles ``(B, N, ·)`` node tensors from node-0 and sensed-row values.
             node_mask: ``(B, N)`` bool valid nodes.
             key_bias: ``(B, 1, N)`` 0 for valid keys, the most negative float for invalid ones.
 
@@ -117,7 +113,8 @@ class HyperGATv2Layer(nn.Module):
             (zero rows for invalid nodes).
         """
         batch, n, e = tau.shape
-        gamma = gamma.view(batch, n, 2, self.num_heads, e)
+        # Γ[·, j] of every node j, laid out as (query/neighbour half, head, e).
+        gamma = nodes(self.own_gamma(own), self.entity_gamma(entity_rows)).view(batch, n, 2, self.num_heads, e)
         act = F.leaky_relu(tau, LEAKY_SLOPE)  # LeakyReLU([τk ‖ τj]) is elementwise, so it splits by half
         query_term = act.unsqueeze(1) @ gamma[:, :, 0].permute(0, 2, 3, 1)  # [b,h,k,j] = γ_q(o_j)·LReLU(τ[k])
         neighbour_term = (gamma[:, :, 1] * act.unsqueeze(2)).sum(-1).transpose(1, 2)  # [b,h,j] = γ_n(o_j)·LReLU(τ[j])
@@ -168,16 +165,10 @@ class EntityGraphEncoder(nn.Module):
         key_bias = key_bias.masked_fill(~node_mask, torch.finfo(own.dtype).min).unsqueeze(1)
         index = entity_mask.nonzero(as_tuple=True)
         rows = entities[index]  # (n, d_ent): only sensed rows go through the hypernetworks
-        # Everything that depends on raw node features alone (τ and each layer's Γ), in one scatter.
-        own_parts, row_parts = [self.own_embed(own)], [self.entity_embed(rows)]
-        for layer in self.layers:
-            own_gamma, row_gamma = layer.attention_vectors(own, rows)
-            own_parts.append(own_gamma)
-            row_parts.append(row_gamma)
-        node_features = NodeScatter(index, batch, m + 1)(torch.cat(own_parts, -1), torch.cat(row_parts, -1))
-        tau, *gammas = node_features.split([self.embed_dim] + [layer.gamma_dim for layer in self.layers], dim=-1)
+        nodes = NodeScatter(index, batch, m + 1)
+        tau = nodes(self.own_embed(own), self.entity_embed(rows))
         attention: Tensor  # set by the last layer (num_layers >= 1)
-        for layer, gamma in zip(self.layers, gammas):
-            tau, attention = layer(tau, gamma, node_mask, key_bias)
+        for layer in self.layers:
+            tau, attention = layer(tau, own, rows, nodes, node_mask, key_bias)
         pooled = tau.sum(1) / node_mask.sum(1, keepdim=True).to(tau.dtype)  # invalid nodes are zero
         return EncodedGraph(nodes=tau, node_mask=node_mask, pooled=pooled, attention=attention)

@@ -21,8 +21,11 @@ class HGAPConfig(AgentConfig):
     """Number of hyper-GATv2 relation layers."""
     num_heads: int = 1
     """Attention heads per relation layer."""
-    hyper_hidden_dim: int = 64
-    """Hidden width of the hypernetworks ``H_tran`` and ``H_atten`` (the rank of ``W(o_j)``)."""
+    hyper_hidden_dim: int = 16
+    """Hidden width of the hypernetworks ``H_tran`` and ``H_atten``. ``W(o_j)`` ranges over a
+    (width+1)-dimensional family, and ``H_tran`` costs ``(d_ent+1)(width+1)·e`` multiply-adds per
+    sensed entity, the bulk of HGAP's compute: 16 (about ``d_ent``) keeps HGAP ~2× cheaper
+    than 64 (``bench_nets``); the paper does not give a size."""
 
 
 class HGAPAgent(AgentNet):
@@ -58,7 +61,7 @@ class HGAPAgent(AgentNet):
         graph = self.encoder(own, entities, mask)
         h = self.rnn(graph.pooled, hidden)
         move_mean, move_log_std, none_logit = self.ego(h)
-        engage = (graph.nodes[:, 1:] @ self.engage_query(h).unsqueeze(-1)).squeeze(-1)  # (B, M)
+        engage = (graph.nodes[:, 1:] * self.engage_query(h).unsqueeze(1)).sum(-1)  # (B, M); cheaper than a bmm
         return AgentOut(
             move_mean=move_mean,
             move_log_std=move_log_std,
@@ -66,4 +69,3 @@ class HGAPAgent(AgentNet):
             hidden=h,
             attention=graph.attention,
         )
-

@@ -11,14 +11,14 @@ hypernetworks read, so units still get different weights, while the number of hy
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 
 import torch
 from torch import Tensor, nn
 
 from hgap_mj.nets.base import AgentConfig, AgentNet, AgentOut, EgoHeads, ObsDims, with_none_logit
-from hgap_mj.nets.layers import POLICY_HEAD_GAIN, Hypernet, HyperLinear, orthogonal_gru_cell, orthogonal_linear
+from hgap_mj.nets.layers import POLICY_HEAD_GAIN, HyperLinear, Hypernet, orthogonal_gru_cell, orthogonal_linear
 
 TEAM_COLUMNS = ("team_ally", "team_enemy", "team_landmark")
 """Entity columns whose one-hot defines HPN's entity type."""
@@ -29,7 +29,7 @@ class HPNConfig(AgentConfig):
     """HPN hyperparameters. ``feature_names`` is required."""
 
     hyper_hidden_dim: int = 64
-    """Hidden width of the input and output hypernetworks."""
+    """Hidden width of the input and output hypernetworks (pymarl3's ``hpn_hyper_dim``)."""
     num_heads: int = 1
     """Hypernetwork heads, merged by a learned softmax over heads (pymarl3's ``Merger``)."""
 
@@ -71,7 +71,7 @@ class HeadMerger(nn.Module):
         return (torch.softmax(self.weight, dim=0) * x).sum(-2)
 
 
-def rows_by_type(fns: Sequence[Callable[[Tensor], Tensor]], rows: Tensor, type_masks: Sequence[Tensor], out_dim: int) -> Tensor:
+def rows_by_type(fns: Iterable[nn.Module], rows: Tensor, type_masks: Sequence[Tensor], out_dim: int) -> Tensor:
     """Applies ``fns[t]`` to the rows of type ``t`` only (disjoint ``type_masks``); other rows are zero.
 
     Args:
@@ -84,7 +84,7 @@ def rows_by_type(fns: Sequence[Callable[[Tensor], Tensor]], rows: Tensor, type_m
         ``(B, M, out_dim)``.
     """
     out = rows.new_zeros(*rows.shape[:-1], out_dim)
-    for fn, mask in zip(fns, type_masks):
+    for fn, mask in zip(fns, type_masks, strict=True):
         out = out.index_put((mask,), fn(rows[mask]))
     return out
 
@@ -107,6 +107,7 @@ class HPNAgent(AgentNet):
         super().__init__(dims, cfg)
         self.team_columns = team_columns(cfg.feature_names)
         hidden, heads = cfg.hidden_dim, cfg.num_heads
+        self.num_heads = heads
         self.own_embed = orthogonal_linear(dims.own_dim, hidden)
         self.input_hyper = nn.ModuleList(
             HyperLinear(dims.entity_dim, hidden * heads, cfg.hyper_hidden_dim) for _ in TEAM_COLUMNS
@@ -125,7 +126,7 @@ class HPNAgent(AgentNet):
         """See ``AgentNet.forward``; ``attention`` is None."""
         entities, mask = self.prepare_inputs(own, entities, entity_mask, hidden)
         batch, m, _ = entities.shape
-        heads, dim = self.cfg.num_heads, self.cfg.hidden_dim
+        heads, dim = self.num_heads, self.hidden_dim
         team = entities[..., self.team_columns].argmax(-1)  # (B, M)
         type_masks = [mask & (team == t) for t in range(len(TEAM_COLUMNS))]
 

@@ -7,6 +7,7 @@ heads gain 1. Biases start at zero.
 
 from __future__ import annotations
 
+import itertools
 import math
 from collections.abc import Sequence
 
@@ -40,7 +41,7 @@ def mlp(dims: Sequence[int], out_gain: float = RELU_GAIN, activate_last: bool = 
         activate_last: Whether a ReLU follows the last layer (False for output heads).
     """
     layers: list[nn.Module] = []
-    for i, (d_in, d_out) in enumerate(zip(dims[:-1], dims[1:])):
+    for i, (d_in, d_out) in enumerate(itertools.pairwise(dims)):
         last = i == len(dims) - 2
         layers.append(orthogonal_linear(d_in, d_out, gain=out_gain if last else RELU_GAIN))
         if not last or activate_last:

@@ -24,14 +24,14 @@ from hgap_mj.nets.layers import POLICY_HEAD_GAIN, mlp, orthogonal_gru_cell, orth
 class UPDeTConfig(AgentConfig):
     """UPDeT hyperparameters."""
 
-    embed_dim: int = 64
-    """Token size."""
+    embed_dim: int = 32
+    """Token size (UPDeT's ``transformer_embed_dim``; each of the heads is this wide)."""
     num_layers: int = 2
     """Transformer blocks."""
     num_heads: int = 3
     """Attention heads per block (each of width ``embed_dim``)."""
     ff_dim: int = 128
-    """Hidden width of each block's feed-forward layer."""
+    """Hidden width of each block's feed-forward layer (UPDeT: 4 × ``embed_dim``)."""
 
 
 class MaskedSelfAttention(nn.Module):
