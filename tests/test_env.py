@@ -283,3 +283,15 @@ def test_scripted_beats_random():
 def test_scripted_mirror_is_even():
     wins, _ = _play("scripted", 100, opponent_difficulty="hard")  # hard: no reaction delay, as the learner side
     assert 0.40 <= wins <= 0.60, wins
+
+
+def test_a_perfect_episode_never_exceeds_the_reward_scale():
+    """Scripted learners against a static hetero team with medics: returns stay within reward_scale."""
+    env = hgap_mj.make_vec_env("arena_hetero_5v5", 16, seed=3, opponent="random")
+    env.reset(3)
+    returns = []
+    for _ in range(400):
+        move, engage = env.team_actions(0, "scripted")
+        *_, info = env.step(move, engage)
+        returns += info["episode_return"][info["episode_done"]].tolist()
+    assert returns and max(returns) <= env.task.reward_scale + 1e-6

@@ -58,6 +58,9 @@ class VecEnv:
         self.cooldown_left = np.zeros((B, R))
         self.steps = np.zeros(B, dtype=np.int64)
         self.episode_return = np.zeros(B)
+        # damage credited to the learners per enemy this episode, capped at its max health, so that enemy
+        # heals cannot push an episode's return past reward_scale
+        self._credited = np.zeros((B, E))
         self._held = (np.zeros((B, E, 2)), np.zeros((B, E), dtype=np.int64))
         self._rally = np.zeros((B, 2, 2))  # per team: where to head when no enemy is known
         self._obs: Obs | None = None
@@ -132,6 +135,7 @@ class VecEnv:
         self.cooldown_left[ids] = 0.0
         self.steps[ids] = 0
         self.episode_return[ids] = 0.0
+        self._credited[ids] = 0.0
         self._held[0][ids], self._held[1][ids] = 0.0, 0
         N = self.num_agents
         self._rally[ids, 0] = poses[:, N:, :2].mean(axis=1)  # learners' side heads for the opponents' spawn
@@ -286,7 +290,10 @@ class VecEnv:
         alive = self.alive
         # SMAC-style reward: damage dealt, kill bonus, win bonus; normalised so a perfect episode sums to reward_scale
         kills = (alive_before & ~alive)[:, N:].sum(axis=1)
-        damage = np.maximum(enemy_health_before - self.health[:, N:], 0.0).sum(axis=1)
+        credited = np.minimum(self._credited + np.maximum(enemy_health_before - self.health[:, N:], 0.0),
+                              self.stats.max_health[:, N:])
+        damage = (credited - self._credited).sum(axis=1)
+        self._credited = credited
         won = ~alive[:, N:].any(axis=1)
         lost = ~alive[:, :N].any(axis=1)
         max_reward = self.stats.max_health[:, N:].sum(axis=1) + self.task.reward_kill * E + self.task.reward_win
@@ -300,6 +307,8 @@ class VecEnv:
         info: dict[str, Any] = {
             "invalid_engagements": invalid[:, :N].astype(np.int64),
             "engaged": fired[:, :N].copy(),
+            # every robot's engagement this step, opponents too: the robot index engaged, -1 for none
+            "engage_target": np.where(fired, self.slots[np.arange(self.num_robots), np.maximum(all_engage - 1, 0)], -1),
             "physics_faults": faulted,
             "episode_done": done,
             "battle_won": won & ~lost & done,
@@ -313,6 +322,10 @@ class VecEnv:
             ids = np.flatnonzero(done)
             info["final_obs"] = {k: v.copy() for k, v in obs.items()}
             info["final_state"] = {k: v.copy() for k, v in self.state().items()}
+            # the ended arenas' last physical state, before the reset overwrites it
+            info["final_poses"] = self.world.robot_poses()
+            info["final_health"] = self.health.copy()
+            info["final_alive"] = alive.copy()
             self._reset_arenas(ids)
             obs = self.observe()
         self._obs = obs
