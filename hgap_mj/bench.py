@@ -40,6 +40,15 @@ def _rate(fn: Callable[[int], None], seconds: float, warmup: int = 5) -> float:
     return n / (time.perf_counter() - start)
 
 
+def _best_rates(fns: dict[str, Callable[[int], None]], seconds: float, rounds: int = 3) -> dict[str, float]:
+    """Best calls/s of each fn over interleaved rounds, so that a load change on the machine hits all alike."""
+    best = dict.fromkeys(fns, 0.0)
+    for _ in range(rounds):
+        for name, fn in fns.items():
+            best[name] = max(best[name], _rate(fn, seconds / rounds))
+    return best
+
+
 def bench_world(task: str, num_envs: int, seconds: float, nthread: int) -> dict[str, float]:
     """Raw Batch.step against BatchedWorld.step on the task's compiled arena."""
     from hgap_mj.env.task import load_task
@@ -50,7 +59,6 @@ def bench_world(task: str, num_envs: int, seconds: float, nthread: int) -> dict[
     commands = rng.uniform(-1, 1, (64, num_envs, arena.num_robots, 2))
 
     world = BatchedWorld(arena, num_envs, sim, nthread)
-    world_rate = _rate(lambda i: world.step(commands[i % 64]), seconds)
 
     raw = mujoco.batch.Batch(arena.model, num_envs, nthread)
     ctrl = raw.bind("ctrl")
@@ -62,7 +70,8 @@ def bench_world(task: str, num_envs: int, seconds: float, nthread: int) -> dict[
         ctrl[:, act] = targets[i % 64]
         raw.step(nstep=sim.substeps)
 
-    raw_rate = _rate(raw_step, seconds)
+    rates = _best_rates({"world": lambda i: world.step(commands[i % 64]), "raw": raw_step}, seconds)
+    world_rate, raw_rate = rates["world"], rates["raw"]
     phys = sim.substeps * num_envs
     return {
         "raw_physics_steps_per_s": raw_rate * phys,
