@@ -1,0 +1,150 @@
+"""Deterministic evaluation of a recurrent policy over many episodes, with 95% confidence intervals.
+
+* Win rate: Wilson score interval (binomial; well-behaved at 0% and 100%, unlike the normal
+  approximation, which collapses to a zero-width interval there).
+* Mean return: Student-t interval ``mean ± t_{0.975, n-1} · s / sqrt(n)``.
+
+Episodes are spread evenly over the arenas: each of ``min(num_envs, episodes)`` arenas plays
+``ceil(episodes / arenas)`` episodes and only those count, so short episodes are not
+over-represented, and the first ``episodes`` of them (in round order) are reported.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+
+import numpy as np
+import torch
+
+from hgap_mj.env import VecEnv
+from hgap_mj.nets import AgentNet, HybridActionDist, clip_move
+
+# two-sided 95% quantiles of Student's t for 1..4 degrees of freedom (the expansion below is used beyond)
+_T975_SMALL = {1: 12.7062047, 2: 4.30265273, 3: 3.18244631, 4: 2.77644511}
+Z975 = 1.959963984540054
+
+
+def t_quantile_975(dof: int) -> float:
+    """``t_{0.975}`` with ``dof`` degrees of freedom (exact table below 5, Cornish–Fisher above: error < 1e-4)."""
+    if dof < 1:
+        return math.nan
+    if dof in _T975_SMALL:
+        return _T975_SMALL[dof]
+    z, v = Z975, float(dof)
+    return (z + (z**3 + z) / (4 * v) + (5 * z**5 + 16 * z**3 + 3 * z) / (96 * v**2)
+            + (3 * z**7 + 19 * z**5 + 17 * z**3 - 15 * z) / (384 * v**3)
+            + (79 * z**9 + 776 * z**7 + 1482 * z**5 - 1920 * z**3 - 945 * z) / (92160 * v**4))
+
+
+def wilson_interval(wins: int, n: int, z: float = Z975) -> tuple[float, float]:
+    """Wilson score interval of a binomial proportion ``wins / n`` (``(nan, nan)`` if ``n == 0``)."""
+    if n == 0:
+        return math.nan, math.nan
+    p = wins / n
+    denom = 1.0 + z * z / n
+    centre = (p + z * z / (2 * n)) / denom
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / denom
+    lo = 0.0 if wins == 0 else min(p, centre - half)  # exact ends: no rounding past the point estimate
+    hi = 1.0 if wins == n else max(p, centre + half)
+    return lo, hi
+
+
+def t_interval(x: np.ndarray) -> tuple[float, float]:
+    """95% Student-t interval of the mean of ``x`` (the point itself for one sample, nan for none)."""
+    x = np.asarray(x, dtype=float)
+    if x.size == 0:
+        return math.nan, math.nan
+    m = float(x.mean())
+    if x.size == 1:
+        return m, m
+    half = t_quantile_975(x.size - 1) * float(x.std(ddof=1)) / math.sqrt(x.size)
+    return m - half, m + half
+
+
+@dataclass
+class EvalResult:
+    """Evaluation summary.
+
+    Attributes:
+        episodes: number of episodes.
+        win_rate: fraction won.
+        win_ci_low / win_ci_high: 95% Wilson interval of the win rate.
+        mean_return: mean episode return.
+        return_ci_low / return_ci_high: 95% t-interval of the mean return.
+        mean_length: mean episode length (control steps).
+    """
+
+    episodes: int
+    win_rate: float
+    win_ci_low: float
+    win_ci_high: float
+    mean_return: float
+    return_ci_low: float
+    return_ci_high: float
+    mean_length: float
+
+    @classmethod
+    def from_episodes(cls, wins: np.ndarray, returns: np.ndarray, lengths: np.ndarray) -> EvalResult:
+        n = int(len(wins))
+        lo, hi = wilson_interval(int(np.sum(wins)), n)
+        rlo, rhi = t_interval(returns)
+        return cls(n, float(np.mean(wins)) if n else math.nan, lo, hi, float(np.mean(returns)) if n else math.nan,
+                   rlo, rhi, float(np.mean(lengths)) if n else math.nan)
+
+    def as_dict(self) -> dict[str, float]:
+        return asdict(self)
+
+    def summary(self) -> str:
+        """One line: win rate with CI, return with CI."""
+        return (f"win rate {100 * self.win_rate:.1f}% (95% Wilson CI {100 * self.win_ci_low:.1f}–{100 * self.win_ci_high:.1f}%), "
+                f"return {self.mean_return:.2f} (95% t-CI {self.return_ci_low:.2f}–{self.return_ci_high:.2f}), "
+                f"length {self.mean_length:.0f}, {self.episodes} episodes")
+
+
+def obs_tensors(obs: dict[str, np.ndarray]) -> dict[str, torch.Tensor]:
+    """The VecEnv's ``(B, N, ...)`` arrays as ``(B*N, ...)`` tensors (no copy)."""
+    return {k: torch.from_numpy(v).flatten(0, 1) for k, v in obs.items()}
+
+
+@torch.inference_mode()
+def evaluate_policy(actor: AgentNet, env: VecEnv, episodes: int, seed: int, deterministic: bool = True) -> EvalResult:
+    """Runs ``actor`` for ``episodes`` episodes on ``env`` and summarises them.
+
+    Args:
+        actor: The agent network (shared by all learners).
+        env: The evaluation VecEnv; it is reset with ``seed``, so the same seed replays the same
+            spawns and opponent noise (common random numbers across evaluations).
+        episodes: Number of episodes to report.
+        seed: Env seed; also seeds the action sampling when ``deterministic`` is false.
+        deterministic: Act with the distribution's mode (Gaussian mean, most likely allowed target).
+    """
+    B, N = env.num_envs, env.num_agents
+    per_env = math.ceil(episodes / B)
+    gen = torch.Generator().manual_seed(seed)
+    obs, _ = env.reset(seed=seed)
+    hidden = actor.initial_state(B * N)
+    finished = np.zeros(B, dtype=np.int64)
+    results: list[list[tuple[bool, float, int]]] = [[] for _ in range(B)]
+    was_training = actor.training
+    actor.eval()
+    try:
+        while (finished < per_env).any():
+            o = obs_tensors(obs)
+            out = actor(o["own"], o["entities"], o["entity_mask"], hidden)
+            dist = HybridActionDist(out.move_mean, out.move_log_std, out.engage_logits, o["engage_mask"])
+            action = dist.mode() if deterministic else dist.sample(gen)
+            move = clip_move(action.move).view(B, N, 2).numpy()
+            obs, _, _, _, info = env.step(move, action.engage.view(B, N).numpy())
+            done = info["episode_done"]
+            for b in np.flatnonzero(done):
+                if finished[b] < per_env:
+                    results[b].append((bool(info["battle_won"][b]), float(info["episode_return"][b]),
+                                       int(info["episode_length"][b])))
+                finished[b] += 1
+            hidden = out.hidden * torch.from_numpy(~done).repeat_interleave(N).unsqueeze(-1).to(out.hidden.dtype)
+    finally:
+        actor.train(was_training)
+    ordered = [results[b][k] for k in range(per_env) for b in range(B)][:episodes]
+    wins, rets, lens = (np.array(v) for v in zip(*ordered))
+    return EvalResult.from_episodes(wins, rets, lens)

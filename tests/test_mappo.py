@@ -1,0 +1,425 @@
+"""MAPPO maths and machinery: GAE, value normalisation, chunk layout, active masks, checkpoints, resume.
+
+Fast: tiny arenas, few steps. The bounded learning check is in test_mappo_learning.py (slow).
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from torch import nn
+
+import hgap_mj
+from hgap_mj.algos import mappo
+from hgap_mj.algos.buffers import Rollout, chunk_view, compute_gae, minibatch_units
+from hgap_mj.algos.checkpoint import (
+    CheckpointError,
+    check_compatible,
+    load_checkpoint,
+    policy_from_checkpoint,
+    save_checkpoint,
+)
+from hgap_mj.algos.evaluation import EvalResult, t_interval, t_quantile_975, wilson_interval
+from hgap_mj.algos.mappo import MAPPOConfig, Optimisers, RolloutStats, compute_targets, ppo_update, unroll_actor
+from hgap_mj.algos.normalizers import ValueNorm, masked_mean, normalize_advantages
+from hgap_mj.nets import AgentOut
+
+
+@pytest.fixture(autouse=True)
+def _one_torch_thread():
+    """Small-batch torch on a 2-core machine shared with mujoco threads is fastest (and steadiest) on one thread."""
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(before)
+
+
+# ----------------------------------------------------------------------------------------- GAE
+def _gae(rewards, values, next_values, dones, gamma=0.9, lam=0.8):
+    t = lambda x: torch.tensor(x, dtype=torch.float64)  # noqa: E731
+    return compute_gae(t(rewards), t(values), t(next_values), torch.tensor(dones), gamma, lam)
+
+
+def test_gae_matches_hand_computation_without_episode_end() -> None:
+    # δ = [1 + .9·1 − .5, 2 + .9·1.5 − 1, 3 + .9·2 − 1.5] = [1.4, 2.35, 3.3]; γλ = .72
+    adv, ret = _gae([1, 2, 3], [0.5, 1.0, 1.5], [1.0, 1.5, 2.0], [False, False, False])
+    expected = [1.4 + 0.72 * (2.35 + 0.72 * 3.3), 2.35 + 0.72 * 3.3, 3.3]
+    assert adv.tolist() == pytest.approx(expected)
+    assert ret.tolist() == pytest.approx([a + v for a, v in zip(expected, [0.5, 1.0, 1.5])])
+
+
+def test_gae_termination_cuts_trace_and_does_not_bootstrap() -> None:
+    # terminated at t=1: next value 0, and t=2 belongs to a new episode
+    adv, _ = _gae([1, 2, 3], [0.5, 1.0, 1.5], [1.0, 0.0, 2.0], [False, True, False])
+    assert adv.tolist() == pytest.approx([1.4 + 0.72 * 1.0, 2.0 - 1.0, 3.3])
+
+
+def test_gae_truncation_bootstraps_with_final_value() -> None:
+    # truncated at t=1 with V(final state) = 5: δ1 = 2 + .9·5 − 1 = 5.5
+    adv, _ = _gae([1, 2, 3], [0.5, 1.0, 1.5], [1.0, 5.0, 2.0], [False, True, False])
+    assert adv.tolist() == pytest.approx([1.4 + 0.72 * 5.5, 5.5, 3.3])
+
+
+def test_gae_with_unit_gamma_lambda_is_monte_carlo_return() -> None:
+    adv, ret = _gae([1, 1, 1, 1], [0, 0, 0, 0], [0, 0, 0, 0], [False, False, False, True], gamma=1.0, lam=1.0)
+    assert ret.tolist() == [4, 3, 2, 1]
+
+
+class _OwnCritic(nn.Module):
+    """V(state) = own[:, 0] (a stub critic for bootstrapping tests)."""
+
+    def forward(self, own, entities, entity_mask):
+        return own[:, 0]
+
+
+def test_compute_targets_bootstraps_truncation_and_zeroes_termination() -> None:
+    T, B, N = 2, 3, 1
+    buf = Rollout.allocate(T, B, N, 1, 1, 1, 1)
+    buf.state_own[..., 0] = torch.tensor([[1.0, 1.0, 1.0], [2.0, 2.0, 2.0], [3.0, 3.0, 3.0]]).unsqueeze(-1)
+    buf.active[:] = True
+    buf.reward[:] = 0.0
+    # arena 0 runs on; arena 1 is truncated at t=1 (final state value 7); arena 2 terminates at t=1
+    buf.done[1, 1] = buf.done[1, 2] = True
+    buf.terminated[1, 2] = True
+    finals = RolloutStats(finals=[(1, np.array([1, 2]), torch.full((2, N, 1), 7.0), torch.zeros(2, N, 1, 1))])
+    cfg = MAPPOConfig(gamma=0.5, gae_lambda=1.0, norm_advantages=False, value_norm=False)
+    compute_targets(buf, finals, _OwnCritic(), None, cfg)
+    # returns at t=1: 0.5·V(s_2)=1.5 (runs on), 0.5·7=3.5 (truncated), 0 (terminated)
+    assert buf.returns[1, :, 0].tolist() == pytest.approx([1.5, 3.5, 0.0])
+    assert buf.returns[0, :, 0].tolist() == pytest.approx([0.75, 1.75, 0.0])
+
+
+# ------------------------------------------------------------------------------ normalisers
+def test_value_norm_matches_hand_computation() -> None:
+    vn = ValueNorm(beta=0.5)
+    vn.update(torch.tensor([1.0, 2.0, 3.0, 4.0]))
+    assert float(vn.mean) == pytest.approx(2.5) and float(vn.var) == pytest.approx(1.25)
+    vn.update(torch.tensor([10.0]))
+    # EMA weights .25 (first batch) and .5 (second), debiased by .75
+    mean = (0.25 * 2.5 + 0.5 * 10) / 0.75
+    mean_sq = (0.25 * 7.5 + 0.5 * 100) / 0.75
+    assert float(vn.mean) == pytest.approx(mean) and float(vn.var) == pytest.approx(mean_sq - mean**2)
+    x = torch.tensor([-3.0, 0.0, 12.0])
+    assert vn.normalize(x).tolist() == pytest.approx(((x.double() - mean) / math.sqrt(mean_sq - mean**2)).tolist())
+    assert vn.denormalize(vn.normalize(x)).tolist() == pytest.approx(x.tolist(), abs=1e-5)
+
+
+def test_value_norm_mask_floor_and_state_roundtrip() -> None:
+    vn = ValueNorm()
+    vn.update(torch.tensor([5.0, 5.0, 99.0]), mask=torch.tensor([True, True, False]))
+    assert float(vn.mean) == pytest.approx(5.0)
+    assert float(vn.var) == pytest.approx(1e-2)  # constant targets: the variance floor
+    other = ValueNorm()
+    other.load_state_dict(vn.state_dict())
+    assert float(other.mean) == float(vn.mean) and float(other.var) == float(vn.var)
+
+
+def test_advantage_normalisation_excludes_dead_agents() -> None:
+    mask = torch.tensor([True, True, True, False])
+    a = normalize_advantages(torch.tensor([1.0, 2.0, 3.0, 100.0]), mask, eps=0.0)
+    b = normalize_advantages(torch.tensor([1.0, 2.0, 3.0, -7.0]), mask, eps=0.0)
+    z = 1.0 / math.sqrt(2.0 / 3.0)
+    assert a.tolist() == pytest.approx([-z, 0.0, z, 0.0])
+    assert torch.equal(a, b)
+    assert masked_mean(torch.tensor([1.0, 3.0, 1000.0]), torch.tensor([True, True, False])).item() == 2.0
+
+
+def test_confidence_intervals() -> None:
+    lo, hi = wilson_interval(0, 10)
+    assert lo == 0.0 and hi == pytest.approx(0.27753, abs=1e-4)
+    lo, hi = wilson_interval(5, 10)
+    assert (lo, hi) == pytest.approx((0.23659, 0.76341), abs=1e-4)
+    assert t_quantile_975(1) == pytest.approx(12.706, abs=1e-3)
+    assert t_quantile_975(9) == pytest.approx(2.2622, abs=1e-3)
+    assert t_quantile_975(99) == pytest.approx(1.9842, abs=1e-3)
+    lo, hi = t_interval(np.array([1.0, 2.0, 3.0, 4.0]))
+    half = 3.18245 * np.std([1, 2, 3, 4], ddof=1) / 2
+    assert (lo, hi) == pytest.approx((2.5 - half, 2.5 + half), abs=1e-4)
+    r = EvalResult.from_episodes(np.array([1, 0, 1, 1]), np.array([20.0, 3.0, 20.0, 19.0]), np.array([90, 300, 80, 85]))
+    assert r.win_rate == 0.75 and r.episodes == 4 and "Wilson" in r.summary()
+
+
+# --------------------------------------------------------------------------- chunk layout
+def test_chunk_view_keeps_sequences_of_one_arena_contiguous() -> None:
+    T, B, L = 6, 2, 3
+    x = torch.arange(T * B).view(T, B)  # x[t, b] = t·B + b
+    units = chunk_view(x, L)
+    assert units.shape == (4, 3)
+    # unit k·B + b holds steps kL..kL+L-1 of arena b
+    assert units.tolist() == [[0, 2, 4], [1, 3, 5], [6, 8, 10], [7, 9, 11]]
+    with pytest.raises(ValueError, match="multiple of chunk_length"):
+        chunk_view(torch.zeros(7, 2), 3)
+    parts = list(minibatch_units(10, 3, np.random.default_rng(0)))
+    assert sorted(np.concatenate(parts).tolist()) == list(range(10)) and len(parts) == 3
+
+
+class CounterActor(nn.Module):
+    """A stand-in AgentNet: hidden' = hidden + 1, and move_mean reports the hidden state it was fed."""
+
+    hidden_dim = 2
+
+    def __init__(self, num_entities: int) -> None:
+        super().__init__()
+        self.m = num_entities
+        self.dummy = nn.Parameter(torch.zeros(()))
+
+    def initial_state(self, batch: int) -> torch.Tensor:
+        return torch.zeros(batch, self.hidden_dim)
+
+    def forward(self, own, entities, entity_mask, hidden):
+        b = own.shape[0]
+        return AgentOut(move_mean=hidden.clone() + 0 * self.dummy, move_log_std=torch.zeros(b, 2),
+                        engage_logits=torch.zeros(b, self.m + 1), hidden=hidden + 1)
+
+
+def test_rollout_and_chunked_unroll_reset_hidden_at_episode_starts() -> None:
+    limit, T, L = 7, 20, 5
+    env = hgap_mj.make_vec_env("arena_3v3", 2, nthread=1, opponent="static", episode_limit=limit)
+    actor = CounterActor(env.num_entities)
+    buf = Rollout.allocate(T, 2, env.num_agents, env.num_entities, env.own_dim, env.entity_dim, actor.hidden_dim)
+    mappo.collect_rollout(env, actor, buf, env_seed=0, gen=torch.Generator().manual_seed(0))
+    steps_since_start = torch.tensor([t % limit for t in range(T)], dtype=torch.float32)
+    assert torch.equal(buf.hidden[..., 0], steps_since_start.view(T, 1, 1).expand(T, 2, env.num_agents))
+    assert buf.starts[:, 0].nonzero().flatten().tolist() == [0, 7, 14]
+    assert buf.done[:, 0].nonzero().flatten().tolist() == [6, 13]
+    # the chunked training unroll, started from the recorded hidden states, sees exactly the rollout's states
+    ch = buf.chunks(L)
+    mean, _, _ = unroll_actor(actor, ch["own"], ch["entities"], ch["entity_mask"], ch["starts"], ch["hidden"][:, 0])
+    assert torch.equal(mean, ch["hidden"])
+
+
+# ------------------------------------------------------------------------------ active masks
+def _tiny_setup(seed: int = 0):
+    env = hgap_mj.make_vec_env("arena_3v3", 2, nthread=1)
+    cfg = MAPPOConfig(task={"name": "arena_3v3"}, model={"name": "hgap", "embed_dim": 16, "hidden_dim": 16,
+                                                          "hyper_hidden_dim": 8},
+                      critic={"name": "hgap", "embed_dim": 16, "hidden_dim": 16, "hyper_hidden_dim": 8},
+                      chunk_length=5, epochs=2, minibatch_size=30, num_envs=2)
+    torch.manual_seed(seed)
+    actor, critic = mappo.build_nets(cfg, env)
+    return env, cfg, actor, critic
+
+
+def _random_rollout(env, actor, T: int = 10, seed: int = 0) -> Rollout:
+    g = torch.Generator().manual_seed(seed)
+    B, N, M = env.num_envs, env.num_agents, env.num_entities
+    buf = Rollout.allocate(T, B, N, M, env.own_dim, env.entity_dim, actor.hidden_dim)
+    buf.own.normal_(generator=g)
+    buf.entities.normal_(generator=g)
+    buf.entity_mask.copy_(torch.rand(buf.entity_mask.shape, generator=g) < 0.7)
+    buf.engage_mask[..., 0] = True
+    buf.engage_mask[..., 1:] = buf.entity_mask
+    buf.state_own.normal_(generator=g)
+    buf.state_entities.normal_(generator=g)
+    # an agent that dies stays dead until its episode ends (one episode here): active before a random death step
+    death = torch.randint(1, T + 4, (B, N), generator=g)
+    buf.active.copy_(torch.arange(T).view(T, 1, 1) < death)
+    buf.starts[0] = True
+    buf.move.normal_(generator=g)
+    buf.logp.normal_(generator=g)
+    buf.advantages.normal_(generator=g)
+    buf.returns.normal_(generator=g)
+    buf.values.normal_(generator=g)
+    return buf
+
+
+def test_active_masks_zero_out_dead_agents_loss() -> None:
+    env, cfg, actor, critic = _tiny_setup()
+    buf = _random_rollout(env, actor)
+    dead = ~buf.active
+    other = Rollout(**{k: v.clone() for k, v in vars(buf).items()})
+    # garbage in every per-agent training input of dead agents
+    for name in ("advantages", "returns", "logp", "values"):
+        getattr(other, name)[dead] = 1e3
+    other.move[dead] = -50.0
+    other.own[dead] = 123.0
+    other.state_own[:-1][dead] = -77.0
+    results = []
+    for b in (buf, other):
+        a, c = mappo.build_nets(cfg, env)
+        a.load_state_dict(actor.state_dict())
+        c.load_state_dict(critic.state_dict())
+        opt = Optimisers(torch.optim.Adam(a.parameters(), lr=1e-3), torch.optim.Adam(c.parameters(), lr=1e-3))
+        vn = ValueNorm()
+        vn.update(b.returns, b.active)
+        stats = ppo_update(a, c, opt, vn, b, cfg, np.random.default_rng(0))
+        results.append((a.state_dict(), c.state_dict(), stats))
+    for key in results[0][0]:
+        assert torch.allclose(results[0][0][key], results[1][0][key], atol=1e-6), key
+    for key in results[0][1]:
+        assert torch.allclose(results[0][1][key], results[1][1][key], atol=1e-6), key
+    assert results[0][2]["loss/policy"] == pytest.approx(results[1][2]["loss/policy"], abs=1e-6)
+    # and the update did something
+    assert any(not torch.equal(results[0][0][k], actor.state_dict()[k]) for k in results[0][0])
+
+
+def test_all_dead_gives_zero_loss_gradients() -> None:
+    env, cfg, actor, critic = _tiny_setup()
+    buf = _random_rollout(env, actor)
+    buf.active[:] = False
+    before = {k: v.clone() for k, v in actor.state_dict().items()}
+    opt = Optimisers(torch.optim.SGD(actor.parameters(), lr=1.0), torch.optim.SGD(critic.parameters(), lr=1.0))
+    stats = ppo_update(actor, critic, opt, ValueNorm(), buf, cfg, np.random.default_rng(0))
+    assert stats["loss/policy"] == 0.0 and stats["loss/value"] == 0.0
+    assert all(torch.equal(before[k], v) for k, v in actor.state_dict().items())
+
+
+# ------------------------------------------------------------------- runs, checkpoints, resume
+def tiny_config(run_dir: Path, **kw) -> dict:
+    cfg = {
+        "task": {"name": "arena_3v3", "opponent": "static", "episode_limit": 20},
+        "model": {"name": "hgap", "embed_dim": 16, "hidden_dim": 16, "hyper_hidden_dim": 8},
+        "critic": {"name": "hgap", "embed_dim": 16, "hidden_dim": 16, "hyper_hidden_dim": 8},
+        "num_envs": 2, "rollout_length": 10, "chunk_length": 5, "epochs": 2, "minibatch_size": 30,
+        "total_steps": 80, "env_threads": 1, "checkpoint_every": 1, "progress": False, "tensorboard": False,
+        "eval": {"every": 40, "episodes": 2, "num_envs": 2}, "run_dir": str(run_dir),
+    }
+    cfg.update(kw)
+    return cfg
+
+
+def _rows(run_dir: Path) -> list[dict[str, str]]:
+    with (run_dir / "metrics.csv").open() as f:
+        return [{k: v for k, v in r.items() if k not in mappo.TIMING_COLUMNS} for r in csv.DictReader(f)]
+
+
+def test_run_dir_checkpoint_roundtrip_and_exact_resume(tmp_path: Path) -> None:
+    full = mappo.train(tiny_config(tmp_path / "full", tensorboard=True))
+    run = Path(full["run_dir"])
+    for name in ("config.yaml", "metrics.csv", "curves.png", "checkpoints/last.pt", "checkpoints/best.pt"):
+        assert (run / name).is_file(), name
+    assert list(run.glob("events.out.tfevents.*"))
+    ckpt = load_checkpoint(run / "checkpoints" / "last.pt")  # weights_only=True inside
+    assert ckpt["model"]["name"] == "hgap" and ckpt["progress"]["iteration"] == 4
+    assert ckpt["feature_names"]["entities"][0] == "rel_x" and ckpt["obs_dims"]["num_entities"] == 5
+    assert ckpt["config"]["task"]["opponent"] == "static"
+
+    # round trip: the rebuilt policy gives the trained policy's outputs
+    env = hgap_mj.make_vec_env("arena_3v3", 1, nthread=1)
+    obs, _ = env.reset(seed=3)
+    actor = policy_from_checkpoint(ckpt, run / "checkpoints" / "last.pt", env)
+    env2, cfg, _, _ = _tiny_setup()
+    ref, _ = mappo.build_nets(MAPPOConfig.from_any(tiny_config(tmp_path)), env2)
+    ref.load_state_dict(ckpt["actor"])
+    o = {k: torch.from_numpy(v).flatten(0, 1) for k, v in obs.items()}
+    h = actor.initial_state(3)
+    assert torch.equal(actor(o["own"], o["entities"], o["entity_mask"], h).engage_logits,
+                       ref(o["own"], o["entities"], o["entity_mask"], h).engage_logits)
+
+    # interrupted after iteration 2 (Ctrl-C), then resumed: identical metrics and weights
+    def interrupt(iteration: int, _metrics: dict) -> None:
+        if iteration == 2:
+            raise KeyboardInterrupt
+
+    part = tmp_path / "part"
+    with pytest.raises(KeyboardInterrupt):
+        mappo.train(tiny_config(part, tensorboard=True), callback=interrupt)
+    assert load_checkpoint(part / "checkpoints" / "last.pt")["progress"]["iteration"] == 2
+    mappo.train(tiny_config(part, resume=True, tensorboard=True))
+    assert _rows(part) == _rows(run)
+    resumed = load_checkpoint(part / "checkpoints" / "last.pt")
+    for key, value in ckpt["actor"].items():
+        assert torch.equal(value, resumed["actor"][key]), key
+    for key, value in ckpt["critic_state"].items():
+        assert torch.equal(value, resumed["critic_state"][key]), key
+
+    # a resume that changes the algorithm is refused, naming the key
+    with pytest.raises(CheckpointError, match="lr_actor"):
+        mappo.train(tiny_config(part, resume=True, lr_actor=1e-3))
+    # a fresh run into an existing run directory is refused
+    with pytest.raises(CheckpointError, match="resume=true"):
+        mappo.train(tiny_config(part))
+
+
+def test_bad_checkpoints_give_clear_errors(tmp_path: Path) -> None:
+    env, cfg, actor, critic = _tiny_setup()
+    opt = Optimisers(torch.optim.Adam(actor.parameters()), torch.optim.Adam(critic.parameters()))
+    task = hgap_mj.load_task("arena_3v3")
+    resolved = mappo.resolved_config(cfg, task, actor, critic)
+    good = tmp_path / "good.pt"
+    save_checkpoint(good, mappo.make_checkpoint(resolved, env, actor, critic, opt, ValueNorm(), {"iteration": 0,
+                                                "env_steps": 0}))
+    assert not list(tmp_path.glob(".*tmp"))  # atomic write leaves no temp file
+
+    truncated = tmp_path / "truncated.pt"
+    truncated.write_bytes(good.read_bytes()[: good.stat().st_size // 2])
+    with pytest.raises(CheckpointError, match="truncated or corrupt"):
+        load_checkpoint(truncated)
+    with pytest.raises(CheckpointError, match="does not exist"):
+        load_checkpoint(tmp_path / "missing.pt")
+    pickled = tmp_path / "pickled.pt"
+    torch.save({"format": "hgap_mj.checkpoint", "evil": Path("x")}, pickled)
+    with pytest.raises(CheckpointError, match="pickled Python objects"):
+        load_checkpoint(pickled)
+    other = tmp_path / "other.pt"
+    torch.save({"weights": torch.zeros(2)}, other)
+    with pytest.raises(CheckpointError, match="not an hgap_mj checkpoint"):
+        load_checkpoint(other)
+
+    ckpt = load_checkpoint(good)
+    with pytest.raises(CheckpointError, match="holds a 'hgap' policy but model=gru.*pass model=hgap"):
+        check_compatible(ckpt, good, env.feature_names(), env.num_entities, "arena_3v3", model_name="gru")
+    lidar = hgap_mj.make_vec_env("arena_3v3", 1, nthread=1, lidar_rays=4)
+    with pytest.raises(CheckpointError, match="incompatible.*'own' features.*lidar_0"):
+        policy_from_checkpoint(ckpt, good, lidar)
+    # training into a task whose features differ is refused before any work
+    with pytest.raises(CheckpointError, match="incompatible"):
+        mappo.train(tiny_config(tmp_path / "r", init_from=str(good),
+                                task={"name": "arena_3v3", "lidar_rays": 4}))
+    assert not (tmp_path / "r").exists()
+    # an architecture mismatch names the key to pass
+    with pytest.raises(CheckpointError, match="model.embed_dim=16"):
+        mappo.train(tiny_config(tmp_path / "r", init_from=str(good),
+                                model={"name": "hgap", "embed_dim": 32, "hidden_dim": 16, "hyper_hidden_dim": 8}))
+
+
+def test_transfer_3v3_to_5v5_and_gru_refusal(tmp_path: Path) -> None:
+    env3, cfg, actor, critic = _tiny_setup()
+    opt = Optimisers(torch.optim.Adam(actor.parameters()), torch.optim.Adam(critic.parameters()))
+    resolved = mappo.resolved_config(cfg, hgap_mj.load_task("arena_3v3"), actor, critic)
+    src = tmp_path / "hgap3.pt"
+    save_checkpoint(src, mappo.make_checkpoint(resolved, env3, actor, critic, opt, ValueNorm(), {}))
+    env5 = hgap_mj.make_vec_env("arena_5v5", 1, nthread=1)
+    a5, c5 = mappo.build_nets(MAPPOConfig.from_any({**cfg.__dict__, "eval": {}}), env5)
+    msg = mappo.transfer_weights(src, env5, a5, c5, ValueNorm())
+    assert "actor, critic" in msg
+    for k, v in actor.state_dict().items():
+        assert torch.equal(v, a5.state_dict()[k])
+    # the transferred policy runs on 5v5
+    obs, _ = env5.reset(seed=0)
+    o = {k: torch.from_numpy(v).flatten(0, 1) for k, v in obs.items()}
+    assert a5(o["own"], o["entities"], o["entity_mask"], a5.initial_state(5)).engage_logits.shape == (5, 10)
+
+    gcfg = MAPPOConfig.from_any({**cfg.__dict__, "eval": {}, "model": {"name": "gru"}, "critic": {"name": "mlp"}})
+    ga, gc = mappo.build_nets(gcfg, env3)
+    gsrc = tmp_path / "gru3.pt"
+    gres = mappo.resolved_config(gcfg, hgap_mj.load_task("arena_3v3"), ga, gc)
+    save_checkpoint(gsrc, mappo.make_checkpoint(gres, env3, ga, gc, Optimisers(torch.optim.Adam(ga.parameters()),
+                    torch.optim.Adam(gc.parameters())), ValueNorm(), {}))
+    with pytest.raises(CheckpointError, match="M=5 .* M=9.*parameter count depends on M"):
+        mappo.train(tiny_config(tmp_path / "g", init_from=str(gsrc), task={"name": "arena_5v5"},
+                                model={"name": "gru"}, critic={"name": "mlp"}))
+    assert not (tmp_path / "g").exists()
+
+
+def test_bad_config_values_fail_before_any_work(tmp_path: Path) -> None:
+    run = tmp_path / "never"
+    for bad, match in (
+        ({"task": {"name": "arena_3v3", "opponent": "rocks"}}, "opponent"),
+        ({"task": {"name": "arena_3v3", "sight": 3}}, "unknown task key"),
+        ({"task": {"name": "arena_99"}}, "unknown task"),
+        ({"num_envs": "many"}, "num_envs"),
+        ({"learning_rate": 1e-3}, "learning_rate"),
+        ({"rollout_length": 12}, "multiple of chunk_length"),
+        ({"gamma": 1.5}, "gamma"),
+        ({"model": {"name": "hgap", "width": 3}}, "width"),
+        ({"model": {"name": "transformer"}}, "transformer"),
+    ):
+        with pytest.raises(ValueError, match=match):
+            mappo.train(tiny_config(run, **bad))
+        assert not run.exists()

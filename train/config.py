@@ -1,0 +1,118 @@
+"""Hydra ConfigStore: the trainer schemas and the ``task``, ``model`` and ``critic`` config groups.
+
+Every value Hydra composes is type-checked against a dataclass (BenchMARL style):
+
+* ``mappo_config``: ``hgap_mj.algos.mappo.MAPPOConfig``, the trainer's one config dataclass.
+* ``task/<name>``: one node per preset in ``tasks/*.yaml`` (``hgap_mj.list_tasks()``), typed by a
+  schema generated from ``TaskSpec``'s fields and holding the preset's *full* resolved spec, so
+  every TaskSpec key can be overridden (``task.opponent=static``) and an unknown key fails.
+  Choices and cross-field rules are then checked by ``TaskSpec`` itself before any work starts.
+* ``model/<name>``: one node per agent network (``hgap_mj.nets.AGENTS``), typed by the net's own
+  config dataclass (minus ``feature_names``, which comes from the env), plus ``name``.
+* ``critic/<name>``: likewise for the value critics (``hgap_mj.nets.CRITICS``).
+* ``evaluate_config``: ``EvaluateConfig`` below.
+
+The schemas are generated from the dataclasses the code uses, so a field added there appears on
+the command line with its default and type, and there is no second copy of any default.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import types
+import typing
+from typing import Any, Literal, Optional
+
+from hydra.core.config_store import ConfigStore
+from omegaconf import MISSING
+
+from hgap_mj.algos.mappo import EvalConfig, MAPPOConfig, to_plain
+from hgap_mj.env import TaskSpec, list_tasks, load_task
+from hgap_mj.nets import AGENTS, CRITICS
+
+GROUPS = ("task", "model", "critic")
+
+
+def _omegaconf_type(hint: Any) -> Any:
+    """An OmegaConf-supported annotation for a dataclass field annotation."""
+    origin, args = typing.get_origin(hint), typing.get_args(hint)
+    if origin is Literal:
+        return type(args[0])
+    if origin in (typing.Union, types.UnionType):
+        rest = [a for a in args if a is not type(None)]
+        inner = _omegaconf_type(rest[0]) if len(rest) == 1 else Any
+        return Optional[inner] if type(None) in args else inner
+    if origin in (tuple, list):
+        item = args[0] if args else Any
+        item = Any if item in (dict, Ellipsis) or typing.get_origin(item) is dict else _omegaconf_type(item)
+        return list[item]
+    if origin is dict or hint is dict:
+        return dict[str, Any]
+    if hint in (int, float, bool, str):
+        return hint
+    return Any
+
+
+def _schema(cls_name: str, source: type, values: dict[str, Any], skip: tuple[str, ...] = (),
+            name: str | None = None) -> Any:
+    """An instance of a generated dataclass with ``source``'s fields (types mapped), defaulting to ``values``.
+
+    With ``name``, a leading ``name: str`` field holds it (the group choice, e.g. ``model.name``).
+    """
+    hints = typing.get_type_hints(source)
+    specs: list[tuple[str, Any, Any]] = [("name", str, dataclasses.field(default=name))] if name is not None else []
+    for f in dataclasses.fields(source):
+        if f.name in skip:
+            continue
+        v = values[f.name]
+        default = dataclasses.field(default_factory=functools.partial(to_plain, v)) if isinstance(v, (list, dict)) \
+            else dataclasses.field(default=v)
+        specs.append((f.name, _omegaconf_type(hints[f.name]), default))
+    return dataclasses.make_dataclass(cls_name, specs)()
+
+
+def task_node(name: str) -> Any:
+    """The typed node of preset ``name``: its full TaskSpec as defaults (``name`` included)."""
+    return _schema(f"Task_{name}", TaskSpec, to_plain(dataclasses.asdict(load_task(name))))
+
+
+def net_node(kind: str, name: str) -> Any:
+    """The typed node of agent net (``kind="model"``) or critic (``"critic"``) ``name``: ``name`` plus its config fields."""
+    cls = (AGENTS if kind == "model" else CRITICS)[name].config_cls
+    defaults = to_plain(dataclasses.asdict(cls()))
+    return _schema(f"{kind.capitalize()}_{name}", cls, defaults, skip=("feature_names",), name=name)
+
+
+@dataclasses.dataclass
+class EvaluateConfig:
+    """``python -m train.evaluate``: run a checkpoint's policy on a task."""
+
+    checkpoint: str = MISSING
+    """Path of the checkpoint (.pt) to evaluate."""
+    task: Any = None
+    """Task preset and overrides (``task=arena_5v5 task.opponent=static``); None: the checkpoint's own task."""
+    eval: EvalConfig = dataclasses.field(default_factory=EvalConfig)
+    """Episodes, arenas, determinism and seed (``every`` and ``at_start`` are unused here)."""
+    seed: int = 0
+    """Evaluation seed when ``eval.seed`` is null (episodes use ``seed + 1_000_000``, as in training)."""
+    env_threads: int = 0
+    """mujoco.batch threads (0: all cores)."""
+    torch_threads: int = 0
+    """torch threads (0: all cores)."""
+    output: Optional[str] = None
+    """If set, also write the result as JSON to this path."""
+
+
+@functools.cache
+def register_configs() -> None:
+    """Registers every schema and group node in Hydra's ConfigStore (idempotent)."""
+    cs = ConfigStore.instance()
+    cs.store(name="mappo_config", node=MAPPOConfig)
+    cs.store(name="evaluate_config", node=EvaluateConfig)
+    for name in list_tasks():
+        cs.store(group="task", name=name, node=task_node(name))
+    for name in AGENTS:
+        cs.store(group="model", name=name, node=net_node("model", name))
+    for name in CRITICS:
+        cs.store(group="critic", name=name, node=net_node("critic", name))
