@@ -295,3 +295,13 @@ def test_a_perfect_episode_never_exceeds_the_reward_scale():
         *_, info = env.step(move, engage)
         returns += info["episode_return"][info["episode_done"]].tolist()
     assert returns and max(returns) <= env.task.reward_scale + 1e-6
+
+
+def test_final_state_matches_final_obs():
+    env = hgap_mj.make_vec_env("arena_3v3", 2, seed=0, episode_limit=3)
+    env.reset(0)
+    for _ in range(3):
+        *_, info = env.step(np.full((2, 3, 2), 0.5), np.zeros((2, 3), dtype=np.int64))
+    assert info["episode_done"].all()
+    np.testing.assert_array_equal(info["final_state"]["own"], info["final_obs"]["own"])
+    assert not np.array_equal(info["final_obs"]["own"], env.observe()["own"])  # the arenas were reset

@@ -317,7 +317,7 @@ class VecEnv:
             "episode_return": self.episode_return.copy(),
             "episode_length": self.steps.copy(),
         }
-        obs = self.observe()
+        obs = self._obs = self.observe()  # state() below reads the new observation
         if done.any():
             ids = np.flatnonzero(done)
             info["final_obs"] = {k: v.copy() for k, v in obs.items()}
