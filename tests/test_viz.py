@@ -27,14 +27,17 @@ def drive(env, policy: Policy, rec: EpisodeRecorder, seed: int, max_steps: int =
     """Runs ``policy`` like `viz.record.record_episodes`, keeping what the env reports at every step."""
     obs, _ = env.reset(seed=seed)
     policy.reset(env, seed)
+    rec.on_reset(obs, seed=seed)
     seen = {"poses": [env.robot_poses()[0].copy()], "health": [env.health[0].copy()], "infos": []}
     while not rec.finished and len(seen["infos"]) < max_steps:
         move, engage = policy.act(env, obs)
-        obs, _, _, _, info = env.step(move, engage)
+        obs, reward, _, _, info = env.step(move, engage)
+        rec.on_step(obs, reward, info, actor_out=policy.last_out)
         policy.episode_done(info["episode_done"], env.num_agents)
         seen["poses"].append(env.robot_poses()[0].copy())
         seen["health"].append(env.health[0].copy())
-        seen["infos"].append({k: np.array(info[k][0]) for k in ("engaged", "episode_done", "dead_allies", "dead_enemies")})
+        seen["infos"].append({k: np.array(info[k][0]) for k in
+                              ("engaged", "engage_target", "episode_done", "dead_allies", "dead_enemies")})
     return seen
 
 
@@ -153,6 +156,32 @@ def test_arrows_exactly_on_hit_steps(battle):
     assert colors[-1][0] == 0x696969FF  # the wreck is grey
 
 
+def test_opponent_arrows_exactly_on_engage_target_steps(battle):
+    env, ep, seen, rb = battle
+    N, R = env.num_agents, env.num_robots
+    target = np.array([i["engage_target"] for i in seen["infos"]])  # (T, R) what the env reports
+    assert (target[:, N:] >= 0).any(), "the scripted opponents should engage something"
+    np.testing.assert_array_equal(ep.target[1:], target)
+    assert (ep.target[0] == -1).all()
+    steps, origins = rb.rows("/world/engagements/shots/opponents", "Arrows3D:origins")
+    _, vectors = rb.rows("/world/engagements/shots/opponents", "Arrows3D:vectors")
+    assert steps.tolist() == list(range(ep.length + 1)) and not origins[0]
+    xy = ep.poses[..., :2].astype(np.float32)
+    for robot in range(N, R):
+        drawn = np.zeros(ep.length, dtype=bool)
+        for t in range(1, ep.length + 1):
+            o = np.array(origins[t] or np.zeros((0, 3)), dtype=np.float32).reshape(-1, 3)
+            v = np.array(vectors[t] or np.zeros((0, 3)), dtype=np.float32).reshape(-1, 3)
+            mine = np.all(o[:, :2] == xy[t, robot], axis=1)  # arrows start at the shooter
+            assert mine.sum() <= 1
+            drawn[t - 1] = mine.any()
+            if mine.any():  # and point at the robot it engaged
+                want = xy[t, target[t - 1, robot]] - xy[t, robot]
+                got = v[mine][0, :2]
+                np.testing.assert_allclose(got / np.linalg.norm(got), want / np.linalg.norm(want), atol=1e-4)
+        np.testing.assert_array_equal(drawn, target[:, robot] >= 0, err_msg=f"robot {robot}")
+
+
 # ------------------------------------------------------------------------------- bad input
 def _checkpoint(path: Path, model: str, task: str = TASK, critic: bool = True) -> Path:
     env = hgap_mj.make_vec_env(task, 1, nthread=1)
@@ -265,7 +294,7 @@ def test_eval_recorder_hook_leaves_evaluation_unchanged(tmp_path):
         recorded = evaluate_policy(actor, env, episodes=2, seed=5)
     assert recorded == plain  # watching does not change what is evaluated
     assert hook.last_path == tmp_path / "recordings" / "eval_000000000100.rrd" and hook.last_path.is_file()
-    assert "step" not in env.__dict__ and not actor._forward_hooks  # detached afterwards
+    assert "step" not in env.__dict__ and "reset" not in env.__dict__ and not actor._forward_hooks  # detached afterwards
     with hook.evaluation(actor, env, env_steps=200, run_dir=tmp_path) as rec:
         assert rec is None  # every=2: the second evaluation is not recorded
     rb = Readback(hook.last_path)

@@ -22,13 +22,9 @@ from viz.scene import SceneInfo
 def default_blueprint(scene: SceneInfo, attention: bool, value: bool) -> rrb.Blueprint:
     """The layout for a recording of ``scene``; graph and matrix panes only when ``attention``."""
     span = max(scene.width, scene.height)
-    hidden = rrb.EntityBehavior(visible=False)
-    shown = rrb.EntityBehavior(visible=True)
-    # off by default, one click away in the blueprint panel: the opponents' sensing lines, and the 3D
-    # attention lines of all learners but L0
-    overrides = {"/world/sensing/lines/opponents": hidden}
-    if attention:
-        overrides |= {"/world/attention": hidden, "/world/attention/L0": shown}
+    hidden, shown = rrb.EntityBehavior(visible=False), rrb.EntityBehavior(visible=True)
+    # off by default, one click away in the blueprint panel: the 3D attention lines of all learners but L0
+    overrides = {"/world/attention": hidden, "/world/attention/L0": shown} if attention else None
     arena = rrb.Spatial3DView(
         origin="/world", name="arena",
         eye_controls=rrb.EyeControls3D(position=[0.0, -0.62 * span, 0.78 * span], look_target=[0.0, -0.04 * span, 0.0],

@@ -1,21 +1,35 @@
 """Buffering episodes for recording: what happened in one arena, step by step, as numpy arrays.
 
-`EpisodeRecorder` watches a `VecEnv` (and optionally the agent network) while *any* loop drives
-them: `python -m viz.record`'s own loop, or the trainer's `evaluate_policy`, unchanged. It copies
-one arena's state after every step into preallocated-free Python lists of small arrays (a few
-microseconds per step), and turns each finished episode into an `Episode` of stacked arrays.
-Nothing is sent to rerun here; `viz.writer` writes whole episodes in bulk with `send_columns`.
+`EpisodeRecorder` is an observer that the loop driving a `VecEnv` calls: ``on_reset(obs)`` after
+``env.reset()`` and ``on_step(obs, reward, info, actor_out)`` after every ``env.step()``. It copies
+one arena's state into Python lists of small arrays (a few microseconds per step) and turns each
+finished episode into an `Episode` of stacked arrays. Nothing is sent to rerun here; `viz.writer`
+writes whole episodes in bulk with `send_columns`.
 
-How it watches, without changes to the env or the trainer:
+    rec = EpisodeRecorder(env, arena=0, episodes=1, actor=actor)
+    obs, _ = env.reset(seed=seed)
+    rec.on_reset(obs, seed=seed)
+    while not rec.finished:
+        out = actor(...)                                  # the policy's forward, on the (B * N) batch
+        obs, reward, _, _, info = env.step(move, engage)
+        rec.on_step(obs, reward, info, actor_out=out)
+    rec.close()
 
-* `env.reset`, `env.step`, `env.opponent_actions` and `env._reset_arenas` are wrapped on the
-  *instance* (restored by `close()`): the wrapped step sees the learners' engagements and the
-  engage mask at decision time, the wrapped opponent controller its engagements (the env reports
-  only the learners' in `info`), and the wrapped per-arena reset the final state of an episode
-  before auto-reset overwrites it (`info` holds the final observation, but not poses or health).
-* A torch forward hook on the agent network keeps its attention and hidden state for the arena's
-  learners (rows ``arena * N ... arena * N + N - 1`` of the ``(B * N)`` batch, arena-major, as
-  `hgap_mj.algos.evaluation.obs_tensors` flattens them).
+`viz.record` runs such a loop. For a loop that cannot call it (the trainer's `evaluate_policy`),
+`viz.hooks.watch` feeds it from the env's public ``reset``/``step`` and a forward hook on the actor.
+
+Everything comes from the env's public interface: `VecEnv.robot_poses()`, ``env.health``,
+``env.alive``, ``env.units``, ``env.stats`` and ``env.slots`` for the current state;
+``info["engage_target"]`` for every robot's engagement (opponents too); and, for an arena whose
+episode ended (``info["episode_done"]``), ``info["final_poses"]``, ``info["final_health"]``,
+``info["final_alive"]``, ``info["final_obs"]`` and ``info["final_state"]``: its last state, which
+the auto-reset has already replaced. Sensing is the learners' ``obs["entity_mask"]``; the env does
+not report the opponents' sensing, so it is not recorded. The env does not report the final chassis
+heights either: the final state repeats the heights of the state before it (one control step earlier).
+
+``actor_out`` is the agent network's output for the ``(B * N)`` batch the step acted on (arena-major,
+as `hgap_mj.algos.evaluation.obs_tensors` flattens it): the recorder keeps its attention and hidden
+state for the arena's learners, rows ``arena * N ... arena * N + N - 1``.
 
 Index convention: an episode of ``T`` env steps has states ``t = 0..T`` (0 = after reset). Row
 ``t`` of per-state arrays is that state; row ``t`` of per-step arrays (engagements, reward) is
@@ -47,8 +61,10 @@ class Episode:
         heights: ``(S, R)`` chassis body origin height (m).
         health: ``(S, R)`` hit points.
         alive: ``(S, R)`` bool.
-        seen: ``(S, R, R)`` bool, ``seen[t, i, j]``: robot i senses robot j.
-        target: ``(S, R)`` int, robot engaged (shot or healed) by each robot in step t, -1 for none.
+        seen: ``(S, R, R)`` bool, ``seen[t, i, j]``: learner i senses robot j (its ``obs["entity_mask"]``);
+            the opponents' rows are False (the env does not report their sensing).
+        target: ``(S, R)`` int, robot engaged (shot or healed) by each robot in step t, -1 for none
+            (``info["engage_target"]``).
         reward: ``(S,)`` team reward of step t (row 0: 0).
         attention: ``(S, N, M+1, M+1)`` float32 node-to-node attention of each learner, or None.
         value: ``(S,)`` critic value of the state (mean over alive learners), or None.
@@ -107,54 +123,43 @@ class _Building:
 
 
 class EpisodeRecorder:
-    """Records up to ``episodes`` consecutive episodes of arena ``arena`` of ``env``.
+    """Records up to ``episodes`` consecutive episodes of arena ``arena`` of ``env``, from the calls of the loop.
 
-    Use it as a context manager around the loop that drives the env (it detaches on exit):
-
-        with EpisodeRecorder(env, actor=actor, episodes=1) as rec:
-            evaluate_policy(actor, env, episodes=100, seed=seed)
-        write_episodes(path, env, rec.episodes)
-
-    Recording starts at the next `env.reset()` (or at once with ``start=True``: from the current
-    state). It stops after ``episodes`` episodes; later steps cost one ``if``.
+    Recording starts at the first `on_reset` (to start from the env's current state instead, pass
+    the current observation to `on_reset`). It stops after ``episodes`` episodes; later calls cost
+    one ``if``. `close()` (or leaving a ``with`` block) keeps an episode still under way as a cut one.
 
     Args:
-        env: the `hgap_mj.env.VecEnv` to watch.
+        env: the `hgap_mj.env.VecEnv` the loop drives.
         arena: which arena to record.
         episodes: how many episodes to record.
-        actor: the agent network whose attention to record (None: no attention).
+        actor: the agent network, to compute the attention at an episode's final observation (the
+            loop passes the attention of the other states in ``actor_out``); None: no final attention.
         critic: a value critic ``V(own, entities, mask)`` on `env.state()`; its values are logged.
         value_denorm: maps the critic's (normalised) outputs to returns, e.g. ``ValueNorm.denormalize``.
-        start: start recording from the env's current state instead of at the next reset.
     """
 
     def __init__(self, env: Any, arena: int = 0, episodes: int = 1, actor: Any = None, critic: Any = None,
-                 value_denorm: Callable[[Any], Any] | None = None, start: bool = False) -> None:
+                 value_denorm: Callable[[Any], Any] | None = None) -> None:
         if not 0 <= arena < env.num_envs:
             raise ValueError(f"arena must be in [0, {env.num_envs}), got {arena}")
         if episodes < 1:
             raise ValueError(f"episodes must be >= 1, got {episodes}")
-        for name in ("reset", "step", "opponent_actions", "_reset_arenas", "robot_poses", "slots", "stats"):
+        for name in ("robot_poses", "health", "alive", "units", "stats", "slots", "state"):
             if not hasattr(env, name):
                 raise TypeError(f"EpisodeRecorder needs a hgap_mj VecEnv (missing {name!r})")
         self.env, self.arena, self.max_episodes = env, arena, episodes
         self.actor, self.critic, self.value_denorm = actor, critic, value_denorm
         self.episodes: list[Episode] = []
-        self._rows = np.arange(env.num_robots)
-        # robot targeted by each engage option (column 0, "none": -1), as engagement.resolve maps them
-        self._target_of = np.concatenate([np.full((env.num_robots, 1), -1), np.asarray(env.slots)], axis=1)
+        N, R = env.num_agents, env.num_robots
+        self._agent_rows = slice(arena * N, (arena + 1) * N)
+        # learner i's entity row m is robot slots[i, m]: where obs["entity_mask"] lands in seen (R, R)
+        self._sense_index = (np.repeat(np.arange(N), env.num_entities), np.asarray(env.slots)[:N].reshape(-1))
+        self._sense_shape = (R, R)
+        self._no_target = np.full(R, -1, dtype=np.int64)
         self._cur: _Building | None = None
-        self._pending_attention: np.ndarray | None = None
         self._last_hidden: Any = None
-        self._opp_engage: np.ndarray | None = None
-        self._in_step = False
-        self._final: dict[str, np.ndarray] | None = None
         self._last_obs: dict[str, np.ndarray] | None = None
-        self._hook = None
-        self._installed: dict[str, Any] = {}
-        self._install()
-        if start:
-            self._begin(seed=None)
 
     # ------------------------------------------------------------------ public
     @property
@@ -162,26 +167,67 @@ class EpisodeRecorder:
         """All requested episodes are recorded."""
         return len(self.episodes) >= self.max_episodes
 
+    def on_reset(self, obs: dict[str, np.ndarray], seed: int | None = None) -> None:
+        """Call after ``env.reset()`` with its observation: a new episode starts (one under way is cut)."""
+        if self.finished:
+            return
+        if self._cur is not None and self._cur.poses:
+            self._cut()  # a reset in the middle of an episode ends it here
+        self._last_obs, self._last_hidden = obs, None
+        self._begin(obs, seed)
+
+    def on_step(self, obs: dict[str, np.ndarray], reward: np.ndarray, info: dict[str, Any],
+                actor_out: Any = None) -> None:
+        """Call after every ``env.step()`` with what it returned.
+
+        Args:
+            obs: the observation it returned (ended arenas already reset).
+            reward: ``(B, N)`` team reward.
+            info: its info dict (``engage_target``, ``episode_done``, ``battle_won``, ``final_*``).
+            actor_out: the agent network's output that chose this step's actions, on the ``(B * N)``
+                batch (None: no attention for this state).
+        """
+        cur = self._cur
+        if cur is None:
+            return
+        a = self.arena
+        if actor_out is not None:
+            rows = self._agent_rows
+            if actor_out.attention is not None:  # the attention the policy used belongs to the state it acted on
+                cur.attention[-1] = actor_out.attention[rows].detach().cpu().numpy().astype(np.float32)  # a copy
+            self._last_hidden = actor_out.hidden[rows].detach().clone()
+        target = np.array(info["engage_target"][a], dtype=np.int64)
+        if info["episode_done"][a]:
+            final_obs = info["final_obs"]
+            snap = {
+                "poses": np.array(info["final_poses"][a]),
+                "heights": cur.heights[-1],  # not reported: the state before's (one control step earlier)
+                "health": np.array(info["final_health"][a]),
+                "alive": np.array(info["final_alive"][a]),
+                "seen": self._sensed(final_obs),
+            }
+            if self.critic is not None:
+                # env.state()'s `own` is the observation's `own`; info["final_state"]["own"] is taken before the
+                # env stores the final observation (one step stale), so use the final observation's
+                snap["state_own"] = final_obs["own"][a].copy()
+                snap["state_entities"] = info["final_state"]["entities"][a].copy()
+            self._append_state(snap, target, float(reward[a, 0]))
+            cur.won = bool(info["battle_won"][a])
+            if self.actor is not None and self._last_hidden is not None:
+                cur.attention[-1] = self._final_attention(final_obs)
+            self.episodes.append(self._finish(cur, done=True))
+            self._cur = None
+            if not self.finished:
+                self._last_hidden = None
+                self._begin(obs, seed=None)  # the arena is already reset: its next episode starts now
+        else:
+            self._append_state(self._snapshot(obs), target, float(reward[a, 0]))
+        self._last_obs = obs
+
     def close(self) -> None:
-        """Detach from the env and the actor. An episode still running is kept as a cut episode."""
+        """Stop recording. An episode still running is kept as a cut episode."""
         if self._cur is not None and self._cur.poses:
             self._cut()
-        for name, original in self._installed.items():
-            if original is None:
-                self.env.__dict__.pop(name, None)
-            else:
-                setattr(self.env, name, original)
-        self._installed.clear()
-        if self._hook is not None:
-            self._hook.remove()
-            self._hook = None
-
-    def _cut(self) -> None:
-        """Keep the episode under way as a cut episode (attention at the state it stopped in, too)."""
-        assert self._cur is not None
-        if self.actor is not None and self._last_hidden is not None and self._last_obs is not None:
-            self._cur.attention[-1] = self._final_attention(self._last_obs)
-        self.episodes.append(self._finish(self._cur, done=False))
         self._cur = None
 
     def __enter__(self) -> EpisodeRecorder:
@@ -190,81 +236,37 @@ class EpisodeRecorder:
     def __exit__(self, *exc: Any) -> None:
         self.close()
 
-    # ------------------------------------------------------------- wrapping
-    def _install(self) -> None:
-        env = self.env
-        for name in ("reset", "step", "opponent_actions", "_reset_arenas"):
-            self._installed[name] = env.__dict__.get(name)  # None: the class method (the usual case)
-        orig_reset, orig_step = env.reset, env.step
-        orig_opp, orig_reset_arenas = env.opponent_actions, env._reset_arenas
-
-        def reset(seed: int | None = None, *args: Any, **kwargs: Any) -> Any:
-            if not self.finished and self._cur is not None and self._cur.poses:
-                self._cut()  # a reset in the middle of an episode ends it here
-            out = orig_reset(seed, *args, **kwargs)
-            self._last_obs = out[0]
-            if not self.finished:
-                self._begin(seed)
-            return out
-
-        def opponent_actions(*args: Any, **kwargs: Any) -> Any:
-            move, engage = orig_opp(*args, **kwargs)
-            if self._in_step:
-                self._opp_engage = np.array(engage[self.arena], dtype=np.int64)
-            return move, engage
-
-        def reset_arenas(ids: np.ndarray) -> Any:
-            if self._in_step and self._cur is not None and self.arena in np.asarray(ids):
-                self._final = self._snapshot()
-            return orig_reset_arenas(ids)
-
-        def step(move: Any, engage: Any) -> Any:
-            if self._cur is None:
-                return orig_step(move, engage)
-            a = self.arena
-            mask = self.env._mask[a].copy()  # (R, M+1) engage mask at decision time
-            learner_engage = np.asarray(engage)[a].astype(np.int64)
-            self._in_step, self._final, self._opp_engage = True, None, None
-            try:
-                out = orig_step(move, engage)
-            finally:
-                self._in_step = False
-            self._last_obs = out[0]
-            self._after_step(out, mask, learner_engage)
-            return out
-
-        env.reset, env.step = reset, step
-        env.opponent_actions, env._reset_arenas = opponent_actions, reset_arenas
-        if self.actor is not None:
-            self._hook = self.actor.register_forward_hook(self._on_forward)
-
-    def _on_forward(self, module: Any, inputs: Any, out: Any) -> None:
-        if self._cur is None:
-            return
-        N, a = self.env.num_agents, self.arena
-        rows = slice(a * N, (a + 1) * N)
-        if out.hidden.shape[0] != self.env.num_envs * N:
-            return  # not a (B * N) batch of this env's agents: not a step decision of this env
-        if out.attention is not None:
-            self._pending_attention = out.attention[rows].detach().cpu().numpy().astype(np.float32)  # a copy
-        self._last_hidden = out.hidden[rows].detach().clone()
-
     # ------------------------------------------------------------ recording
-    def _snapshot(self) -> dict[str, np.ndarray]:
+    def _cut(self) -> None:
+        """Keep the episode under way as a cut episode (attention at the state it stopped in, too)."""
+        assert self._cur is not None
+        if self.actor is not None and self._last_hidden is not None and self._last_obs is not None:
+            self._cur.attention[-1] = self._final_attention(self._last_obs)
+        self.episodes.append(self._finish(self._cur, done=False))
+        self._cur = None
+
+    def _sensed(self, obs: dict[str, np.ndarray]) -> np.ndarray:
+        """``(R, R)`` bool from the learners' ``entity_mask`` of the arena (opponents' rows False)."""
+        seen = np.zeros(self._sense_shape, dtype=bool)
+        seen[self._sense_index] = obs["entity_mask"][self.arena].reshape(-1)
+        return seen
+
+    def _snapshot(self, obs: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+        """The arena's current state (``obs``: the observation of it)."""
         env, a = self.env, self.arena
         snap = {
             "poses": env.robot_poses()[a].copy(),
             "heights": env.world.robot_heights()[a].copy(),
             "health": env.health[a].copy(),
-            "alive": ~env.world.disabled[a],
-            "seen": env._seen[a].copy(),
+            "alive": env.alive[a].copy(),
+            "seen": self._sensed(obs),
         }
         if self.critic is not None:
             state = env.state()
             snap["state_own"], snap["state_entities"] = state["own"][a].copy(), state["entities"][a].copy()
         return snap
 
-    def _begin(self, seed: int | None) -> None:
+    def _begin(self, obs: dict[str, np.ndarray], seed: int | None) -> None:
         env, a = self.env, self.arena
         static = {
             "units": tuple(UNIT_NAMES[u] for u in env.units[a]),
@@ -275,8 +277,7 @@ class EpisodeRecorder:
             "heals": env.stats.heals[a].copy(),
         }
         self._cur = _Building(len(self.episodes), seed, static)
-        self._pending_attention = None
-        self._append_state(self._snapshot(), np.full(env.num_robots, -1), 0.0)
+        self._append_state(self._snapshot(obs), self._no_target, 0.0)
 
     def _append_state(self, snap: dict[str, np.ndarray], target: np.ndarray, reward: float) -> None:
         cur = self._cur
@@ -291,47 +292,15 @@ class EpisodeRecorder:
         cur.attention.append(None)
         cur.state.append((snap["state_own"], snap["state_entities"]) if "state_own" in snap else None)
 
-    def _after_step(self, out: tuple, mask: np.ndarray, learner_engage: np.ndarray) -> None:
-        cur, env, a = self._cur, self.env, self.arena
-        assert cur is not None
-        obs, reward, _, _, info = out
-        N, R = env.num_agents, env.num_robots
-        # the attention the policy used for this step belongs to the state it acted on
-        cur.attention[-1] = self._pending_attention
-        self._pending_attention = None
-        opp = self._opp_engage if self._opp_engage is not None else np.zeros(R - N, dtype=np.int64)
-        engage = np.concatenate([learner_engage, opp])
-        # exactly engagement.resolve's rule: allowed by the decision-time mask and not "none"
-        target = np.where(mask[self._rows, engage], self._target_of[self._rows, engage], -1)
-        done = bool(info["episode_done"][a])
-        snap = self._final if done else self._snapshot()
-        assert snap is not None, "the arena's episode ended but its final state was not captured"
-        self._append_state(snap, target, float(reward[a, 0]))
-        if done:
-            cur.won = bool(info["battle_won"][a])
-            if self.actor is not None and self._last_hidden is not None:
-                cur.attention[-1] = self._final_attention(info["final_obs"])
-            self.episodes.append(self._finish(cur, done=True))
-            self._cur = None
-            if not self.finished:
-                self._begin(seed=None)  # the arena is already reset: its next episode starts now
-
     def _final_attention(self, final_obs: dict[str, np.ndarray]) -> np.ndarray | None:
         import torch
 
         a = self.arena
         own, ents, mask = (torch.from_numpy(final_obs[k][a]) for k in ("own", "entities", "entity_mask"))
-        hook, self._hook = self._hook, None  # don't let this extra call touch the next step's state
-        if hook is not None:
-            hook.remove()
-        try:
-            with torch.inference_mode():
-                p = next(self.actor.parameters())
-                out = self.actor(own.to(p.device, p.dtype), ents.to(p.device, p.dtype), mask.to(p.device),
-                                 self._last_hidden.to(p.device, p.dtype))
-        finally:
-            if hook is not None:
-                self._hook = self.actor.register_forward_hook(self._on_forward)
+        with torch.inference_mode():
+            p = next(self.actor.parameters())
+            out = self.actor(own.to(p.device, p.dtype), ents.to(p.device, p.dtype), mask.to(p.device),
+                             self._last_hidden.to(p.device, p.dtype))
         return None if out.attention is None else out.attention.detach().to("cpu").float().numpy()
 
     def _finish(self, cur: _Building, done: bool) -> Episode:

@@ -1,7 +1,7 @@
 """What the trainers call: record an evaluation episode every K evaluations, stream training scalars.
 
-Recording an evaluation episode watches the evaluation that runs anyway (`EpisodeRecorder` on
-the eval env and the actor, `evaluate_policy` unchanged): no extra episode is simulated. Off, it
+Recording an evaluation episode watches the evaluation that runs anyway (`EpisodeRecorder` fed by
+`watch` from the eval env and the actor, `evaluate_policy` unchanged): no extra episode is simulated. Off, it
 costs one integer comparison per evaluation; on, a few microseconds per env step to copy arena 0's
 state, plus writing the `.rrd` once at the end (see the report for measured figures).
 
@@ -33,6 +33,57 @@ from pathlib import Path
 from typing import Any
 
 from viz.episode import EpisodeRecorder
+
+
+@contextlib.contextmanager
+def watch(env: Any, rec: EpisodeRecorder, actor: Any = None) -> Iterator[EpisodeRecorder]:
+    """Feeds ``rec`` from a loop that cannot call it, for the duration of the ``with`` block.
+
+    `hgap_mj.algos.evaluation.evaluate_policy` takes no callback (and the trainer's code is not
+    viz's to change), so this wraps the *public* ``env.reset``/``env.step`` of this env instance,
+    calling ``rec.on_reset``/``rec.on_step`` after them with what they returned, and registers a
+    forward hook on ``actor`` that keeps its last output on the env's ``(B * N)`` batch for
+    ``on_step``. Nothing else is touched; on exit both are restored and ``rec`` is closed. A loop
+    of one's own should call the recorder directly instead (as `viz.record.record_episodes` does).
+    """
+    batch = env.num_envs * env.num_agents
+    pending: list[Any] = [None]  # the actor's output that chose the coming step's actions
+    saved = {name: vars(env)[name] for name in ("reset", "step") if name in vars(env)}  # usually none
+    orig_reset, orig_step = env.reset, env.step
+
+    def reset(*args: Any, **kwargs: Any) -> Any:
+        out = orig_reset(*args, **kwargs)
+        try:
+            rec.on_reset(out[0], seed=kwargs.get("seed", args[0] if args else None))
+        finally:
+            pending[0] = None  # the recorder's own forward (attention of a cut episode) is not a decision
+        return out
+
+    def step(*args: Any, **kwargs: Any) -> Any:
+        out = orig_step(*args, **kwargs)
+        try:
+            rec.on_step(out[0], out[1], out[4], actor_out=pending[0])
+        finally:
+            pending[0] = None
+        return out
+
+    def keep(module: Any, inputs: Any, out: Any) -> None:
+        if out.hidden.shape[0] == batch:  # a decision for this env's agents, not some other forward
+            pending[0] = out
+
+    hook = actor.register_forward_hook(keep) if actor is not None else None
+    env.reset, env.step = reset, step
+    try:
+        yield rec
+    finally:
+        for name in ("reset", "step"):
+            if name in saved:
+                setattr(env, name, saved[name])
+            else:
+                vars(env).pop(name, None)  # back to the class's method
+        if hook is not None:
+            hook.remove()
+        rec.close()
 
 
 @dataclasses.dataclass
@@ -106,10 +157,8 @@ class EvalRecorder:
             raise ValueError("EvalRecorder needs a run_dir (at construction or in evaluation())")
         denorm = value_norm.denormalize if value_norm is not None else None
         rec = EpisodeRecorder(env, arena=0, episodes=self.episodes, actor=actor, critic=critic, value_denorm=denorm)
-        try:
+        with watch(env, rec, actor):
             yield rec
-        finally:
-            rec.close()
         if rec.episodes:
             self.last_path = self._write(folder / "recordings", env, rec, env_steps, index)
 

@@ -24,6 +24,8 @@ class Policy:
         critic: the value critic of a checkpoint, if it has one that fits the task.
         value_denorm: maps critic outputs to returns (the checkpoint's value normaliser).
         deterministic: act with the distribution's mode (Gaussian mean, most likely allowed target).
+        last_out: the net's output of the last `act` (attention, hidden state), for the recorder; None for
+            built-in controllers.
     """
 
     name: str
@@ -32,6 +34,7 @@ class Policy:
     critic: Any = None
     value_denorm: Callable[[Any], Any] | None = None
     deterministic: bool = True
+    last_out: Any = None
     _hidden: Any = None
     _gen: Any = None
 
@@ -42,6 +45,7 @@ class Policy:
 
             self.actor.eval()
             self._hidden = self.actor.initial_state(env.num_envs * env.num_agents)
+            self.last_out = None
             self._gen = torch.Generator().manual_seed(seed)
 
     def act(self, env: Any, obs: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
@@ -59,7 +63,7 @@ class Policy:
             out = self.actor(o["own"], o["entities"], o["entity_mask"], self._hidden)
             dist = HybridActionDist(out.move_mean, out.move_log_std, out.engage_logits, o["engage_mask"])
             action = dist.mode() if self.deterministic else dist.sample(self._gen)
-        self._hidden = out.hidden
+        self._hidden, self.last_out = out.hidden, out
         return clip_move(action.move).view(B, N, 2).numpy(), action.engage.view(B, N).numpy()
 
     def episode_done(self, done: np.ndarray, num_agents: int) -> None:

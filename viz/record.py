@@ -137,10 +137,12 @@ def record_episodes(env: Any, policy: Policy, episodes: int, seed: int, max_step
                          value_denorm=policy.value_denorm) as rec:
         obs, _ = env.reset(seed=seed)
         policy.reset(env, seed)
+        rec.on_reset(obs, seed=seed)
         steps = 0
         while not rec.finished and steps < limit:
             move, engage = policy.act(env, obs)
-            obs, _, _, _, info = env.step(move, engage)
+            obs, reward, _, _, info = env.step(move, engage)
+            rec.on_step(obs, reward, info, actor_out=policy.last_out)
             policy.episode_done(info["episode_done"], env.num_agents)
             steps += 1
     return rec.episodes

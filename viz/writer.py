@@ -10,7 +10,7 @@ Entity layout (``{name}`` is ``L0..`` for learners, ``O0..`` for opponents):
 ``world/trails``                   the path each robot drove this episode (a strip per robot, a point every ``trail_stride``)
 ``world/sensing/fov/{name}``       field-of-view wedge and sight circle in the robot's frame
                                    (`CoordinateFrame`); toggle all sensing with ``world/sensing``
-``world/sensing/lines/{team}``     observer → sensed robot, per state
+``world/sensing/lines/learners``   learner → each robot it senses (its ``entity_mask``), per state
 ``world/engagements/shots/{team}`` an arrow shooter → target on the step a shot or heal happens
 ``world/engagements/kills``        a marker where a robot was destroyed, on that step
 ``world/attention/L{i}``           learner i → each sensed entity; width and colour = weight
@@ -169,9 +169,9 @@ def _log_static(rec: rr.RecordingStream, scene: SceneInfo, attention: bool) -> N
                 static=True)
     trail_colors = np.concatenate([TEAM_COLORS[scene.team][:, :3], np.full((len(names), 1), 200)], axis=1)
     rec.log("world/trails", rr.LineStrips3D.from_fields(colors=rgba(trail_colors), radii=0.01), static=True)
+    rec.log("world/sensing/lines/learners", rr.LineStrips3D.from_fields(
+        colors=[*TEAM_COLORS[0][:3], 90], radii=0.0035), static=True)
     for t, team in enumerate(("learners", "opponents")):
-        rec.log(f"world/sensing/lines/{team}", rr.LineStrips3D.from_fields(
-            colors=[*TEAM_COLORS[t][:3], 90], radii=0.0035), static=True)
         rec.log(f"plots/health/{team}", rr.SeriesLines(colors=TEAM_COLORS[t][:3], names=f"{team} health"), static=True)
         rec.log(f"plots/alive/{team}", rr.SeriesLines(colors=TEAM_COLORS[t][:3], names=f"{team} alive"), static=True)
     for team in ("learners", "opponents"):
@@ -284,13 +284,12 @@ def _log_episode(rec: rr.RecordingStream, scene: SceneInfo, ep: Episode, start: 
 
     eye = np.concatenate([xy, (z + SENSOR_Z)[..., None]], axis=-1)  # (S, R, 3) sight origins
 
-    # ---- sensing lines, one entity per team
-    for t_id, team_name in enumerate(("learners", "opponents")):
-        seen = ep.seen & ep.alive[:, :, None] & (team == t_id)[None, :, None]
-        t, i, j = np.nonzero(seen)
-        counts = np.bincount(t, minlength=S)
-        rec.send_columns(f"world/sensing/lines/{team_name}", indexes=times,
-                         columns=rr.LineStrips3D.columns(strips=segments3d(eye[t, i], eye[t, j])).partition(counts))
+    # ---- sensing lines of the learners (the env does not report the opponents' sensing)
+    seen = ep.seen & ep.alive[:, :, None] & (team == 0)[None, :, None]
+    t, i, j = np.nonzero(seen)
+    counts = np.bincount(t, minlength=S)
+    rec.send_columns("world/sensing/lines/learners", indexes=times,
+                     columns=rr.LineStrips3D.columns(strips=segments3d(eye[t, i], eye[t, j])).partition(counts))
 
     # ---- engagements: arrows on the step they happen, kill markers
     t, i = np.nonzero(ep.target >= 0)
