@@ -423,3 +423,18 @@ def test_bad_config_values_fail_before_any_work(tmp_path: Path) -> None:
         with pytest.raises(ValueError, match=match):
             mappo.train(tiny_config(run, **bad))
         assert not run.exists()
+
+
+def test_eval_wrapper_sees_every_evaluation(tmp_path: Path) -> None:
+    import contextlib
+
+    calls = []
+
+    @contextlib.contextmanager
+    def wrapper(actor, env, env_steps, critic=None, value_norm=None, run_dir=None):
+        calls.append((env_steps, env.num_envs, run_dir is not None, critic is not None))
+        yield
+
+    mappo.train(tiny_config(tmp_path / "w", total_steps=40, eval={"every": 20, "episodes": 2, "num_envs": 2}),
+                eval_wrapper=wrapper)
+    assert calls == [(0, 2, True, True), (20, 2, True, True), (40, 2, True, True)]

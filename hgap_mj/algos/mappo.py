@@ -40,6 +40,7 @@ there and bootstrapped like a time-limit truncation. The default rollout length 
 
 from __future__ import annotations
 
+import contextlib
 import copy
 import dataclasses
 import datetime as _dt
@@ -606,13 +607,18 @@ def transfer_weights(src: Path, env: VecEnv, actor: AgentNet, critic: ValueCriti
 
 
 # ============================================================================ the training loop
-def train(config: Any, callback: Callable[[int, dict[str, Any]], None] | None = None) -> dict[str, Any]:
+def train(config: Any, callback: Callable[[int, dict[str, Any]], None] | None = None,
+          eval_wrapper: Callable[..., contextlib.AbstractContextManager] | None = None) -> dict[str, Any]:
     """Trains MAPPO; returns the run directory, the last evaluation and the last iteration's metrics.
 
     Args:
         config: A ``MAPPOConfig``, or a dict / OmegaConf config of its fields.
         callback: Called as ``callback(iteration, metrics)`` after every iteration's checkpoint
-            snapshot (tests use it to interrupt a run).
+            snapshot (tests use it to interrupt a run; ``viz`` can stream the metrics from it).
+        eval_wrapper: Wraps every evaluation as ``with eval_wrapper(actor, eval_env, env_steps,
+            critic=critic, value_norm=value_norm, run_dir=run_dir): evaluate_policy(...)``, e.g.
+            ``viz.hooks.EvalRecorder(every=k).evaluation`` to record evaluation episodes. It may
+            observe the evaluation but must not change it.
 
     Raises:
         ValueError: Bad config or task overrides (before any work starts).
@@ -691,7 +697,10 @@ def train(config: Any, callback: Callable[[int, dict[str, Any]], None] | None = 
     def evaluate_now(row: dict[str, Any]) -> None:
         nonlocal last_eval
         t0 = time.perf_counter()
-        res = evaluate_policy(actor, eval_env, cfg.eval.episodes, eval_seed, cfg.eval.deterministic)
+        wrap = (eval_wrapper(actor, eval_env, progress["env_steps"], critic=critic, value_norm=value_norm,
+                             run_dir=run_dir) if eval_wrapper is not None else contextlib.nullcontext())
+        with wrap:
+            res = evaluate_policy(actor, eval_env, cfg.eval.episodes, eval_seed, cfg.eval.deterministic)
         row.update({"eval/win_rate": res.win_rate, "eval/win_ci_low": res.win_ci_low, "eval/win_ci_high": res.win_ci_high,
                     "eval/return": res.mean_return, "eval/return_ci_low": res.return_ci_low,
                     "eval/return_ci_high": res.return_ci_high, "eval/episode_length": res.mean_length,
@@ -704,7 +713,8 @@ def train(config: Any, callback: Callable[[int, dict[str, Any]], None] | None = 
         tqdm.write(f"[eval @ {progress['env_steps']:,} env steps] {res.summary()}")
 
     bar = tqdm(total=num_iterations * steps_per_iter, initial=progress["env_steps"], unit="step", unit_scale=True,
-               dynamic_ncols=True, disable=not cfg.progress, desc=f"mappo {task.name} {actor.name}", smoothing=0.05)
+               dynamic_ncols=True, disable=not cfg.progress, desc=f"mappo {task.name} {actor.name}",
+               smoothing=0.0, mininterval=1.0)  # rate = run average (rollouts are fast, updates are not): honest ETA
     boundary = snapshot()
     try:
         if progress["iteration"] == 0 and cfg.eval.at_start and progress["last_eval_env_steps"] < 0:
@@ -761,7 +771,8 @@ def train(config: Any, callback: Callable[[int, dict[str, Any]], None] | None = 
             if iteration == num_iterations or (every and progress["env_steps"] // every > max(progress["last_eval_env_steps"], 0) // every):
                 evaluate_now(metrics)
             logger.log(metrics)
-            bar.set_postfix(sps=f"{metrics['perf/sps']:.0f}", win=f"{metrics['train/win_rate']:.2f}",
+            win = metrics["train/win_rate"]
+            bar.set_postfix(sps=f"{metrics['perf/sps']:.0f}", win="-" if math.isnan(win) else f"{win:.2f}",
                             eval=f"{last_eval.win_rate:.2f}" if last_eval else "-", refresh=False)
             boundary = snapshot()
             if iteration % cfg.checkpoint_every == 0 or iteration == num_iterations:
