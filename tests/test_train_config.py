@@ -165,3 +165,16 @@ def test_evaluate_run_in_process(tmp_path: Path) -> None:
     bad.write_bytes(ckpt.read_bytes()[:1000])
     with pytest.raises(CheckpointError, match="truncated"):
         evaluate({"checkpoint": str(bad)})
+
+
+def test_record_every_writes_recordings(tmp_path):
+    """`record.every=1` records an evaluation episode into <run_dir>/recordings through the viz hook."""
+    import subprocess
+    import sys
+
+    run = tmp_path / "run"
+    cmd = [sys.executable, "-m", "train.mappo", "task=arena_3v3", "task.opponent=static", "num_envs=2",
+           "total_steps=600", "eval.every=600", "eval.episodes=1", "eval.num_envs=1", "record.every=1",
+           "progress=false", "tensorboard=false", f"run_dir={run}", "model.embed_dim=16", "critic=mlp"]
+    subprocess.run(cmd, check=True, capture_output=True, timeout=300)
+    assert sorted(p.suffix for p in (run / "recordings").iterdir()) == [".rrd", ".rrd"]

@@ -22,6 +22,7 @@ from omegaconf import DictConfig, OmegaConf
 
 from hgap_mj.algos.mappo import find_run_to_resume, train
 from train.config import GROUPS, register_configs
+from viz.hooks import EvalRecorder
 
 register_configs()
 
@@ -61,7 +62,8 @@ def main(cfg: DictConfig) -> Any:
     try:
         if cfg.resume:
             cfg = resume_config(cfg)
-        result = train(cfg)
+        recorder = EvalRecorder(every=cfg.record.every, episodes=cfg.record.episodes) if cfg.record.every else None
+        result = train(cfg, eval_wrapper=recorder.evaluation if recorder else None)
     except ValueError as err:  # bad config, task overrides, or checkpoint (CheckpointError): no traceback
         print(f"error: {err}", file=sys.stderr)
         sys.exit(2)

@@ -96,6 +96,16 @@ class EvalConfig:
 
 
 @dataclass
+class RecordConfig:
+    """Recording of evaluation episodes (rerun .rrd files under ``<run_dir>/recordings``; the entry point wires it)."""
+
+    every: int = 0
+    """Record an episode of every K-th evaluation (0: never; recording is then not installed at all)."""
+    episodes: int = 1
+    """Episodes per recording."""
+
+
+@dataclass
 class MAPPOConfig:
     """Everything a MAPPO run needs. The Hydra CLI sets the same names (``python -m train.mappo lr_actor=3e-4``)."""
 
@@ -158,6 +168,8 @@ class MAPPOConfig:
 
     eval: EvalConfig = field(default_factory=EvalConfig)
     """Evaluation settings."""
+    record: RecordConfig = field(default_factory=RecordConfig)
+    """Recording of evaluation episodes."""
     run_dir: str | None = None
     """Run directory; None: ``runs/<task>/<model>/<seed>-<time>``."""
     init_from: str | None = None
@@ -197,6 +209,7 @@ class MAPPOConfig:
             raise ValueError(f"bad MAPPO config: {err}") from None
         plain = OmegaConf.to_container(merged, resolve=True)
         plain["eval"] = EvalConfig(**plain["eval"])
+        plain["record"] = RecordConfig(**plain["record"])
         for key in ("task", "model", "critic"):
             if not isinstance(plain[key], dict) or "name" not in plain[key]:
                 raise ValueError(f"config {key!r} must be a mapping with a 'name' key, got {plain[key]!r}")
@@ -228,11 +241,12 @@ class MAPPOConfig:
         need(self.target_kl is None or self.target_kl > 0, f"target_kl must be > 0 or null, got {self.target_kl}")
         need(self.eval.every >= 0, f"eval.every must be >= 0, got {self.eval.every}")
         need(self.eval.episodes >= 1 and self.eval.num_envs >= 1, "eval.episodes and eval.num_envs must be >= 1")
+        need(self.record.every >= 0 and self.record.episodes >= 1, "record.every must be >= 0 and record.episodes >= 1")
         need(self.torch_threads >= 0 and self.env_threads >= 0, "torch_threads and env_threads must be >= 0")
         need(not (self.resume and self.init_from), "resume=true continues a run from its own last.pt; drop init_from")
 
 
-RESUME_MAY_CHANGE = ("resume", "run_dir", "init_from", "total_steps", "eval", "checkpoint_every", "torch_threads",
+RESUME_MAY_CHANGE = ("resume", "run_dir", "init_from", "total_steps", "eval", "record", "checkpoint_every", "torch_threads",
                      "env_threads", "progress", "tensorboard")
 """Config keys a resumed run may change; any other difference is an error (it would not be the same run).
 ``total_steps`` may grow to extend a run (the LR schedule then differs from the original one)."""
