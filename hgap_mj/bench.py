@@ -26,7 +26,7 @@ from typing import Callable
 import mujoco
 import numpy as np
 
-from hgap_mj.sim import BatchedWorld, SimConfig
+from hgap_mj.sim import BatchedWorld
 
 
 def _rate(fn: Callable[[int], None], seconds: float, warmup: int = 5) -> float:

@@ -16,7 +16,6 @@ import math
 from pathlib import Path
 
 import pytest
-import torch
 
 import hgap_mj
 from hgap_mj.algos import mappo

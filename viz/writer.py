@@ -352,7 +352,6 @@ def _log_attention(rec: rr.RecordingStream, scene: SceneInfo, ep: Episode, learn
                    eye: np.ndarray, edge_min: float) -> None:
     assert ep.attention is not None
     dt = scene.control_dt
-    names = np.array(scene.names)
     A = ep.attention[:, learner]  # (S, M+1, M+1)
     valid = np.isfinite(A).all(axis=(1, 2))
     if not valid.any():

@@ -19,7 +19,6 @@ from hgap_mj.env.sensing import (
 from hgap_mj.env.spawns import draw_layout
 from hgap_mj.env.task import TaskSpec
 from hgap_mj.sim import UNIT_NAMES, BatchedWorld, get_unit
-from hgap_mj.sim.world import SENSOR_HEIGHT
 
 Obs = dict[str, np.ndarray]
 
@@ -40,7 +39,7 @@ class VecEnv:
         self.num_agents = N = task.num_agents
         self.num_opponents = E = task.num_opponents
         self.num_robots = R = N + E
-        self.num_entities = M = R - 1
+        self.num_entities = R - 1
         self.world = BatchedWorld(task.build_arena(), B, task.sim, nthread)
         self.team = self.world.arena.team
         # entity slots of every robot: its own team (minus itself) first, then the other team
