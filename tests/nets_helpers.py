@@ -10,7 +10,6 @@ from typing import Any
 
 import gymnasium as gym
 import numpy as np
-import pytest
 import torch
 from torch import Tensor
 
@@ -42,17 +41,6 @@ SMALL_CFG: dict[str, dict[str, Any]] = {
 """Small configs (two layers / heads where the net has them) to keep the suite fast."""
 
 
-@pytest.fixture(autouse=True, scope="module")
-def single_torch_thread():
-    """Runs a test module on one torch thread (import it into the module to activate it).
-
-    The test tensors are tiny, so intra-op threads gain nothing, while on a shared 2-core machine
-    a descheduled OpenMP thread stalls its partner: the suite ran 10× slower on two threads.
-    """
-    previous = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(previous)
 
 
 def feature_names(own_dim: int = OWN_DIM) -> dict[str, list[str]]:

@@ -9,7 +9,6 @@ import pytest
 import torch
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from nets_helpers import single_torch_thread  # noqa: F401  (autouse fixture)
 
 from hgap_mj.nets.distributions import ActionTerms, HybridActionDist, clip_move
 

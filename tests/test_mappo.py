@@ -30,14 +30,6 @@ from hgap_mj.algos.normalizers import ValueNorm, masked_mean, normalize_advantag
 from hgap_mj.nets import AgentOut
 
 
-@pytest.fixture(autouse=True)
-def _one_torch_thread():
-    """Small-batch torch on a 2-core machine shared with mujoco threads is fastest (and steadiest) on one thread."""
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(before)
-
 
 # ----------------------------------------------------------------------------------------- GAE
 def _gae(rewards, values, next_values, dones, gamma=0.9, lam=0.8):

@@ -17,7 +17,6 @@ from nets_helpers import (
     feature_names,
     obs_space,
     random_obs,
-    single_torch_thread,  # noqa: F401  (autouse fixture)
 )
 
 from hgap_mj.nets import AGENTS, AgentNet, AgentOut, build_agent

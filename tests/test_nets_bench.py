@@ -6,7 +6,6 @@ import json
 
 from nets_helpers import (
     AGENT_NAMES,
-    single_torch_thread,  # noqa: F401  (autouse fixture)
 )
 
 from hgap_mj.nets import bench_nets

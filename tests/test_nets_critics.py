@@ -12,7 +12,6 @@ from nets_helpers import (
     obs_space,
     permute_rows,
     random_obs,
-    single_torch_thread,  # noqa: F401  (autouse fixture)
 )
 
 from hgap_mj.nets import CRITICS, Q_CRITICS, build_critic, build_q_critic

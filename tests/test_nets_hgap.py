@@ -11,7 +11,6 @@ from nets_helpers import (
     Layout,
     build,
     random_obs,
-    single_torch_thread,  # noqa: F401  (autouse fixture)
 )
 from torch.nn import functional as F
 

@@ -20,7 +20,6 @@ from nets_helpers import (
     obs_space,
     permute_rows,
     random_obs,
-    single_torch_thread,  # noqa: F401  (autouse fixture)
 )
 
 from hgap_mj.nets import AgentOut, build_agent

@@ -9,7 +9,6 @@ from nets_helpers import (
     Layout,
     build,
     random_obs,
-    single_torch_thread,  # noqa: F401  (autouse fixture)
 )
 
 from hgap_mj.nets import AgentOut

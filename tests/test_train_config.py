@@ -9,7 +9,6 @@ import sys
 from pathlib import Path
 
 import pytest
-import torch
 from hydra import compose, initialize_config_dir
 from omegaconf import OmegaConf
 
@@ -27,13 +26,6 @@ TINY = ["task=arena_3v3", "task.opponent=static", "task.episode_limit=20", "roll
         "critic.embed_dim=16", "eval.episodes=2", "eval.num_envs=2", "env_threads=1", "progress=false",
         "tensorboard=false"]
 
-
-@pytest.fixture(autouse=True)
-def _one_torch_thread():
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(before)
 
 
 def compose_cfg(name: str = "mappo", overrides: list[str] | tuple[str, ...] = ()):
