@@ -63,7 +63,7 @@ def test_different_seed_different_spawns():
     a.reset(1)
     b.reset(2)
     assert not np.allclose(a.robot_poses(), b.robot_poses())
-    assert not np.array_equal(a.units, b.units) or not np.allclose(a.robot_poses(), b.robot_poses())
+    assert not np.array_equal(a.units, b.units)  # unit mixes are redrawn from the seed too
 
 
 # ---------------------------------------------------------------- sensing
