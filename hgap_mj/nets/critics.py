@@ -54,35 +54,29 @@ class MLPCriticConfig(NetConfig):
     """Number of hidden layers."""
 
 
-def _require_action_dim(cfg: Any) -> None:
-    if cfg.action_dim is None:
-        raise ValueError(
-            "a Q critic needs cfg action_dim (A, the per-agent action size, e.g. 3 = move 2 + engage flag)"
-        )
+@dataclass
+class _QActionConfig:
+    """The field a Q critic adds to its value-critic config (mixed in first, so its check runs first)."""
+
+    action_dim: int | None = None
+    """``A``, the action size appended to each row. Required."""
+
+    def __post_init__(self) -> None:
+        if self.action_dim is None:
+            raise ValueError(
+                "a Q critic needs cfg action_dim (A, the per-agent action size, e.g. 3 = move 2 + engage flag)"
+            )
+        super().__post_init__()  # type: ignore[misc]
 
 
 @dataclass
-class HGAPQCriticConfig(HGAPCriticConfig):
+class HGAPQCriticConfig(_QActionConfig, HGAPCriticConfig):
     """HGAP Q-critic hyperparameters."""
 
-    action_dim: int | None = None
-    """``A``, the action size appended to each row. Required."""
-
-    def __post_init__(self) -> None:
-        _require_action_dim(self)
-        super().__post_init__()
-
 
 @dataclass
-class MLPQCriticConfig(MLPCriticConfig):
+class MLPQCriticConfig(_QActionConfig, MLPCriticConfig):
     """MLP Q-critic hyperparameters."""
-
-    action_dim: int | None = None
-    """``A``, the action size appended to each row. Required."""
-
-    def __post_init__(self) -> None:
-        _require_action_dim(self)
-        super().__post_init__()
 
 
 class Critic(nn.Module, abc.ABC):
