@@ -57,6 +57,35 @@ def test_same_seed_same_300_steps():
     assert _equal(_rollout("arena_hetero_5v5", 7), _rollout("arena_hetero_5v5", 7))
 
 
+@pytest.mark.parametrize("task", ["arena_5v5", "arena_hetero_5v5"])
+def test_set_state_of_get_state_continues_bit_identically(task):
+    """get_state after 37 steps, then 200 more steps with episodes ending and resetting in between: a fresh env
+    (stepped elsewhere first) given that state reproduces them bit for bit (scripted opponents hold decisions)."""
+    def run(env, steps, seed):
+        rng, out = np.random.default_rng(seed), []
+        for _ in range(steps):
+            move = rng.uniform(-1, 1, (env.num_envs, env.num_agents, 2))
+            engage = rng.integers(0, env.num_entities + 1, (env.num_envs, env.num_agents))
+            obs, reward, term, trunc, info = env.step(move, engage)
+            out.append((obs, reward, term, trunc, {k: v for k, v in info.items() if not isinstance(v, dict)},
+                        env.state()["entities"].copy()))
+        return out
+
+    a = hgap_mj.make_vec_env(task, 4, seed=3, episode_limit=60)
+    a.reset(seed=3)
+    run(a, 37, 1)
+    state = a.get_state()
+    ref = run(a, 200, 2)
+    assert sum(int(r[4]["episode_done"].sum()) for r in ref) >= 8, "episodes must end and reset in between"
+    b = hgap_mj.make_vec_env(task, 4, seed=99, episode_limit=60)
+    b.reset(seed=5)
+    run(b, 11, 7)
+    b.set_state(state)
+    assert _equal(run(b, 200, 2), ref)
+    with pytest.raises(ValueError, match="expected shape"):
+        hgap_mj.make_vec_env(task, 3, seed=0, episode_limit=60).set_state(state)
+
+
 def test_different_seed_different_spawns():
     a = hgap_mj.make_vec_env("arena_hetero_5v5", 2, seed=1)
     b = hgap_mj.make_vec_env("arena_hetero_5v5", 2, seed=2)

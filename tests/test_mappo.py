@@ -78,12 +78,31 @@ def test_compute_targets_bootstraps_truncation_and_zeroes_termination() -> None:
     # arena 0 runs on; arena 1 is truncated at t=1 (final state value 7); arena 2 terminates at t=1
     buf.done[1, 1] = buf.done[1, 2] = True
     buf.terminated[1, 2] = True
-    finals = RolloutStats(finals=[(1, np.array([1, 2]), torch.full((2, N, 1), 7.0), torch.zeros(2, N, 1, 1))])
+    finals = RolloutStats(finals=[(1, np.array([1]), torch.full((1, N, 1), 7.0), torch.zeros(1, N, 1, 1))])
     cfg = MAPPOConfig(gamma=0.5, gae_lambda=1.0, norm_advantages=False, value_norm=False)
     compute_targets(buf, finals, _OwnCritic(), None, cfg)
     # returns at t=1: 0.5·V(s_2)=1.5 (runs on), 0.5·7=3.5 (truncated), 0 (terminated)
     assert buf.returns[1, :, 0].tolist() == pytest.approx([1.5, 3.5, 0.0])
     assert buf.returns[0, :, 0].tolist() == pytest.approx([0.75, 1.75, 0.0])
+
+
+def test_faulted_step_is_cut_out_of_gae() -> None:
+    """Arena 1 faults at t=2 with a non-finite state after it: t=1 bootstraps with V(s_2), nothing is NaN."""
+    T, B, N = 3, 2, 1
+    buf = Rollout.allocate(T, B, N, 1, 1, 1, 1)
+    buf.state_own[..., 0] = torch.tensor([[1.0, 1.0], [2.0, 2.0], [3.0, 3.0], [4.0, float("nan")]]).unsqueeze(-1)
+    buf.active[:] = True
+    buf.reward[:] = 1.0
+    buf.reward[2, 1] = 0.0
+    buf.done[2, 1] = True
+    buf.active[2, 1] = False
+    cfg = MAPPOConfig(gamma=0.5, gae_lambda=1.0, norm_advantages=True, value_norm=False)
+    compute_targets(buf, RolloutStats(faults=[(2, np.array([1]))]), _OwnCritic(), None, cfg)
+    assert torch.isfinite(buf.advantages).all() and torch.isfinite(buf.returns).all()
+    # arena 0: R_2 = 1 + 0.5·4 = 3, R_1 = 1 + 0.5·3 = 2.5, R_0 = 2.25; arena 1: R_1 = 1 + 0.5·V(s_2) = 2.5, R_0 = 2.25
+    assert buf.returns[:, 0, 0].tolist() == pytest.approx([2.25, 2.5, 3.0])
+    assert buf.returns[:2, 1, 0].tolist() == pytest.approx([2.25, 2.5])
+    assert buf.advantages[2, 1, 0].item() == 0.0  # inactive: no advantage
 
 
 # ------------------------------------------------------------------------------ normalisers
@@ -169,12 +188,19 @@ class CounterActor(nn.Module):
                         engage_logits=torch.zeros(b, self.m + 1), hidden=hidden + 1)
 
 
+def _runner(env, actor, seed: int = 0) -> mappo.Runner:
+    B, N = env.num_envs, env.num_agents
+    return mappo.Runner(env, env.reset(seed=seed)[0], actor.initial_state(B * N), np.ones(B, dtype=bool),
+                        torch.Generator().manual_seed(seed))
+
+
 def test_rollout_and_chunked_unroll_reset_hidden_at_episode_starts() -> None:
     limit, T, L = 7, 20, 5
     env = hgap_mj.make_vec_env("arena_3v3", 2, nthread=1, opponent="static", episode_limit=limit)
     actor = CounterActor(env.num_entities)
     buf = Rollout.allocate(T, 2, env.num_agents, env.num_entities, env.own_dim, env.entity_dim, actor.hidden_dim)
-    mappo.collect_rollout(env, actor, buf, env_seed=0, gen=torch.Generator().manual_seed(0))
+    runner = _runner(env, actor)
+    mappo.collect_rollout(runner, actor, buf)
     steps_since_start = torch.tensor([t % limit for t in range(T)], dtype=torch.float32)
     assert torch.equal(buf.hidden[..., 0], steps_since_start.view(T, 1, 1).expand(T, 2, env.num_agents))
     assert buf.starts[:, 0].nonzero().flatten().tolist() == [0, 7, 14]
@@ -183,6 +209,44 @@ def test_rollout_and_chunked_unroll_reset_hidden_at_episode_starts() -> None:
     ch = buf.chunks(L)
     mean, _, _ = unroll_actor(actor, ch["own"], ch["entities"], ch["entity_mask"], ch["starts"], ch["hidden"][:, 0])
     assert torch.equal(mean, ch["hidden"])
+    # the next rollout continues the running episodes and hidden states (no reset between iterations)
+    mappo.collect_rollout(runner, actor, buf)
+    steps_since_start = torch.tensor([t % limit for t in range(T, 2 * T)], dtype=torch.float32)
+    assert torch.equal(buf.hidden[..., 0], steps_since_start.view(T, 1, 1).expand(T, 2, env.num_agents))
+    assert buf.starts[:, 0].nonzero().flatten().tolist() == [1, 8, 15]
+
+
+def test_fault_in_one_arena_leaves_other_arenas_advantages_unchanged() -> None:
+    """A NaN injected into arena 1 makes its last rollout step fault: arenas 0 and 2 get exactly the advantages of a
+    run without the fault, and no advantage, return or normaliser is poisoned. (The fault is injected at the last
+    step because the faulted arena's reset draws spawns from the env's shared RNG, which would change the
+    opponents' later aim noise in every arena.)"""
+    T = 10
+    env, cfg, actor, critic = _tiny_setup()
+    env = hgap_mj.make_vec_env("arena_3v3", 3, nthread=1)
+    results = []
+    for inject in (False, True):
+        torch.manual_seed(0)
+        buf = Rollout.allocate(T, 3, env.num_agents, env.num_entities, env.own_dim, env.entity_dim, actor.hidden_dim)
+
+        def on_step(t: int) -> None:
+            if inject and t == T - 2:
+                env.world.batch.bind("qvel")[1, 0] = np.nan
+
+        stats = mappo.collect_rollout(_runner(env, actor), actor, buf, on_step=on_step)
+        assert stats.physics_faults == int(inject)
+        raw = MAPPOConfig(gamma=0.99, gae_lambda=0.95, norm_advantages=False, value_norm=False)
+        compute_targets(buf, stats, critic, None, raw)
+        results.append(buf.advantages.clone())
+        value_norm = ValueNorm()
+        compute_targets(buf, stats, critic, value_norm, MAPPOConfig())
+        assert torch.isfinite(buf.advantages).all() and torch.isfinite(buf.returns).all()
+        assert torch.isfinite(value_norm.mean) and torch.isfinite(value_norm.std)
+        if inject:
+            assert not buf.active[T - 1, 1].any() and (buf.advantages[T - 1, 1] == 0).all()
+    clean, faulted = results
+    assert torch.equal(clean[:, [0, 2]], faulted[:, [0, 2]])
+    assert not torch.equal(clean[:, 1], faulted[:, 1])
 
 
 # ------------------------------------------------------------------------------ active masks
@@ -264,7 +328,7 @@ def test_all_dead_gives_zero_loss_gradients() -> None:
 # ------------------------------------------------------------------- runs, checkpoints, resume
 def tiny_config(run_dir: Path, **kw) -> dict:
     cfg = {
-        "task": {"name": "arena_3v3", "opponent": "static", "episode_limit": 20},
+        "task": {"name": "arena_3v3", "opponent": "static", "episode_limit": 15},  # episodes span rollouts
         "model": {"name": "hgap", "embed_dim": 16, "hidden_dim": 16, "hyper_hidden_dim": 8},
         "critic": {"name": "hgap", "embed_dim": 16, "hidden_dim": 16, "hyper_hidden_dim": 8},
         "num_envs": 2, "rollout_length": 10, "chunk_length": 5, "epochs": 2, "minibatch_size": 30,
@@ -334,7 +398,7 @@ def test_bad_checkpoints_give_clear_errors(tmp_path: Path) -> None:
     task = hgap_mj.load_task("arena_3v3")
     resolved = mappo.resolved_config(cfg, task, actor, critic)
     good = tmp_path / "good.pt"
-    save_checkpoint(good, mappo.make_checkpoint(resolved, env, actor, critic, opt, ValueNorm(), {"iteration": 0,
+    save_checkpoint(good, mappo.make_checkpoint(resolved, _runner(env, actor), actor, critic, opt, ValueNorm(), {"iteration": 0,
                                                 "env_steps": 0}))
     assert not list(tmp_path.glob(".*tmp"))  # atomic write leaves no temp file
 
@@ -375,7 +439,7 @@ def test_transfer_3v3_to_5v5_and_gru_refusal(tmp_path: Path) -> None:
     opt = Optimisers(torch.optim.Adam(actor.parameters()), torch.optim.Adam(critic.parameters()))
     resolved = mappo.resolved_config(cfg, hgap_mj.load_task("arena_3v3"), actor, critic)
     src = tmp_path / "hgap3.pt"
-    save_checkpoint(src, mappo.make_checkpoint(resolved, env3, actor, critic, opt, ValueNorm(), {}))
+    save_checkpoint(src, mappo.make_checkpoint(resolved, _runner(env3, actor), actor, critic, opt, ValueNorm(), {}))
     env5 = hgap_mj.make_vec_env("arena_5v5", 1, nthread=1)
     a5, c5 = mappo.build_nets(MAPPOConfig.from_any({**cfg.__dict__, "eval": {}}), env5)
     msg = mappo.transfer_weights(src, env5, a5, c5, ValueNorm())
@@ -391,7 +455,7 @@ def test_transfer_3v3_to_5v5_and_gru_refusal(tmp_path: Path) -> None:
     ga, gc = mappo.build_nets(gcfg, env3)
     gsrc = tmp_path / "gru3.pt"
     gres = mappo.resolved_config(gcfg, hgap_mj.load_task("arena_3v3"), ga, gc)
-    save_checkpoint(gsrc, mappo.make_checkpoint(gres, env3, ga, gc, Optimisers(torch.optim.Adam(ga.parameters()),
+    save_checkpoint(gsrc, mappo.make_checkpoint(gres, _runner(env3, ga), ga, gc, Optimisers(torch.optim.Adam(ga.parameters()),
                     torch.optim.Adam(gc.parameters())), ValueNorm(), {}))
     with pytest.raises(CheckpointError, match="M=5 .* M=9.*parameter count depends on M"):
         mappo.train(tiny_config(tmp_path / "g", init_from=str(gsrc), task={"name": "arena_5v5"},

@@ -171,4 +171,5 @@ def test_initial_policy_is_near_uniform_and_centred() -> None:
             out = net(own, entities, mask, net.initial_state(8))
         assert out.move_mean.abs().max() < 0.1, name
         assert out.engage_logits.abs().max() < 0.5, name
-        torch.testing.assert_close(out.move_log_std, torch.full((8, 2), -0.5))
+        # the log-std is a state-dependent head with a small-gain weight and bias init_log_std
+        torch.testing.assert_close(out.move_log_std, torch.full((8, 2), -0.5), atol=0.01, rtol=0)

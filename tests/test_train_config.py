@@ -23,7 +23,7 @@ REPO = Path(__file__).resolve().parents[1]
 CONF = REPO / "train" / "conf"
 TINY = ["task=arena_3v3", "task.opponent=static", "task.episode_limit=20", "rollout_length=10", "chunk_length=5",
         "num_envs=2", "epochs=1", "model.hidden_dim=16", "model.embed_dim=16", "critic.hidden_dim=16",
-        "critic.embed_dim=16", "eval.episodes=2", "eval.num_envs=2", "env_threads=1", "progress=false",
+        "eval.episodes=2", "eval.num_envs=2", "env_threads=1", "progress=false",
         "tensorboard=false"]
 
 
@@ -44,7 +44,7 @@ def test_composed_config_equals_dataclass_defaults() -> None:
     assert {k: v for k, v in cfg.items() if k not in GROUPS} == {k: v for k, v in defaults.items() if k not in GROUPS}
     assert cfg["task"] == to_plain(dataclasses.asdict(hgap_mj.load_task(defaults["task"]["name"])))
     assert cfg["model"] == {"name": defaults["model"]["name"], **net_defaults(AGENTS["hgap"].config_cls)}
-    assert cfg["critic"] == {"name": defaults["critic"]["name"], **net_defaults(CRITICS["hgap"].config_cls)}
+    assert cfg["critic"] == {"name": defaults["critic"]["name"], **net_defaults(CRITICS[defaults["critic"]["name"]].config_cls)}
 
 
 @pytest.mark.parametrize("task", hgap_mj.list_tasks())

@@ -54,25 +54,20 @@ class Policy:
             return env.team_actions(0, self.controller)
         import torch
 
-        from hgap_mj.algos.evaluation import obs_tensors
-        from hgap_mj.nets import HybridActionDist, clip_move
+        from hgap_mj.algos.acting import act, obs_tensors
 
         B, N = env.num_envs, env.num_agents
-        o = obs_tensors(obs)
         with torch.inference_mode():
-            out = self.actor(o["own"], o["entities"], o["entity_mask"], self._hidden)
-            dist = HybridActionDist(out.move_mean, out.move_log_std, out.engage_logits, o["engage_mask"])
-            action = dist.mode() if self.deterministic else dist.sample(self._gen)
-        self._hidden, self.last_out = out.hidden, out
-        return clip_move(action.move).view(B, N, 2).numpy(), action.engage.view(B, N).numpy()
+            step = act(self.actor, obs_tensors(obs), self._hidden, self.deterministic, self._gen)
+        self._hidden, self.last_out = step.out.hidden, step.out
+        return step.action.move.view(B, N, 2).numpy(), step.action.engage.view(B, N).numpy()
 
     def episode_done(self, done: np.ndarray, num_agents: int) -> None:
         """Reset the recurrent state of arenas whose episode ended (``done (B,)``)."""
         if self.actor is not None and done.any():
-            import torch
+            from hgap_mj.algos.acting import reset_hidden
 
-            keep = torch.from_numpy(~done).repeat_interleave(num_agents).unsqueeze(-1).to(self._hidden.dtype)
-            self._hidden = self._hidden * keep
+            self._hidden = reset_hidden(self._hidden, done, num_agents)
 
 
 def untrained(model: str, env: Any, seed: int) -> Policy:

@@ -129,12 +129,13 @@ def compute_gae(
     Returns:
         ``advantages (T, ...)`` and ``returns (T, ...)``.
     """
-    dones = dones.to(rewards.dtype)
+    dones = dones.to(torch.bool)
     advantages = torch.zeros_like(rewards)
     last = torch.zeros_like(rewards[0])
     for t in reversed(range(rewards.shape[0])):
         delta = rewards[t] + gamma * next_values[t] - values[t]
-        last = delta + gamma * lam * (1.0 - dones[t]) * last
+        # where (not a product with 1 - done): a trace is cut even if the next episode's values are not finite
+        last = delta + torch.where(dones[t], 0.0, gamma * lam * last)
         advantages[t] = last
     return advantages, advantages + values
 

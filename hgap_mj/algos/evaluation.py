@@ -18,7 +18,8 @@ import numpy as np
 import torch
 
 from hgap_mj.env import VecEnv
-from hgap_mj.nets import AgentNet, HybridActionDist, clip_move
+from hgap_mj.algos.acting import act, obs_tensors, reset_hidden
+from hgap_mj.nets import AgentNet
 
 # two-sided 95% quantiles of Student's t for 1..4 degrees of freedom (the expansion below is used beyond)
 _T975_SMALL = {1: 12.7062047, 2: 4.30265273, 3: 3.18244631, 4: 2.77644511}
@@ -102,11 +103,6 @@ class EvalResult:
                 f"length {self.mean_length:.0f}, {self.episodes} episodes")
 
 
-def obs_tensors(obs: dict[str, np.ndarray]) -> dict[str, torch.Tensor]:
-    """The VecEnv's ``(B, N, ...)`` arrays as ``(B*N, ...)`` tensors (no copy)."""
-    return {k: torch.from_numpy(v).flatten(0, 1) for k, v in obs.items()}
-
-
 @torch.inference_mode()
 def evaluate_policy(actor: AgentNet, env: VecEnv, episodes: int, seed: int, deterministic: bool = True) -> EvalResult:
     """Runs ``actor`` for ``episodes`` episodes on ``env`` and summarises them.
@@ -117,7 +113,7 @@ def evaluate_policy(actor: AgentNet, env: VecEnv, episodes: int, seed: int, dete
             spawns and opponent noise (common random numbers across evaluations).
         episodes: Number of episodes to report.
         seed: Env seed; also seeds the action sampling when ``deterministic`` is false.
-        deterministic: Act with the distribution's mode (Gaussian mean, most likely allowed target).
+        deterministic: Act with the distribution's mode (``HybridActionDist.mode``).
     """
     B, N = env.num_envs, env.num_agents
     per_env = math.ceil(episodes / B)
@@ -130,19 +126,16 @@ def evaluate_policy(actor: AgentNet, env: VecEnv, episodes: int, seed: int, dete
     actor.eval()
     try:
         while (finished < per_env).any():
-            o = obs_tensors(obs)
-            out = actor(o["own"], o["entities"], o["entity_mask"], hidden)
-            dist = HybridActionDist(out.move_mean, out.move_log_std, out.engage_logits, o["engage_mask"])
-            action = dist.mode() if deterministic else dist.sample(gen)
-            move = clip_move(action.move).view(B, N, 2).numpy()
-            obs, _, _, _, info = env.step(move, action.engage.view(B, N).numpy())
+            step = act(actor, obs_tensors(obs), hidden, deterministic, gen)
+            action = step.action
+            obs, _, _, _, info = env.step(action.move.view(B, N, 2).numpy(), action.engage.view(B, N).numpy())
             done = info["episode_done"]
             for b in np.flatnonzero(done):
                 if finished[b] < per_env:
                     results[b].append((bool(info["battle_won"][b]), float(info["episode_return"][b]),
                                        int(info["episode_length"][b])))
                 finished[b] += 1
-            hidden = out.hidden * torch.from_numpy(~done).repeat_interleave(N).unsqueeze(-1).to(out.hidden.dtype)
+            hidden = reset_hidden(step.out.hidden, done, N)
     finally:
         actor.train(was_training)
     ordered = [results[b][k] for k in range(per_env) for b in range(B)][:episodes]

@@ -2,8 +2,8 @@
 
     config → validate → seed → env, nets, optimisers → resume | init_from → run dir
     for each iteration:
-        reset every arena with a seed derived from (seed, iteration)
-        rollout: T steps of B arenas, actions sampled from Normal(move) × MaskedCategorical(engage)
+        rollout: T steps of B arenas, continuing their running episodes and hidden states,
+                 actions sampled from Beta(move) × MaskedCategorical(engage)
         critic: values of every state of the rollout in large batches, bootstrap on truncation
         GAE (γ, λ), value-normaliser update, advantage normalisation over alive agents
         PPO: epochs × minibatches of whole (chunk, arena) sequences, separate Adam for actor/critic
@@ -15,8 +15,14 @@ Details, after the MAPPO reference implementation (``marlbenchmark/on-policy``):
   the true, unmasked rows of every entity). It is feed-forward, so its values are computed after
   the rollout for all ``(T+1)·B·N`` states at once, which is much cheaper than per step.
 * **Bootstrapping**: an episode that ends by *termination* (a team wiped out) has value 0 after its
-  last step; one that is *truncated* (time limit, physics fault, or the end of the rollout)
-  bootstraps with the critic's value of its final state (``info["final_state"]``).
+  last step; one that is *truncated* by the time limit bootstraps with the critic's value of its
+  final state (``info["final_state"]``); the last step of a rollout bootstraps with the value of
+  the state the next rollout continues from. An arena whose physics *faulted* is never
+  bootstrapped from its (non-finite) state: its last step gets no advantage and counts in no loss
+  or statistic (it is marked inactive).
+* **Rollouts carry over**: arenas are not reset between iterations, so ``rollout_length`` (T) is
+  far shorter than an episode and there are many more policy updates per env step (the MAPPO
+  reference does the same).
 * **Recurrence**: hidden states are reset to zero at every episode start, in the rollout and in
   training; training unrolls the actor over chunks of ``chunk_length`` steps starting from the
   hidden states recorded in the rollout (MAPPO's ``data_chunk_length``).
@@ -28,20 +34,21 @@ Details, after the MAPPO reference implementation (``marlbenchmark/on-policy``):
 * **Optimisation**: separate Adam for actor and critic, gradient-norm clipping, linear LR annealing.
   Orthogonal initialisation is done by the networks themselves (``hgap_mj.nets.layers``).
 
-**Reproducibility and exact resume.** Every random stream of an iteration (env spawns and opponent
-noise, action sampling, minibatch shuffling) is re-derived from ``(seed, iteration)`` at the
-iteration boundary, and every arena is reset there, in uninterrupted and resumed runs alike. A
-checkpoint taken at a boundary (``last.pt``, also written on Ctrl-C) therefore holds the whole
-state of the run, and ``resume=true`` reproduces the uninterrupted curve exactly (same machine and
-thread counts). The cost of this choice: an episode still running at the end of a rollout is cut
-there and bootstrapped like a time-limit truncation. The default rollout length is the task's
-``episode_limit``, so every arena's first episode of each rollout is always complete.
+**Reproducibility and exact resume.** A checkpoint taken at an iteration boundary (``last.pt``,
+also written on Ctrl-C and SIGTERM) holds the whole state of the run: networks, optimisers, the
+value normaliser, ``VecEnv.get_state()`` (physics rows, env arrays and the env RNG), the actors'
+hidden states and the action-sampling RNG; minibatch shuffling is derived from ``(seed,
+iteration)``. ``resume=true`` therefore reproduces the uninterrupted curve bit for bit, at the same
+thread counts (torch reductions depend on the thread count, so resume refuses another
+``torch_threads``).
 """
 
 from __future__ import annotations
 
 import contextlib
 import copy
+import signal
+import threading
 import dataclasses
 import datetime as _dt
 import math
@@ -57,6 +64,7 @@ import torch
 from torch import Tensor
 from tqdm.auto import tqdm
 
+from hgap_mj.algos.acting import act, obs_tensors, reset_hidden
 from hgap_mj.algos.buffers import Rollout, compute_gae, minibatch_units
 from hgap_mj.algos.checkpoint import (
     FORMAT,
@@ -73,7 +81,7 @@ from hgap_mj.algos.evaluation import EvalResult, evaluate_policy
 from hgap_mj.algos.normalizers import ValueNorm, masked_mean, normalize_advantages
 from hgap_mj.algos.runlog import RunLogger
 from hgap_mj.env import TaskSpec, VecEnv, load_task
-from hgap_mj.nets import AgentNet, HybridActionDist, ValueCritic, build_agent, build_critic, clip_move
+from hgap_mj.nets import AgentNet, HybridActionDist, ValueCritic, build_agent, build_critic
 
 
 # ============================================================================ configuration
@@ -88,7 +96,7 @@ class EvalConfig:
     num_envs: int = 50
     """Arenas of the evaluation env (at most ``episodes`` are used)."""
     deterministic: bool = True
-    """Act with the policy's mode (Gaussian mean, most likely allowed target); false samples."""
+    """Act with the policy's mode (``HybridActionDist.mode``); false samples."""
     at_start: bool = True
     """Also evaluate the initial policy (env step 0) for the start of the curve."""
     seed: int | None = None
@@ -113,8 +121,9 @@ class MAPPOConfig:
     """Task preset and overrides: ``{"name": <tasks/*.yaml>, <TaskSpec key>: value, ...}``."""
     model: Any = field(default_factory=lambda: {"name": "hgap"})
     """Agent network and its config: ``{"name": hgap|gru|hpn|updet|deepset, <net config key>: value}``."""
-    critic: Any = field(default_factory=lambda: {"name": "hgap"})
-    """Centralised value critic and its config: ``{"name": hgap|mlp, ...}``."""
+    critic: Any = field(default_factory=lambda: {"name": "mlp"})
+    """Centralised value critic and its config: ``{"name": mlp|hgap, ...}``. ``mlp`` (on the flat agent-specific
+    state) by default: about 10× cheaper than ``hgap`` per sample, and it learned at least as fast (README)."""
 
     seed: int = 0
     """Seeds everything: nets' initialisation, env, sampling, shuffling, evaluation."""
@@ -122,8 +131,9 @@ class MAPPOConfig:
     """Training budget in env steps (one per arena per control step; agent steps are N times more)."""
     num_envs: int = 64
     """B, arenas stepped together."""
-    rollout_length: int | None = None
-    """T, control steps per arena per iteration; None: the task's episode_limit (rounded up to chunk_length)."""
+    rollout_length: int = 50
+    """T, control steps per arena per iteration (a multiple of chunk_length); episodes carry over between
+    iterations, so T is much shorter than an episode."""
 
     gamma: float = 0.99
     """Discount."""
@@ -137,8 +147,9 @@ class MAPPOConfig:
     """L, length of the recurrent training sequences (must divide T)."""
     clip_coef: float = 0.2
     """PPO ratio clip ε."""
-    value_clip_coef: float = 0.2
-    """Clip of the value change per update, in normalised units (0 disables value clipping)."""
+    value_clip_coef: float = 0.0
+    """Clip of the value change per update, in normalised units (0 disables value clipping: with 0.2 most
+    targets lay out of reach of one update and the critic lagged)."""
     huber_delta: float = 10.0
     """Huber loss threshold of the value loss."""
     value_loss_coef: float = 1.0
@@ -178,10 +189,10 @@ class MAPPOConfig:
     """Continue the run in ``run_dir`` (default: the latest for this task, model and seed) from last.pt."""
     checkpoint_every: int = 10
     """Write checkpoints/last.pt every this many iterations (also at the end and on Ctrl-C)."""
-    torch_threads: int = 1
-    """torch intra-op threads (0: all cores). 1 by default: on a 2-core machine that is shared, or busy with
-    mujoco's threads, multi-threaded torch stalls on its OpenMP barriers (measured here: 2 threads were 1.5×
-    faster on an idle machine but up to 40× slower on small batches under load)."""
+    torch_threads: int = 0
+    """torch intra-op threads (0: all cores). torch and mujoco's threads take turns (the env is idle while the
+    nets run), so both use every core; on a machine shared with other jobs, 1 avoids OpenMP stalls. Results
+    depend on it, so a resume must keep it."""
     env_threads: int = 0
     """mujoco.batch threads (0: all cores)."""
     progress: bool = True
@@ -229,9 +240,13 @@ class MAPPOConfig:
 
         for name in ("total_steps", "num_envs", "epochs", "minibatch_size", "chunk_length", "checkpoint_every"):
             need(getattr(self, name) >= 1, f"{name} must be >= 1, got {getattr(self, name)}")
-        need(self.rollout_length is None or self.rollout_length >= 1, f"rollout_length must be >= 1, got {self.rollout_length}")
-        need(self.rollout_length is None or self.rollout_length % self.chunk_length == 0,
+        need(self.rollout_length >= 1, f"rollout_length must be >= 1, got {self.rollout_length}")
+        need(self.rollout_length % self.chunk_length == 0,
              f"rollout_length ({self.rollout_length}) must be a multiple of chunk_length ({self.chunk_length})")
+        for f in dataclasses.fields(self):
+            value = getattr(self, f.name)
+            need(not (isinstance(value, float) and not math.isfinite(value)),
+                 f"{f.name} must be a finite number, got {value}")
         need(0.0 < self.gamma <= 1.0, f"gamma must be in (0, 1], got {self.gamma}")
         need(0.0 <= self.gae_lambda <= 1.0, f"gae_lambda must be in [0, 1], got {self.gae_lambda}")
         for name in ("clip_coef", "lr_actor", "lr_critic", "adam_eps", "huber_delta", "max_grad_norm"):
@@ -246,17 +261,18 @@ class MAPPOConfig:
         need(not (self.resume and self.init_from), "resume=true continues a run from its own last.pt; drop init_from")
 
 
-RESUME_MAY_CHANGE = ("resume", "run_dir", "init_from", "total_steps", "eval", "record", "checkpoint_every", "torch_threads",
+RESUME_MAY_CHANGE = ("resume", "run_dir", "init_from", "total_steps", "eval", "record", "checkpoint_every",
                      "env_threads", "progress", "tensorboard")
 """Config keys a resumed run may change; any other difference is an error (it would not be the same run).
-``total_steps`` may grow to extend a run (the LR schedule then differs from the original one)."""
+``total_steps`` may grow to extend a run (the LR schedule then differs from the original one). The physics
+does not depend on ``env_threads``; torch's reductions do depend on ``torch_threads``, which must stay."""
 
 METRICS = (
     "train/win_rate", "train/return", "train/episode_length", "train/episodes",
     "loss/policy", "loss/value", "loss/entropy_move", "loss/entropy_engage",
     "stats/approx_kl", "stats/clipfrac", "stats/explained_variance", "stats/value_norm_mean", "stats/value_norm_std",
     "stats/move_std", "stats/grad_norm_actor", "stats/grad_norm_critic", "stats/lr_actor", "stats/lr_critic",
-    "stats/invalid_engagements", "stats/physics_faults", "stats/updates",
+    "stats/invalid_engagements", "stats/physics_faults", "stats/updates", "stats/skipped_updates",
     "perf/sps", "perf/agent_sps", "perf/env_s", "perf/inference_s", "perf/learn_s",
     "eval/win_rate", "eval/win_ci_low", "eval/win_ci_high", "eval/return", "eval/return_ci_low",
     "eval/return_ci_high", "eval/episode_length", "perf/eval_s",
@@ -277,12 +293,15 @@ def build_nets(cfg: MAPPOConfig, env: VecEnv) -> tuple[AgentNet, ValueCritic]:
     return actor, critic
 
 
-def iteration_rngs(seed: int, iteration: int) -> tuple[int, torch.Generator, np.random.Generator]:
-    """The iteration's random streams: env reset seed, action-sampling generator, shuffling RNG."""
-    env_ss, act_ss, mb_ss = np.random.SeedSequence([seed, iteration]).spawn(3)
-    env_seed = int(env_ss.generate_state(1, np.uint32)[0])
-    gen = torch.Generator().manual_seed(int(act_ss.generate_state(1, np.uint64)[0] >> np.uint64(1)))
-    return env_seed, gen, np.random.default_rng(mb_ss)
+def start_seeds(seed: int) -> tuple[int, int]:
+    """The env's reset seed and the action-sampling seed of a run, derived from its seed."""
+    env_ss, act_ss = np.random.SeedSequence([seed, 0]).spawn(2)
+    return int(env_ss.generate_state(1, np.uint32)[0]), int(act_ss.generate_state(1, np.uint64)[0] >> np.uint64(1))
+
+
+def shuffle_rng(seed: int, iteration: int) -> np.random.Generator:
+    """The minibatch-shuffling RNG of an iteration."""
+    return np.random.default_rng(np.random.SeedSequence([seed, iteration, 1]))
 
 
 def huber(err: Tensor, delta: float) -> Tensor:
@@ -336,6 +355,43 @@ def unroll_actor(actor: AgentNet, own: Tensor, entities: Tensor, entity_mask: Te
 
 # ============================================================================ rollout
 @dataclass
+class Runner:
+    """What a rollout continues from: the env (with its running episodes), the last observation,
+    the actors' hidden states, which arenas start an episode, and the action-sampling RNG."""
+
+    env: VecEnv
+    obs: dict[str, np.ndarray]
+    hidden: Tensor
+    starts: np.ndarray
+    gen: torch.Generator
+
+    def state_dict(self) -> dict[str, Any]:
+        """Everything a checkpoint needs to continue exactly (tensors and plain data)."""
+        return {"env": to_tensors(self.env.get_state()), "hidden": self.hidden.clone(),
+                "starts": torch.from_numpy(self.starts.copy()), "gen": self.gen.get_state()}
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        self.obs = self.env.set_state(from_tensors(state["env"]))
+        self.hidden = state["hidden"].clone()
+        self.starts = state["starts"].numpy().copy()
+        self.gen.set_state(state["gen"])
+
+
+def to_tensors(x: Any) -> Any:
+    """numpy arrays to tensors, recursively (``torch.load(weights_only=True)`` reads no numpy objects)."""
+    if isinstance(x, dict):
+        return {k: to_tensors(v) for k, v in x.items()}
+    return torch.from_numpy(x.copy()) if isinstance(x, np.ndarray) else x
+
+
+def from_tensors(x: Any) -> Any:
+    """The inverse of ``to_tensors``."""
+    if isinstance(x, dict):
+        return {k: from_tensors(v) for k, v in x.items()}
+    return x.numpy() if isinstance(x, Tensor) else x
+
+
+@dataclass
 class RolloutStats:
     """Episode outcomes and timings of one rollout."""
 
@@ -347,21 +403,23 @@ class RolloutStats:
     env_s: float = 0.0
     inference_s: float = 0.0
     finals: list[tuple[int, np.ndarray, Tensor, Tensor]] = field(default_factory=list)
-    """``(t, arena ids, final state own, final state entities)`` of every episode that ended at step t."""
+    """``(t, arena ids, final state own, final state entities)`` of every episode truncated by the time limit
+    at step t."""
+    faults: list[tuple[int, np.ndarray]] = field(default_factory=list)
+    """``(t, arena ids)`` whose physics faulted in step t."""
 
 
 @torch.inference_mode()
-def collect_rollout(env: VecEnv, actor: AgentNet, buf: Rollout, env_seed: int, gen: torch.Generator,
+def collect_rollout(runner: Runner, actor: AgentNet, buf: Rollout,
                     on_step: Callable[[int], None] | None = None) -> RolloutStats:
-    """Resets every arena with ``env_seed`` and fills ``buf`` with ``T`` steps of the stochastic policy."""
-    T, B, N = buf.length, env.num_envs, env.num_agents
+    """Fills ``buf`` with ``T`` steps of the stochastic policy, continuing ``runner``'s episodes.
+
+    ``on_step(t)`` is called after every env step (the progress bar; tests inject faults with it).
+    """
+    env, T, B, N = runner.env, buf.length, runner.env.num_envs, runner.env.num_agents
     stats = RolloutStats()
-    t0 = time.perf_counter()
-    obs, _ = env.reset(seed=env_seed)
+    obs, hidden, starts = runner.obs, runner.hidden, runner.starts
     state = env.state()
-    stats.env_s += time.perf_counter() - t0
-    hidden = actor.initial_state(B * N)
-    starts = np.ones(B, dtype=bool)
     for t in range(T):
         t0 = time.perf_counter()
         for key in ("own", "entities", "entity_mask", "engage_mask"):
@@ -371,36 +429,42 @@ def collect_rollout(env: VecEnv, actor: AgentNet, buf: Rollout, env_seed: int, g
         buf.state_own[t] = torch.from_numpy(state["own"])
         buf.state_entities[t] = torch.from_numpy(state["entities"])
         buf.hidden[t] = hidden.view(B, N, -1)
-        out = actor(buf.own[t].flatten(0, 1), buf.entities[t].flatten(0, 1), buf.entity_mask[t].flatten(0, 1), hidden)
-        dist = HybridActionDist(out.move_mean, out.move_log_std, out.engage_logits, buf.engage_mask[t].flatten(0, 1))
-        action = dist.sample(gen)
-        buf.logp[t] = dist.log_prob(action.move, action.engage).total.view(B, N)
+        step = act(actor, obs_tensors(obs), hidden, deterministic=False, generator=runner.gen)
+        action = step.action
+        buf.logp[t] = step.dist.log_prob(action.move, action.engage).total.view(B, N)
         buf.move[t] = action.move.view(B, N, -1)
         buf.engage[t] = action.engage.view(B, N)
         t1 = time.perf_counter()
-        obs, reward, terminated, _, info = env.step(clip_move(buf.move[t]).numpy(), buf.engage[t].numpy())
+        obs, reward, terminated, _, info = env.step(buf.move[t].numpy(), buf.engage[t].numpy())
         state = env.state()
         stats.env_s += time.perf_counter() - t1
         stats.inference_s += t1 - t0
-        done = info["episode_done"]
+        done, faulted = info["episode_done"], info["physics_faults"]
         buf.reward[t] = torch.from_numpy(reward)
         buf.done[t] = torch.from_numpy(done)
         buf.terminated[t] = torch.from_numpy(terminated[:, 0] & done)
+        if faulted.any():  # the step's outcome is not physics: no advantage, no loss, no statistics
+            buf.active[t, torch.from_numpy(faulted)] = False
+            stats.faults.append((t, np.flatnonzero(faulted)))
         stats.invalid_engagements += int(info["invalid_engagements"].sum())
-        stats.physics_faults += int(info["physics_faults"].sum())
+        stats.physics_faults += int(faulted.sum())
         if done.any():
             ids = np.flatnonzero(done)
-            final = info["final_state"]
-            stats.finals.append((t, ids, torch.from_numpy(final["own"][ids]), torch.from_numpy(final["entities"][ids])))
+            truncated = np.flatnonzero(done & ~terminated[:, 0] & ~faulted)
+            if truncated.size:
+                final = info["final_state"]
+                stats.finals.append((t, truncated, torch.from_numpy(final["own"][truncated]),
+                                     torch.from_numpy(final["entities"][truncated])))
             stats.wins += info["battle_won"][ids].tolist()
             stats.returns += info["episode_return"][ids].tolist()
             stats.lengths += info["episode_length"][ids].tolist()
-        hidden = out.hidden * torch.from_numpy(~done).repeat_interleave(N).unsqueeze(-1).to(out.hidden.dtype)
+        hidden = reset_hidden(step.out.hidden, done, N)
         starts = done
         if on_step is not None:
-            on_step(B)
+            on_step(t)
     buf.state_own[T] = torch.from_numpy(state["own"])
     buf.state_entities[T] = torch.from_numpy(state["entities"])
+    runner.obs, runner.hidden, runner.starts = obs, hidden, starts
     return stats
 
 
@@ -410,12 +474,14 @@ def compute_targets(buf: Rollout, stats: RolloutStats, critic: ValueCritic, valu
                     cfg: MAPPOConfig) -> float:
     """Fills ``buf.values`` (normalised critic outputs), ``buf.advantages`` and ``buf.returns``.
 
-    Bootstraps with ``V(final state)`` where an episode was truncated, 0 where it terminated, and
-    ``V(state after the last step)`` at the end of the rollout. Then updates the value normaliser
-    with the new returns of alive agents and normalises the advantages over alive agents.
+    Bootstraps with ``V(final state)`` where an episode was truncated by the time limit, 0 where it
+    terminated, and ``V(state after the last step)`` at the end of the rollout. A step whose physics
+    faulted is cut out: the episode ends before it, bootstrapped with ``V`` of the last finite state,
+    and the (non-finite) state after it never reaches the critic; the step itself is inactive. Then updates the
+    value normaliser with the new returns of active agents and normalises the advantages over them.
 
     Returns:
-        The explained variance of the returns by the values (alive agents).
+        The explained variance of the returns by the values (active agents).
     """
     T = buf.length
     denorm = value_norm.denormalize if value_norm is not None else (lambda x: x)
@@ -423,11 +489,15 @@ def compute_targets(buf: Rollout, stats: RolloutStats, critic: ValueCritic, valu
     buf.values.copy_(v[:T])
     values = denorm(v[:T])
     next_values = denorm(v[1:]).clone()
+    next_values[buf.terminated] = 0.0
     for t, ids, own, ents in stats.finals:
-        v_final = denorm(critic_values(critic, own, ents))  # (len(ids), N)
-        keep = (~buf.terminated[t, torch.from_numpy(ids)]).to(v_final.dtype).unsqueeze(-1)
-        next_values[t, torch.from_numpy(ids)] = v_final * keep
-    adv, ret = compute_gae(buf.reward, values, next_values, buf.done.unsqueeze(-1), cfg.gamma, cfg.gae_lambda)
+        next_values[t, torch.from_numpy(ids)] = denorm(critic_values(critic, own, ents))
+    cuts = buf.done.clone()
+    for t, ids in stats.faults:  # the faulted step is inactive; the episode is cut (and bootstrapped) before it
+        next_values[t, torch.from_numpy(ids)] = 0.0
+        if t > 0:
+            cuts[t - 1, torch.from_numpy(ids)] = True
+    adv, ret = compute_gae(buf.reward, values, next_values, cuts.unsqueeze(-1), cfg.gamma, cfg.gae_lambda)
     buf.returns.copy_(ret)
     buf.advantages.copy_(normalize_advantages(adv, buf.active) if cfg.norm_advantages else adv)
     if value_norm is not None:
@@ -451,7 +521,7 @@ def ppo_update(actor: AgentNet, critic: ValueCritic, opt: Optimisers, value_norm
     U = ch["own"].shape[0]
     num_mb = max(1, round(U * L * N / cfg.minibatch_size))
     sums: dict[str, float] = {}
-    updates = 0
+    updates = skipped = 0
     stop = False
     for _epoch in range(cfg.epochs):
         for idx_np in minibatch_units(U, num_mb, rng):
@@ -476,7 +546,6 @@ def ppo_update(actor: AgentNet, critic: ValueCritic, opt: Optimisers, value_norm
             opt.actor.zero_grad(set_to_none=True)
             actor_loss.backward()
             grad_actor = torch.nn.utils.clip_grad_norm_(actor.parameters(), cfg.max_grad_norm)
-            opt.actor.step()
 
             # ---- critic: clipped Huber loss on normalised returns, evaluated for alive agents only
             # (the critic is feed-forward, so dead agents' states are simply left out: same loss, less compute)
@@ -494,6 +563,13 @@ def ppo_update(actor: AgentNet, critic: ValueCritic, opt: Optimisers, value_norm
                 opt.critic.zero_grad(set_to_none=True)
                 (cfg.value_loss_coef * value_loss).backward()
                 grad_critic = torch.nn.utils.clip_grad_norm_(critic.parameters(), cfg.max_grad_norm)
+
+            # a non-finite loss or gradient skips the whole update (it would poison the weights) and is counted
+            if not all(math.isfinite(float(x.detach())) for x in (actor_loss, value_loss, grad_actor, grad_critic)):
+                skipped += 1
+                continue
+            opt.actor.step()
+            if active.any():
                 opt.critic.step()
 
             with torch.no_grad():
@@ -512,9 +588,10 @@ def ppo_update(actor: AgentNet, critic: ValueCritic, opt: Optimisers, value_norm
                 break
         if stop:
             break
-    out = {k: v / updates for k, v in sums.items()}
+    out = {k: v / updates for k, v in sums.items()} if updates else {}
     out["stats/updates"] = updates
-    out["stats/move_std"] = float(log_std.detach().exp().mean())
+    out["stats/skipped_updates"] = skipped
+    out["stats/move_std"] = float(masked_mean(dist.move_std.mean(-1), active).detach())
     return out
 
 
@@ -537,9 +614,10 @@ def resolved_config(cfg: MAPPOConfig, task: TaskSpec, actor: AgentNet, critic: V
     return d
 
 
-def make_checkpoint(resolved: dict[str, Any], env: VecEnv, actor: AgentNet, critic: ValueCritic, opt: Optimisers,
+def make_checkpoint(resolved: dict[str, Any], runner: Runner, actor: AgentNet, critic: ValueCritic, opt: Optimisers,
                     value_norm: ValueNorm | None, progress: dict[str, Any]) -> dict[str, Any]:
     """A self-contained, deep-copied checkpoint dict (tensors and plain metadata only)."""
+    env = runner.env
     return copy.deepcopy({
         "format": FORMAT, "version": VERSION, "algo": "mappo",
         "model": {"name": resolved["model"]["name"], "config": {k: v for k, v in resolved["model"].items() if k != "name"}},
@@ -552,6 +630,7 @@ def make_checkpoint(resolved: dict[str, Any], env: VecEnv, actor: AgentNet, crit
         "actor_optim": opt.actor.state_dict(), "critic_optim": opt.critic.state_dict(),
         "value_norm": value_norm.state_dict() if value_norm is not None else {},
         "rng": {"torch": torch.get_rng_state()},
+        "runner": runner.state_dict(),
     })
 
 
@@ -621,6 +700,10 @@ def transfer_weights(src: Path, env: VecEnv, actor: AgentNet, critic: ValueCriti
 
 
 # ============================================================================ the training loop
+def _interrupt(signum: int, frame: Any) -> None:
+    raise KeyboardInterrupt(f"signal {signum}")
+
+
 def train(config: Any, callback: Callable[[int, dict[str, Any]], None] | None = None,
           eval_wrapper: Callable[..., contextlib.AbstractContextManager] | None = None) -> dict[str, Any]:
     """Trains MAPPO; returns the run directory, the last evaluation and the last iteration's metrics.
@@ -642,15 +725,14 @@ def train(config: Any, callback: Callable[[int, dict[str, Any]], None] | None = 
     # ---- config, task and seeding: everything that can be wrong fails here, before any work
     cfg = MAPPOConfig.from_any(config)
     task = load_task(cfg.task["name"], **{k: v for k, v in cfg.task.items() if k != "name"})
-    torch.set_num_threads(cfg.torch_threads or os.cpu_count() or 1)
+    torch.set_num_threads(cfg.torch_threads or os.cpu_count() or 1)  # the env is idle while torch runs
     torch.manual_seed(cfg.seed)
     np.random.seed(cfg.seed % 2**32)
 
     # ---- env, networks, optimisers, value normaliser
     env = VecEnv(task, cfg.num_envs, cfg.env_threads, seed=cfg.seed)
     B, N, M = env.num_envs, env.num_agents, env.num_entities
-    L = cfg.chunk_length
-    T = cfg.rollout_length or L * math.ceil(task.episode_limit / L)
+    T = cfg.rollout_length
     actor, critic = build_nets(cfg, env)
     opt = Optimisers(
         torch.optim.Adam(actor.parameters(), lr=cfg.lr_actor, eps=cfg.adam_eps, weight_decay=cfg.weight_decay),
@@ -676,9 +758,11 @@ def train(config: Any, callback: Callable[[int, dict[str, Any]], None] | None = 
         if value_norm is not None:
             value_norm.load_state_dict(ckpt["value_norm"])
         torch.set_rng_state(ckpt["rng"]["torch"])
+        runner_state = ckpt["runner"]
         progress.update(ckpt["progress"])
         print(f"resuming {run_dir} at iteration {progress['iteration']} ({progress['env_steps']:,} env steps)")
     else:
+        runner_state = None
         if cfg.init_from:
             print(transfer_weights(Path(cfg.init_from), env, actor, critic, value_norm))
         run_dir = Path(cfg.run_dir) if cfg.run_dir else default_run_dir(task.name, actor.name, cfg.seed)
@@ -701,12 +785,17 @@ def train(config: Any, callback: Callable[[int, dict[str, Any]], None] | None = 
     eval_env = VecEnv(task, min(cfg.eval.num_envs, cfg.eval.episodes), cfg.env_threads)
     eval_seed = cfg.eval.seed if cfg.eval.seed is not None else cfg.seed + 1_000_000
     buf = Rollout.allocate(T, B, N, M, env.own_dim, env.entity_dim, actor.hidden_dim)
+    env_seed, act_seed = start_seeds(cfg.seed)
+    runner = Runner(env, env.reset(seed=env_seed)[0], actor.initial_state(B * N), np.ones(B, dtype=bool),
+                    torch.Generator().manual_seed(act_seed))
+    if runner_state is not None:
+        runner.load_state_dict(runner_state)
     last_eval: EvalResult | None = None
     metrics: dict[str, Any] = {}
     start_wall = time.time() - progress["wall_time"]  # wall time accumulates across resumes
 
     def snapshot() -> dict[str, Any]:
-        return make_checkpoint(resolved, env, actor, critic, opt, value_norm, progress)
+        return make_checkpoint(resolved, runner, actor, critic, opt, value_norm, progress)
 
     def evaluate_now(row: dict[str, Any]) -> None:
         nonlocal last_eval
@@ -730,23 +819,27 @@ def train(config: Any, callback: Callable[[int, dict[str, Any]], None] | None = 
                dynamic_ncols=True, disable=not cfg.progress, desc=f"mappo {task.name} {actor.name}",
                smoothing=0.0, mininterval=1.0)  # rate = run average (rollouts are fast, updates are not): honest ETA
     boundary = snapshot()
+    previous_sigterm = None
+    if threading.current_thread() is threading.main_thread():  # schedulers stop jobs with SIGTERM: save like Ctrl-C
+        previous_sigterm = signal.signal(signal.SIGTERM, _interrupt)
     try:
-        if progress["iteration"] == 0 and cfg.eval.at_start and progress["last_eval_env_steps"] < 0:
-            row = {"iteration": 0, "env_steps": 0, "agent_steps": 0, "wall_time": 0.0}
-            evaluate_now(row)
-            logger.log(row)
-            boundary = snapshot()
+        if progress["iteration"] == 0:
+            if cfg.eval.at_start and progress["last_eval_env_steps"] < 0:
+                row = {"iteration": 0, "env_steps": 0, "agent_steps": 0, "wall_time": 0.0}
+                evaluate_now(row)
+                logger.log(row)
+                boundary = snapshot()
+            save_checkpoint(ckpt_dir / "last.pt", boundary)  # a run killed early can still be resumed
         for iteration in range(progress["iteration"] + 1, num_iterations + 1):
             it_start = time.perf_counter()
             frac = 1.0 - (iteration - 1) / num_iterations if cfg.anneal_lr else 1.0
             for group, lr in ((opt.actor, cfg.lr_actor), (opt.critic, cfg.lr_critic)):
                 for g in group.param_groups:
                     g["lr"] = lr * frac
-            env_seed, gen, rng = iteration_rngs(cfg.seed, iteration)
 
             # ---- rollout
             actor.eval(), critic.eval()
-            stats = collect_rollout(env, actor, buf, env_seed, gen, on_step=bar.update)
+            stats = collect_rollout(runner, actor, buf, on_step=lambda _t: bar.update(B))
 
             # ---- values, bootstrap, GAE, normalisers
             t_values = time.perf_counter()
@@ -755,7 +848,7 @@ def train(config: Any, callback: Callable[[int, dict[str, Any]], None] | None = 
             # ---- PPO update
             t_learn = time.perf_counter()
             actor.train(), critic.train()
-            losses = ppo_update(actor, critic, opt, value_norm, buf, cfg, rng)
+            losses = ppo_update(actor, critic, opt, value_norm, buf, cfg, shuffle_rng(cfg.seed, iteration))
             learn_s = time.perf_counter() - t_learn
             progress["iteration"] = iteration
             progress["env_steps"] = iteration * steps_per_iter
@@ -801,6 +894,8 @@ def train(config: Any, callback: Callable[[int, dict[str, Any]], None] | None = 
               f"continue with: python -m train.mappo resume=true run_dir={run_dir}")
         raise
     finally:
+        if previous_sigterm is not None:
+            signal.signal(signal.SIGTERM, previous_sigterm)
         bar.close()
         if logger.rows:
             logger.plot()

@@ -140,6 +140,48 @@ class VecEnv:
         self._rally[ids, 0] = poses[:, N:, :2].mean(axis=1)  # learners' side heads for the opponents' spawn
         self._rally[ids, 1] = poses[:, :N, :2].mean(axis=1)
 
+    # ----------------------------------------------------------------- state
+    _ARRAYS = ("health", "cooldown_left", "steps", "episode_return", "_credited", "_rally", "units")
+
+    def get_state(self) -> dict[str, Any]:
+        """Everything that determines the future of every arena, as numpy arrays and plain data.
+
+        The physics state rows, wrecks and unit types (``BatchedWorld.get_state``), the env arrays
+        (health, cooldowns, step counts, returns, credited damage, held opponent actions, rally
+        points, units) and the RNG state. ``set_state`` of it on an env of the same task and size
+        continues bit-identically: training carries running episodes across iterations with it.
+        """
+        assert self._obs is not None, "call reset() before get_state()"
+        state: dict[str, Any] = {f"world/{k}": v for k, v in self.world.get_state().items()}
+        state.update({k: getattr(self, k).copy() for k in self._ARRAYS})
+        state["held_move"], state["held_engage"] = self._held[0].copy(), self._held[1].copy()
+        state["rng"] = self._rng.bit_generator.state
+        return state
+
+    def set_state(self, state: dict[str, Any]) -> Obs:
+        """Restores a ``get_state()`` and returns the observation of the restored state.
+
+        Raises:
+            ValueError: If the state does not fit this env (a key is missing, or a shape differs).
+        """
+        missing = [k for k in (*self._ARRAYS, "held_move", "held_engage", "rng") if k not in state]
+        if missing:
+            raise ValueError(f"env state lacks {missing}; pass what VecEnv.get_state() returned")
+        for k in self._ARRAYS:
+            expected = getattr(self, k).shape
+            if np.shape(state[k]) != expected:
+                raise ValueError(f"env state {k!r}: expected shape {expected} (this env), got {np.shape(state[k])}")
+        self.world.set_state({k.removeprefix("world/"): v for k, v in state.items() if k.startswith("world/")})
+        for k in self._ARRAYS:
+            setattr(self, k, np.array(state[k], dtype=getattr(self, k).dtype))
+        self._held = (np.array(state["held_move"], dtype=float), np.array(state["held_engage"], dtype=np.int64))
+        self.stats = self._stats(self.units)
+        rng = np.random.default_rng()
+        rng.bit_generator.state = state["rng"]
+        self._rng = rng
+        self._obs = self.observe()
+        return self._obs
+
     # ----------------------------------------------------------- observation
     def _line_of_sight(self) -> np.ndarray:
         """(B, R, R) symmetric clear-line matrix from one batched ray query."""

@@ -5,9 +5,9 @@ Public API (DESIGN §2): ``build_agent``, ``build_critic``, ``build_q_critic``, 
 
 Choices, each documented where it is made:
 
-* Move log-std: a state-independent learned parameter (``base.EgoHeads``).
-* Move distribution: an unbounded Gaussian whose samples the env-facing code clips
-  (``distributions.clip_move``); no tanh squash.
+* Move log-std: a state-dependent head (``base.EgoHeads``).
+* Move distribution: a Beta on ``[-1, 1]`` parameterised by its mode ``tanh(move_mean)``, so the
+  deterministic action is the most likely command and no sample is clipped (``distributions``).
 * HPN entity type: the team one-hot (``team_ally/team_enemy/team_landmark``); unit type stays a
   feature of the hypernetworks' input (``hpn``).
 * HGAP attention vectors: ``Γ[k,j] = H_atten(o_j)``, generated per node from its raw features,
@@ -16,7 +16,7 @@ Choices, each documented where it is made:
 
 from hgap_mj.nets.base import MOVE_DIM, AgentNet, AgentOut, ObsDims
 from hgap_mj.nets.critics import QCritic, ValueCritic
-from hgap_mj.nets.distributions import ActionTerms, HybridAction, HybridActionDist, clip_move
+from hgap_mj.nets.distributions import ActionTerms, HybridAction, HybridActionDist
 from hgap_mj.nets.factory import AGENTS, CRITICS, Q_CRITICS, build_agent, build_critic, build_q_critic
 
 __all__ = [
@@ -35,5 +35,4 @@ __all__ = [
     "build_agent",
     "build_critic",
     "build_q_critic",
-    "clip_move",
 ]

@@ -77,7 +77,8 @@ class AgentConfig(NetConfig):
     hidden_dim: int = 64
     """``H``, size of the GRU hidden state."""
     init_log_std: float = -0.5
-    """Initial value of the state-independent move log-std (std ≈ 0.61 of the wheel range)."""
+    """Initial move log-std, the bias of its state-dependent head (``distributions``: the Beta's
+    concentration is ``exp(-2·log_std)``; -0.5 gives a std of about 0.42 of the wheel range at the centre)."""
 
 
 def check_feature_names(feature_names: Mapping[str, list[str]] | None, dims: ObsDims) -> None:
@@ -111,8 +112,8 @@ class AgentOut:
     """Output of ``AgentNet.forward`` for a batch of ``B`` agents observing ``M`` entities.
 
     Attributes:
-        move_mean: ``(B, 2)`` Gaussian mean of the wheel commands.
-        move_log_std: ``(B, 2)`` Gaussian log-std of the wheel commands.
+        move_mean: ``(B, 2)`` location of the wheel commands: their mode is ``tanh(move_mean)``.
+        move_log_std: ``(B, 2)`` spread of the wheel commands (``HybridActionDist``).
         engage_logits: ``(B, M+1)`` unmasked logits; index 0 is "none", ``j+1`` targets row ``j``.
         hidden: ``(B, H)`` new recurrent state.
         attention: ``(B, M+1, M+1)`` node-to-node weights of the last attention layer averaged
@@ -127,10 +128,12 @@ class AgentOut:
 
 
 class EgoHeads(nn.Module):
-    """Move Gaussian and "none" logit from the recurrent state ``h``.
+    """Move location and spread, and the "none" logit, from the recurrent state ``h``.
 
-    The move log-std is a state-independent learned parameter (MAPPO convention): it cannot be
-    exploited by the policy to shrink exploration in visited states only, and keeps PPO stable.
+    The move log-std is state-dependent: a linear head with a small-gain weight and bias
+    ``init_log_std``. A state-independent log-std parameter stepped by Adam at the actor's learning
+    rate barely moved in training (0.60 → 0.56 in 300k env steps), which left the sampled policy
+    far noisier than its mode; a head lets the policy sharpen where it is sure.
 
     Args:
         hidden_dim: ``H``.
@@ -140,12 +143,13 @@ class EgoHeads(nn.Module):
     def __init__(self, hidden_dim: int, init_log_std: float) -> None:
         super().__init__()
         self.move_mean = orthogonal_linear(hidden_dim, MOVE_DIM, gain=POLICY_HEAD_GAIN)
-        self.move_log_std = nn.Parameter(torch.full((MOVE_DIM,), float(init_log_std)))
+        self.move_log_std = orthogonal_linear(hidden_dim, MOVE_DIM, gain=POLICY_HEAD_GAIN)
+        nn.init.constant_(self.move_log_std.bias, float(init_log_std))
         self.none_logit = orthogonal_linear(hidden_dim, 1, gain=POLICY_HEAD_GAIN)
 
     def forward(self, h: Tensor) -> tuple[Tensor, Tensor, Tensor]:
         """Maps ``h (B, H)`` to ``move_mean (B, 2)``, ``move_log_std (B, 2)``, ``none_logit (B, 1)``."""
-        return self.move_mean(h), self.move_log_std.expand(h.shape[0], -1), self.none_logit(h)
+        return self.move_mean(h), self.move_log_std(h), self.none_logit(h)
 
 
 class AgentNet(nn.Module, abc.ABC):

@@ -52,6 +52,13 @@ class EncodedGraph:
     attention: Tensor
 
 
+def softmax_last(x: Tensor) -> Tensor:
+    """``softmax(x, dim=-1)`` spelled out: for rows of ~10 entries, torch's CPU kernel costs several times
+    this max/exp/divide (and its backward) in HGAP's forward and backward."""
+    e = (x - x.amax(dim=-1, keepdim=True).detach()).exp()
+    return e / e.sum(dim=-1, keepdim=True)
+
+
 class NodeScatter:
     """Assembles ``(B, N, D)`` node tensors from node 0's values and the sensed rows' values.
 
@@ -119,7 +126,7 @@ class HyperGATv2Layer(nn.Module):
         query_term = act.unsqueeze(1) @ gamma[:, :, 0].permute(0, 2, 3, 1)  # [b,h,k,j] = γ_q(o_j)·LReLU(τ[k])
         neighbour_term = (gamma[:, :, 1] * act.unsqueeze(2)).sum(-1).transpose(1, 2)  # [b,h,j] = γ_n(o_j)·LReLU(τ[j])
         scores = query_term + (neighbour_term + key_bias).unsqueeze(2)  # (B, heads, N, N)
-        omega = torch.softmax(scores, dim=-1).mean(dim=1)  # heads share τ, so averaging Ω is exact
+        omega = softmax_last(scores).mean(dim=1)  # heads share τ, so averaging Ω is exact
         omega = omega * node_mask.unsqueeze(-1).to(omega.dtype)
         # Invalid rows of Ω and τ are zero, so invalid rows of τ' stay zero.
         return tau + F.relu(omega @ tau), omega

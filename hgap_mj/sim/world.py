@@ -21,6 +21,11 @@ WRECK_BRAKE = 1.0  # N·m·s/rad of wheel-joint damping on a wreck (50 made cont
 WRECK_CASTER_PRIORITY = -1  # below the floor's 0: a wreck's casters take the floor's friction and skid
 
 
+STATE_FIELDS = ("time", "qpos", "qvel", "act", "qacc_warmstart", "ctrl", "qfrc_applied", "xfrc_applied", "eq_active",
+                "mocap_pos", "mocap_quat", "userdata", "plugin_state", "history")
+"""The MjData fields of a state row (mjSTATE_INTEGRATION): together they determine every future step."""
+
+
 def _check_ids(ids: np.ndarray | None, num_envs: int) -> np.ndarray:
     if ids is None:
         return np.arange(num_envs)
@@ -124,6 +129,31 @@ class BatchedWorld:
         self._qpos[ids] = qpos
         self.batch.forward(ids)
         self._warnings_seen[ids] = self.batch.warning[ids, :, 1].sum(axis=1)
+
+    def get_state(self) -> dict[str, np.ndarray]:
+        """Copies of everything that determines the future of every arena: the state rows
+        (``STATE_FIELDS``), the wrecks, the unit types and the warning counters."""
+        state = {f"physics/{f}": self.batch.bind(f).copy() for f in STATE_FIELDS}
+        state.update(disabled=self.disabled.copy(), units=self.units.copy(), warnings_seen=self._warnings_seen.copy())
+        return state
+
+    def set_state(self, state: dict[str, np.ndarray]) -> None:
+        """Restores a ``get_state()`` of a world of the same arena and size; the next steps are bit-identical.
+
+        Raises:
+            ValueError: If a key is missing or an array has the wrong shape.
+        """
+        for key, now in self.get_state().items():
+            if key not in state or np.shape(state[key]) != now.shape:
+                raise ValueError(f"world state {key!r}: expected shape {now.shape}, got "
+                                 f"{np.shape(state[key]) if key in state else 'nothing'}")
+        ids = np.arange(self.num_envs)
+        if self._unit_table is not None or not np.array_equal(state["units"], self.units):
+            self.set_units(ids, state["units"])
+        self._set_disabled(ids, np.asarray(state["disabled"], dtype=bool))
+        for f in STATE_FIELDS:
+            self.batch.bind(f)[...] = state[f"physics/{f}"]
+        self._warnings_seen = np.array(state["warnings_seen"], dtype=np.int64)
 
     def disable(self, mask: np.ndarray) -> None:
         """Turn robots into wrecks: wheels braked, casters dragging, chassis opaque to sight.

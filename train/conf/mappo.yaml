@@ -6,7 +6,7 @@ defaults:
   - mappo_config
   - task: arena_5v5
   - model: hgap
-  - critic: hgap
+  - critic: mlp
   - _self_
   - override hydra/job_logging: stdout
 
