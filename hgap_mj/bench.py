@@ -1,6 +1,7 @@
 """Benchmark: raw MuJoCo batch stepping vs the project's world and env on the same model.
 
     python -m hgap_mj.bench [--envs 1 16 64] [--seconds 3] [--json bench.json] [--peer vmas]
+    python -m hgap_mj.bench --train [--train-iterations 12] [--json bench.json]
 
 All figures of one run come from the same process, model and thread count, so their ratios are
 meaningful; absolute rates depend on the machine. Per arena count B it reports:
@@ -13,6 +14,12 @@ meaningful; absolute rates depend on the machine. Per arena count B it reports:
 - contacts_per_robot and us_per_physics_step (single arena, single thread);
 - env_steps_per_s, env_over_physics (env step time / physics time, target <= 1.25) once the env exists;
 - with --peer vmas, VMAS navigation (10 agents, 64 envs, CPU, random actions) and ours_over_vmas.
+
+With --train it instead runs the default MAPPO config (``python -m train.mappo`` with no
+overrides but the budget) for a fixed number of iterations and reports, first iteration left out
+as warm-up: train_agent_steps_per_s (end to end), train_env_s / train_inference_s / train_learn_s
+(per iteration), env_random_agent_steps_per_s (the same env, the learners acting with the random
+controller, timed in the same run) and train_over_env, their ratio.
 """
 
 from __future__ import annotations
@@ -119,7 +126,11 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument("--threads", type=int, default=0, help="mujoco.batch threads (0: all cores)")
     parser.add_argument("--json", metavar="PATH", help="also write the figures as JSON")
     parser.add_argument("--peer", choices=["vmas"], help="also run a peer simulator side by side")
+    parser.add_argument("--train", action="store_true", help="measure the default MAPPO training loop instead")
+    parser.add_argument("--train-iterations", type=int, default=12, help="training iterations with --train")
     args = parser.parse_args(argv)
+    if args.train:
+        return _report(bench_train(args.task, args.train_iterations, args.seconds), args.json)
 
     nthread = args.threads or os.cpu_count() or 1
     results: dict = {"task": args.task, "cores": os.cpu_count(), "threads": nthread,
@@ -137,13 +148,60 @@ def main(argv: list[str] | None = None) -> dict:
         print(f"  {k:32s}" + "".join(f"{results[f'B={b}'].get(k, float('nan')):14.3f}" for b in args.envs))
     for k, v in results.get("peer", {}).items():
         print(f"  {k:32s} {v:12.3f}")
-    if args.json:
-        tmp = f"{args.json}.tmp"
+    return _report({}, args.json, results)
+
+
+def _report(flat: dict, path: str | None, results: dict | None = None) -> dict:
+    """Prints the flat figures and writes the results (default: the flat figures) as JSON, atomically."""
+    for k, v in flat.items():
+        print(f"  {k:32s} {v:12.3f}" if isinstance(v, float) else f"  {k:32s} {v}")
+    results = flat if results is None else results
+    if path:
+        tmp = f"{path}.tmp"
         with open(tmp, "w") as f:
             json.dump(results, f, indent=2)
-        os.replace(tmp, args.json)
-        print(f"wrote {args.json}")
+        os.replace(tmp, path)
+        print(f"wrote {path}")
     return results
+
+
+def bench_train(task: str, iterations: int, seconds: float) -> dict:
+    """The default MAPPO config for ``iterations`` iterations, and the same env under random actions."""
+    import tempfile
+
+    import hgap_mj
+    from hgap_mj.algos.mappo import MAPPOConfig, train
+
+    cfg = MAPPOConfig()
+    budget = iterations * cfg.rollout_length * cfg.num_envs
+    rows: list[dict] = []
+    with tempfile.TemporaryDirectory() as tmp:
+        train({"task": {"name": task}, "total_steps": budget, "run_dir": f"{tmp}/run", "progress": False,
+               "tensorboard": False, "eval": {"at_start": False, "every": 0, "episodes": 1, "num_envs": 1}},
+              callback=lambda _i, m: rows.append({**m, "t": time.perf_counter()}))
+    timed = rows[1:]  # the first iteration warms up allocators and thread pools
+    # wall time between iteration ends: everything included (logging, checkpoint snapshots and writes)
+    wall = (rows[-1]["t"] - rows[0]["t"]) / len(timed)
+    env = hgap_mj.make_vec_env(task, cfg.num_envs, seed=0)
+    env.reset(0)
+    per_iter_agent_steps = cfg.rollout_length * cfg.num_envs * env.num_agents
+
+    def random_step(_i: int) -> None:
+        env.step(*env.team_actions(0, "random"))
+
+    env_rate = _rate(random_step, seconds) * cfg.num_envs * env.num_agents
+    train_rate = per_iter_agent_steps / wall
+    return {
+        "task": task, "cores": os.cpu_count(), "load_average_at_start": os.getloadavg()[0],
+        "iterations_timed": len(timed), "agent_steps_per_iteration": per_iter_agent_steps,
+        "train_agent_steps_per_s": train_rate,
+        "train_env_s": float(np.mean([r["perf/env_s"] for r in timed])),
+        "train_inference_s": float(np.mean([r["perf/inference_s"] for r in timed])),
+        "train_learn_s": float(np.mean([r["perf/learn_s"] for r in timed])),
+        "train_iteration_s": wall,
+        "env_random_agent_steps_per_s": env_rate,
+        "train_over_env": train_rate / env_rate,
+    }
 
 
 def bench_env(task: str, num_envs: int, seconds: float, nthread: int) -> dict[str, float]:

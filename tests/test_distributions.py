@@ -1,4 +1,4 @@
-"""Hybrid action distribution Beta(move) × MaskedCategorical(engage)."""
+"""Hybrid action distribution TanhNormal(move) × MaskedCategorical(engage)."""
 
 from __future__ import annotations
 
@@ -10,7 +10,7 @@ import torch
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from hgap_mj.nets.distributions import LOG_STD_RANGE, ActionTerms, HybridActionDist
+from hgap_mj.nets.distributions import ActionTerms, HybridActionDist
 
 seeds = st.integers(0, 2**31 - 1)
 
@@ -44,49 +44,57 @@ def test_categorical_entropy_and_probs_match_closed_form(seed: int, options: int
     np.testing.assert_allclose(dist.entropy().engage.numpy(), entropy, atol=1e-12)
 
 
-def reference_beta(mean: torch.Tensor, log_std: torch.Tensor) -> torch.distributions.Beta:
-    """The move law on [0, 1] from the documented parameterisation, built independently of the class."""
-    mode01 = (np.tanh(mean.detach().numpy()) + 1) / 2
-    kappa = np.exp(-2 * np.clip(log_std.detach().numpy(), *LOG_STD_RANGE))
-    return torch.distributions.Beta(torch.from_numpy(1 + kappa * mode01), torch.from_numpy(1 + kappa * (1 - mode01)))
+def reference_move(mean: torch.Tensor, log_std: torch.Tensor) -> torch.distributions.Distribution:
+    """The move law built independently of the class: torch's Normal pushed through its TanhTransform."""
+    base = torch.distributions.Normal(mean.detach(), log_std.detach().exp())
+    return torch.distributions.TransformedDistribution(base, [torch.distributions.TanhTransform()])
 
 
 @settings(max_examples=20, deadline=None)
 @given(seed=seeds)
-def test_log_prob_and_entropy_match_torch_beta_and_numpy_categorical(seed: int) -> None:
-    """Total log-prob = Beta log-density on [-1, 1] (torch.distributions) + masked categorical (numpy)."""
+def test_log_prob_matches_torch_tanh_normal_and_numpy_categorical(seed: int) -> None:
+    """Total log-prob = log-density of tanh(Normal) (torch.distributions) + masked categorical (numpy)."""
     dist, (mean, log_std, logits, mask), gen = random_dist(seed)
-    ref = reference_beta(mean, log_std)
-    move = torch.rand(mean.shape, generator=gen, dtype=torch.float64) * 1.98 - 0.99
+    raw = torch.randn(mean.shape, generator=gen, dtype=torch.float64) * 1.5
     engage = torch.multinomial(dist.engage_probs, 1, generator=gen).squeeze(-1)
     ok = allowed(mask).numpy()
     x = np.where(ok, logits.detach().numpy(), -np.inf)
     log_p = x - x.max(-1, keepdims=True)
     log_p = log_p - np.log(np.exp(log_p).sum(-1, keepdims=True))
-    expected_move = (ref.log_prob((move + 1) / 2) - math.log(2)).sum(-1)
+    expected_move = reference_move(mean, log_std).log_prob(torch.tanh(raw)).sum(-1)
     expected_total = expected_move.numpy() + log_p[np.arange(4), engage.numpy()]
-    lp = dist.log_prob(move, engage)
-    np.testing.assert_allclose(lp.total.detach().numpy(), expected_total, rtol=1e-9, atol=1e-9)
-    torch.testing.assert_close(dist.entropy().move, (ref.entropy() + math.log(2)).sum(-1))
+    lp = dist.log_prob(raw, engage)
+    np.testing.assert_allclose(lp.total.detach().numpy(), expected_total, rtol=1e-7, atol=1e-7)
+
+
+def test_log_prob_stays_exact_where_tanh_saturates() -> None:
+    """At u = 12, tanh(u) rounds to 1 in float32, but the log-prob from the pre-squash sample is finite and exact."""
+    mean, log_std = torch.full((1, 2), 11.0), torch.zeros(1, 2)
+    dist = HybridActionDist(mean, log_std, torch.zeros(1, 3))
+    raw = torch.full((1, 2), 12.0)
+    lp = dist.log_prob(raw, torch.zeros(1, dtype=torch.long)).move
+    expected = 2 * (-0.5 - 0.5 * math.log(2 * math.pi) - math.log(4 * math.exp(-24) / (1 + math.exp(-24)) ** 2))
+    assert torch.isfinite(lp).all() and lp.item() == pytest.approx(expected, rel=1e-6)
 
 
 @settings(max_examples=10, deadline=None)
 @given(seed=seeds)
 def test_move_density_matches_monte_carlo_histogram(seed: int) -> None:
-    """P(a ∈ bin) from 40k samples agrees with the integral of exp(log_prob) over the bin (each wheel)."""
+    """P(a ∈ bin) from 40k sampled commands agrees with the integral of exp(log_prob) over the bin (each wheel)."""
     _, (mean, log_std, logits, _), gen = random_dist(seed, batch=1)
     n = 40_000
     big = HybridActionDist(mean.repeat(n, 1), log_std.repeat(n, 1), logits.repeat(n, 1))
     move = big.sample(generator=gen).move
     edges = torch.linspace(-1, 1, 11, dtype=torch.float64)
-    grid = torch.linspace(-1, 1, 2001, dtype=torch.float64)[1:-1]
+    u = torch.linspace(-12, 12, 40_001, dtype=torch.float64)  # integrate in pre-squash space: exact bins in a = tanh(u)
     for d in range(2):
-        one = HybridActionDist(mean[:, d:d + 1].expand(len(grid), 1), log_std[:, d:d + 1].expand(len(grid), 1),
-                               torch.zeros(len(grid), 1))
-        density = one.log_prob(grid.unsqueeze(-1), torch.zeros(len(grid), dtype=torch.long)).move.exp()
+        one = HybridActionDist(mean[:, d:d + 1].expand(len(u), 1), log_std[:, d:d + 1].expand(len(u), 1),
+                               torch.zeros(len(u), 1))
+        density_u = (one.log_prob(u.unsqueeze(-1), torch.zeros(len(u), dtype=torch.long)).move.exp()
+                     * (1 - torch.tanh(u) ** 2))  # p(a) da = p(a(u)) a'(u) du
         for lo, hi in zip(edges[:-1], edges[1:]):
-            inside = (grid >= lo) & (grid < hi)
-            mass = float(density[inside].sum() * (grid[1] - grid[0]))
+            inside = (torch.tanh(u) >= lo) & (torch.tanh(u) < hi)
+            mass = float(density_u[inside].sum() * (u[1] - u[0]))
             freq = float(((move[:, d] >= lo) & (move[:, d] < hi)).double().mean())
             assert abs(freq - mass) < 0.015, (d, float(lo), freq, mass)
 
@@ -99,7 +107,7 @@ def test_entropy_matches_monte_carlo_of_sample_log_probs(seed: int) -> None:
     n = 20_000
     big = HybridActionDist(mean.repeat(n, 1), log_std.repeat(n, 1), logits.repeat(n, 1), mask.repeat(n, 1))
     action = big.sample(generator=gen)
-    lp = big.log_prob(action.move, action.engage)
+    lp = big.log_prob(action.move_raw, action.engage)
     mc_move = -lp.move.view(n, 3).mean(0)
     mc_engage = -lp.engage.view(n, 3).mean(0)
     ent = dist.entropy()
@@ -109,28 +117,23 @@ def test_entropy_matches_monte_carlo_of_sample_log_probs(seed: int) -> None:
 
 @settings(max_examples=20, deadline=None)
 @given(seed=seeds)
-def test_deterministic_move_is_the_density_mode(seed: int) -> None:
-    """mode().move = tanh(move_mean), and no command on a fine grid is more likely (per wheel)."""
-    dist, (mean, log_std, _, _), _ = random_dist(seed)
-    mode = dist.mode().move
-    torch.testing.assert_close(mode, torch.tanh(mean))
-    grid = torch.linspace(-1 + 1e-4, 1 - 1e-4, 4001, dtype=torch.float64)
-    for b in range(mean.shape[0]):
-        for d in range(2):
-            one = HybridActionDist(mean[b, d].expand(len(grid), 1), log_std[b, d].expand(len(grid), 1),
-                                   torch.zeros(len(grid), 1))
-            on_grid = one.log_prob(grid.unsqueeze(-1), torch.zeros(len(grid), dtype=torch.long)).move
-            at_mode = HybridActionDist(mean[b, d].view(1, 1), log_std[b, d].view(1, 1), torch.zeros(1, 1))
-            lp_mode = at_mode.log_prob(mode[b, d].view(1, 1), torch.zeros(1, dtype=torch.long)).move
-            assert float(lp_mode) >= float(on_grid.max()) - 1e-9
+def test_deterministic_move_is_each_wheels_median_command(seed: int) -> None:
+    """mode().move = tanh(move_mean): half of 20k sampled commands lie below it, per wheel."""
+    dist, (mean, log_std, logits, _), gen = random_dist(seed, batch=1)
+    torch.testing.assert_close(dist.mode().move, torch.tanh(mean))
+    n = 20_000
+    big = HybridActionDist(mean.repeat(n, 1), log_std.repeat(n, 1), logits.repeat(n, 1))
+    below = (big.sample(generator=gen).move < dist.mode().move).double().mean(0)
+    torch.testing.assert_close(below, torch.full((2,), 0.5, dtype=torch.float64), atol=0.015, rtol=0)
 
 
 def test_samples_are_valid_commands_and_saturated_commands_are_reachable() -> None:
     """Every sample lies in [-1, 1] (nothing to clip); a confident policy puts its mass next to full speed."""
-    dist = HybridActionDist(torch.full((5000, 2), 4.0), torch.full((5000, 2), -3.0), torch.zeros(5000, 3))
-    move = dist.sample(generator=torch.Generator().manual_seed(0)).move
-    assert move.min() >= -1 and move.max() <= 1 and torch.isfinite(move).all()
-    assert move.mean() > 0.99 and dist.mode().move.min() > 0.999
+    dist = HybridActionDist(torch.full((5000, 2), 4.0), torch.full((5000, 2), -1.0), torch.zeros(5000, 3))
+    action = dist.sample(generator=torch.Generator().manual_seed(0))
+    assert action.move.min() >= -1 and action.move.max() <= 1 and torch.isfinite(action.move).all()
+    torch.testing.assert_close(action.move, torch.tanh(action.move_raw))
+    assert action.move.mean() > 0.99 and dist.mode().move.min() > 0.999
 
 
 def test_mask_respected_over_many_samples_and_frequencies_match() -> None:
@@ -157,7 +160,7 @@ def test_none_is_always_allowed() -> None:
 def test_gradients_are_finite_and_zero_on_masked_logits(seed: int, mask_p: float) -> None:
     dist, (mean, log_std, logits, mask), gen = random_dist(seed, mask_p=mask_p, requires_grad=True)
     action = dist.sample(generator=gen)
-    lp, ent = dist.log_prob(action.move, action.engage), dist.entropy()
+    lp, ent = dist.log_prob(action.move_raw, action.engage), dist.entropy()
     (lp.total.sum() + ent.total.sum()).backward()
     for tensor in (mean, log_std, logits):
         assert torch.isfinite(tensor.grad).all()
@@ -189,7 +192,7 @@ def test_arbitrary_leading_shape_and_broadcast_log_std() -> None:
     dist = HybridActionDist(mean, torch.full((2,), -1.0), logits, torch.ones(5, 3, 8, dtype=torch.bool))
     action = dist.sample()
     assert action.move.shape == (5, 3, 2) and action.engage.shape == (5, 3)
-    terms = dist.log_prob(action.move, action.engage)
+    terms = dist.log_prob(action.move_raw, action.engage)
     assert isinstance(terms, ActionTerms) and terms.total.shape == (5, 3)
     assert dist.entropy().engage[0, 0].item() == pytest.approx(math.log(8))
 

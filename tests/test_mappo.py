@@ -6,6 +6,7 @@ Fast: tiny arenas, few steps. The bounded learning check is in test_mappo_learni
 from __future__ import annotations
 
 import csv
+import dataclasses
 import math
 from pathlib import Path
 
@@ -276,12 +277,39 @@ def _random_rollout(env, actor, T: int = 10, seed: int = 0) -> Rollout:
     death = torch.randint(1, T + 4, (B, N), generator=g)
     buf.active.copy_(torch.arange(T).view(T, 1, 1) < death)
     buf.starts[0] = True
-    buf.move.normal_(generator=g)
+    buf.move.uniform_(-0.99, 0.99, generator=g)  # wheel commands
     buf.logp.normal_(generator=g)
     buf.advantages.normal_(generator=g)
     buf.returns.normal_(generator=g)
     buf.values.normal_(generator=g)
     return buf
+
+
+def test_non_finite_update_is_skipped_counted_and_leaves_weights_unchanged() -> None:
+    env, cfg, actor, critic = _tiny_setup()
+    buf = _random_rollout(env, actor)
+    buf.advantages[0, 0, 0] = float("nan")  # every minibatch holding this unit gets a NaN loss
+    opt = Optimisers(torch.optim.Adam(actor.parameters()), torch.optim.Adam(critic.parameters()))
+    before = {k: v.clone() for k, v in actor.state_dict().items()}
+    out = ppo_update(actor, critic, opt, None, buf, dataclasses.replace(cfg, minibatch_size=10_000),
+                     np.random.default_rng(0))
+    assert out["stats/updates"] == 0 and out["stats/skipped_updates"] == cfg.epochs
+    for k, v in actor.state_dict().items():
+        assert torch.equal(v, before[k]), k
+
+
+def test_diverged_run_stops_and_keeps_a_finite_last_checkpoint(tmp_path: Path) -> None:
+    """lr_actor=1e4: updates go non-finite and are skipped; the run stops with a clear message or finishes, and
+    every checkpoint it wrote holds finite weights only."""
+    run = tmp_path / "div"
+    try:
+        mappo.train(tiny_config(run, lr_actor=1e4, lr_critic=1e4, total_steps=400))
+    except mappo.DivergedError as err:
+        assert "diverged" in str(err) or "non-finite" in str(err)
+    for name in ("last.pt", "best.pt"):
+        ckpt = load_checkpoint(run / "checkpoints" / name)
+        for part in ("actor", "critic_state"):
+            assert all(torch.isfinite(v).all() for v in ckpt[part].values() if v.is_floating_point()), (name, part)
 
 
 def test_active_masks_zero_out_dead_agents_loss() -> None:
@@ -384,9 +412,11 @@ def test_run_dir_checkpoint_roundtrip_and_exact_resume(tmp_path: Path) -> None:
     for key, value in ckpt["critic_state"].items():
         assert torch.equal(value, resumed["critic_state"][key]), key
 
-    # a resume that changes the algorithm is refused, naming the key
+    # a resume that changes the algorithm, or torch's thread count (its reductions depend on it), is refused
     with pytest.raises(CheckpointError, match="lr_actor"):
         mappo.train(tiny_config(part, resume=True, lr_actor=1e-3))
+    with pytest.raises(CheckpointError, match="torch_threads: 0 \\(run\\) vs 1 \\(now\\)"):
+        mappo.train(tiny_config(part, resume=True, torch_threads=1))
     # a fresh run into an existing run directory is refused
     with pytest.raises(CheckpointError, match="resume=true"):
         mappo.train(tiny_config(part))
@@ -473,6 +503,9 @@ def test_bad_config_values_fail_before_any_work(tmp_path: Path) -> None:
         ({"learning_rate": 1e-3}, "learning_rate"),
         ({"rollout_length": 12}, "multiple of chunk_length"),
         ({"gamma": 1.5}, "gamma"),
+        ({"lr_actor": float("inf")}, "lr_actor must be a finite number"),
+        ({"lr_actor": float("nan")}, "lr_actor"),
+        ({"ent_coef_engage": float("inf")}, "ent_coef_engage must be a finite number"),
         ({"model": {"name": "hgap", "width": 3}}, "width"),
         ({"model": {"name": "transformer"}}, "transformer"),
     ):

@@ -15,20 +15,24 @@ from nets_helpers import (
 from torch.nn import functional as F
 
 from hgap_mj.nets.graph_attention import LEAKY_SLOPE, EntityGraphEncoder, HyperGATv2Layer, NodeScatter
-from hgap_mj.nets.layers import HyperLinear
+from hgap_mj.nets.layers import FactorisedHyperLinear, HyperLinear
 
 
 @settings(max_examples=20, deadline=None)
-@given(rows=st.integers(0, 7), seed=st.integers(0, 2**31 - 1))
-def test_hyper_linear_is_a_per_row_generated_linear_map(rows: int, seed: int) -> None:
-    """H_tran: τ[j] = W(o_j)ᵀ o_j + b(o_j), with W, b generated from o_j itself."""
+@given(rows=st.integers(0, 7), seed=st.integers(0, 2**31 - 1), factorised=st.booleans())
+def test_hyper_linear_is_a_per_row_generated_linear_map(rows: int, seed: int, factorised: bool) -> None:
+    """H_tran: τ[j] = W(o_j)ᵀ o_j + b(o_j), with W, b generated from o_j itself (full or factorised output layer)."""
     torch.manual_seed(seed)
-    layer = HyperLinear(5, 4, 3).double()
+    layer = (FactorisedHyperLinear(5, 4, 3, rank=2) if factorised else HyperLinear(5, 4, 3)).double()
+    for p in layer.parameters():  # random biases too: zero-initialised ones would hide a bias bug
+        torch.nn.init.normal_(p)
     x = torch.randn(rows, 5, dtype=torch.float64)
     weight, bias = layer.generate(x)
     assert weight.shape == (rows, 5, 4) and bias.shape == (rows, 4)
     expected = torch.einsum("ni,nio->no", x, weight) + bias
     torch.testing.assert_close(layer(x), expected)
+    if factorised and rows:
+        assert int(torch.linalg.matrix_rank(weight).max()) <= 2
     if rows >= 2 and not torch.equal(*F.relu(layer.trunk(x[:2]))):  # rows get their own matrices
         assert not torch.allclose(weight[0], weight[1])
 

@@ -86,6 +86,14 @@ def test_bad_override_fails_at_composition(override: str, key: str) -> None:
         compose_cfg(overrides=[override])
 
 
+@pytest.mark.parametrize("override", ["lr_actor=inf", "lr_actor=nan", "lr_critic=-inf"])
+def test_non_finite_learning_rates_are_refused_before_any_work(tmp_path: Path, override: str) -> None:
+    cfg = compose_cfg(overrides=[override, f"run_dir={tmp_path / 'never'}"])
+    with pytest.raises(ValueError, match=override.split("=")[0]):
+        mappo.train(cfg)
+    assert not (tmp_path / "never").exists()
+
+
 def test_task_override_choices_are_validated_by_taskspec_before_any_work(tmp_path: Path) -> None:
     cfg = compose_cfg(overrides=["task.opponent=rocks", f"run_dir={tmp_path / 'never'}"])  # a str: composes
     with pytest.raises(ValueError, match="opponent"):

@@ -20,7 +20,7 @@ import hydra
 from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig, OmegaConf
 
-from hgap_mj.algos.mappo import find_run_to_resume, train
+from hgap_mj.algos.mappo import DivergedError, find_run_to_resume, train
 from train.config import GROUPS, register_configs
 from viz.hooks import EvalRecorder
 
@@ -64,7 +64,7 @@ def main(cfg: DictConfig) -> Any:
             cfg = resume_config(cfg)
         recorder = EvalRecorder(every=cfg.record.every, episodes=cfg.record.episodes) if cfg.record.every else None
         result = train(cfg, eval_wrapper=recorder.evaluation if recorder else None)
-    except ValueError as err:  # bad config, task overrides, or checkpoint (CheckpointError): no traceback
+    except (ValueError, DivergedError) as err:  # bad config, task overrides, checkpoint, divergence: no traceback
         print(f"error: {err}", file=sys.stderr)
         sys.exit(2)
     except KeyboardInterrupt:

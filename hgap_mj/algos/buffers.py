@@ -32,7 +32,7 @@ class Rollout:
         active: ``(T, B, N)`` bool, the agent was alive when it acted (dead agents' loss is masked).
         starts: ``(T, B)`` bool, step ``t`` is the first step of an episode (hidden state reset).
         hidden: ``(T, B, N, H)`` actor hidden state fed into step ``t``.
-        move: ``(T, B, N, 2)`` unclipped Gaussian move sample.
+        move: ``(T, B, N, 2)`` pre-squash move sample (the env was given its tanh).
         engage: ``(T, B, N)`` int64 engagement option.
         logp: ``(T, B, N)`` log-probability of the joint (move, engage) sample under the behaviour policy.
         reward: ``(T, B, N)`` reward of step ``t``.

@@ -3,7 +3,7 @@
     config → validate → seed → env, nets, optimisers → resume | init_from → run dir
     for each iteration:
         rollout: T steps of B arenas, continuing their running episodes and hidden states,
-                 actions sampled from Beta(move) × MaskedCategorical(engage)
+                 actions sampled from TanhNormal(move) × MaskedCategorical(engage)
         critic: values of every state of the rollout in large batches, bootstrap on truncation
         GAE (γ, λ), value-normaliser update, advantage normalisation over alive agents
         PPO: epochs × minibatches of whole (chunk, arena) sequences, separate Adam for actor/critic
@@ -431,11 +431,11 @@ def collect_rollout(runner: Runner, actor: AgentNet, buf: Rollout,
         buf.hidden[t] = hidden.view(B, N, -1)
         step = act(actor, obs_tensors(obs), hidden, deterministic=False, generator=runner.gen)
         action = step.action
-        buf.logp[t] = step.dist.log_prob(action.move, action.engage).total.view(B, N)
-        buf.move[t] = action.move.view(B, N, -1)
+        buf.logp[t] = step.dist.log_prob(action.move_raw, action.engage).total.view(B, N)
+        buf.move[t] = action.move_raw.view(B, N, -1)
         buf.engage[t] = action.engage.view(B, N)
         t1 = time.perf_counter()
-        obs, reward, terminated, _, info = env.step(buf.move[t].numpy(), buf.engage[t].numpy())
+        obs, reward, terminated, _, info = env.step(action.move.view(B, N, -1).numpy(), buf.engage[t].numpy())
         state = env.state()
         stats.env_s += time.perf_counter() - t1
         stats.inference_s += t1 - t0
@@ -700,6 +700,14 @@ def transfer_weights(src: Path, env: VecEnv, actor: AgentNet, critic: ValueCriti
 
 
 # ============================================================================ the training loop
+DIVERGED_ITERATIONS = 3
+"""A run stops once this many consecutive iterations had only non-finite updates."""
+
+
+class DivergedError(RuntimeError):
+    """Training diverged: losses or gradients stayed non-finite; the last good checkpoint is kept."""
+
+
 def _interrupt(signum: int, frame: Any) -> None:
     raise KeyboardInterrupt(f"signal {signum}")
 
@@ -795,6 +803,11 @@ def train(config: Any, callback: Callable[[int, dict[str, Any]], None] | None = 
     start_wall = time.time() - progress["wall_time"]  # wall time accumulates across resumes
 
     def snapshot() -> dict[str, Any]:
+        bad = [name for net in (actor, critic) for name, p in net.state_dict().items()
+               if p.is_floating_point() and not torch.isfinite(p).all()]
+        if bad:  # never checkpoint non-finite weights: the previous snapshot stays the one to save
+            raise DivergedError(f"non-finite weights ({', '.join(bad[:4])}{', ...' if len(bad) > 4 else ''}) after "
+                                f"iteration {progress['iteration']}; checkpoints/last.pt keeps the last good state")
         return make_checkpoint(resolved, runner, actor, critic, opt, value_norm, progress)
 
     def evaluate_now(row: dict[str, Any]) -> None:
@@ -819,6 +832,7 @@ def train(config: Any, callback: Callable[[int, dict[str, Any]], None] | None = 
                dynamic_ncols=True, disable=not cfg.progress, desc=f"mappo {task.name} {actor.name}",
                smoothing=0.0, mininterval=1.0)  # rate = run average (rollouts are fast, updates are not): honest ETA
     boundary = snapshot()
+    diverged = 0  # consecutive iterations whose updates were all skipped
     previous_sigterm = None
     if threading.current_thread() is threading.main_thread():  # schedulers stop jobs with SIGTERM: save like Ctrl-C
         previous_sigterm = signal.signal(signal.SIGTERM, _interrupt)
@@ -850,6 +864,12 @@ def train(config: Any, callback: Callable[[int, dict[str, Any]], None] | None = 
             actor.train(), critic.train()
             losses = ppo_update(actor, critic, opt, value_norm, buf, cfg, shuffle_rng(cfg.seed, iteration))
             learn_s = time.perf_counter() - t_learn
+            diverged = diverged + 1 if losses["stats/updates"] == 0 else 0
+            if diverged >= DIVERGED_ITERATIONS:
+                raise DivergedError(
+                    f"every update of the last {diverged} iterations had a non-finite loss or gradient (skipped): the run "
+                    f"has diverged. checkpoints/last.pt keeps iteration {boundary['progress']['iteration']}, the last "
+                    "good state; start again with smaller lr_actor / lr_critic or max_grad_norm")
             progress["iteration"] = iteration
             progress["env_steps"] = iteration * steps_per_iter
             progress["wall_time"] = time.time() - start_wall
@@ -887,6 +907,9 @@ def train(config: Any, callback: Callable[[int, dict[str, Any]], None] | None = 
                 logger.plot()
             if callback is not None:
                 callback(iteration, metrics)
+    except DivergedError:
+        save_checkpoint(ckpt_dir / "last.pt", boundary)
+        raise
     except KeyboardInterrupt:
         save_checkpoint(ckpt_dir / "last.pt", boundary)
         bar.close()

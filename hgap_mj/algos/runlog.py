@@ -73,12 +73,13 @@ class RunLogger:
         path = self.run_dir / "curves.png"
         fig, axes = plt.subplots(1, 2, figsize=(10, 3.8))
         for ax, key, label in ((axes[0], "win_rate", "win rate"), (axes[1], "return", "episode return")):
-            for prefix, style in (("train", "-"), ("eval", "o-")):
+            for prefix, style, name in (("train", "-", "sampled policy (training episodes)"),
+                                        ("eval", "o-", "evaluation")):
                 pts = [(r["env_steps"], r.get(f"{prefix}/{key}")) for r in self.rows]
                 pts = [(x, y) for x, y in pts if isinstance(y, (int, float)) and not math.isnan(y)]
                 if pts:
                     xs, ys = zip(*pts)
-                    ax.plot(xs, ys, style, label=f"{prefix}", markersize=3)
+                    ax.plot(xs, ys, style, label=name, markersize=3, linewidth=1 if prefix == "train" else 1.5)
             if key == "win_rate":
                 lo = [(r["env_steps"], r.get("eval/win_ci_low"), r.get("eval/win_ci_high")) for r in self.rows]
                 lo = [t for t in lo if isinstance(t[1], float) and not math.isnan(t[1])]

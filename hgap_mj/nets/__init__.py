@@ -6,8 +6,8 @@ Public API (DESIGN §2): ``build_agent``, ``build_critic``, ``build_q_critic``, 
 Choices, each documented where it is made:
 
 * Move log-std: a state-dependent head (``base.EgoHeads``).
-* Move distribution: a Beta on ``[-1, 1]`` parameterised by its mode ``tanh(move_mean)``, so the
-  deterministic action is the most likely command and no sample is clipped (``distributions``).
+* Move distribution: a tanh-squashed Gaussian with the exact Jacobian; the deterministic command
+  ``tanh(move_mean)`` is each wheel's median, and no sample is clipped (``distributions``).
 * HPN entity type: the team one-hot (``team_ally/team_enemy/team_landmark``); unit type stays a
   feature of the hypernetworks' input (``hpn``).
 * HGAP attention vectors: ``Γ[k,j] = H_atten(o_j)``, generated per node from its raw features,

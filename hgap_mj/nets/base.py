@@ -77,8 +77,7 @@ class AgentConfig(NetConfig):
     hidden_dim: int = 64
     """``H``, size of the GRU hidden state."""
     init_log_std: float = -0.5
-    """Initial move log-std, the bias of its state-dependent head (``distributions``: the Beta's
-    concentration is ``exp(-2·log_std)``; -0.5 gives a std of about 0.42 of the wheel range at the centre)."""
+    """Initial log-std of the pre-squash move Gaussian: the bias of its state-dependent head (``distributions``)."""
 
 
 def check_feature_names(feature_names: Mapping[str, list[str]] | None, dims: ObsDims) -> None:
@@ -112,8 +111,8 @@ class AgentOut:
     """Output of ``AgentNet.forward`` for a batch of ``B`` agents observing ``M`` entities.
 
     Attributes:
-        move_mean: ``(B, 2)`` location of the wheel commands: their mode is ``tanh(move_mean)``.
-        move_log_std: ``(B, 2)`` spread of the wheel commands (``HybridActionDist``).
+        move_mean: ``(B, 2)`` mean of the pre-squash Gaussian: the deterministic command is ``tanh(move_mean)``.
+        move_log_std: ``(B, 2)`` its log-std (``HybridActionDist``).
         engage_logits: ``(B, M+1)`` unmasked logits; index 0 is "none", ``j+1`` targets row ``j``.
         hidden: ``(B, H)`` new recurrent state.
         attention: ``(B, M+1, M+1)`` node-to-node weights of the last attention layer averaged

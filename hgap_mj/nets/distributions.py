@@ -1,21 +1,22 @@
-"""Hybrid action distribution ``Beta(move) × MaskedCategorical(engage)`` (DESIGN §5).
+"""Hybrid action distribution ``TanhNormal(move) × MaskedCategorical(engage)`` (DESIGN §5).
 
-Move: each wheel command follows a Beta distribution stretched to ``[-1, 1]``, parameterised by its
-**mode** ``m = tanh(move_mean)`` and a concentration ``κ = exp(-2·move_log_std)``:
-``α = 1 + κ(1+m)/2``, ``β = 1 + κ(1-m)/2``. Since ``α, β > 1`` the density is unimodal with its mode
-exactly at ``m``, so the deterministic action (``mode()``) is the most likely command, and every
-sample is a valid command: nothing is clipped, so the log-prob of what the robot executes is exact,
-and a policy can put its mass on saturated commands (``m → ±1``). ``move_log_std`` is about the log
-of the standard deviation at the centre (``std ≈ exp(move_log_std)`` for large ``κ``). Log-probs and
-entropies are closed-form (densities are taken on ``[-1, 1]``, hence the ``log 2`` terms).
+Move: each wheel command is ``tanh(u)`` with ``u ~ Normal(move_mean, exp(move_log_std))``. Every
+sample is a valid command, so nothing is clipped and the log-prob of what the robot executes is exact:
+``log p(a) = log N(u) − Σ log(1 − tanh²(u))`` (the Jacobian of the squash, computed stably from
+``u``, which the rollout stores as ``move_raw``). The deterministic action is ``tanh(move_mean)``,
+the **median** of each wheel's command (tanh is monotone), which the sampled commands scatter around
+and average to for any spread. (A Beta parameterised by its mode was tried: with a command std of
+0.28 its mode sat far beyond its mean, and the deterministic policy won 3% where the sampled one won
+23%; README.) The entropy of the squashed law is that of the Gaussian plus ``E[log(1 − tanh²(u))]``,
+computed by Gauss–Hermite quadrature (deterministic, differentiable, accurate to ~1e-6).
 
 Engage: a categorical over ``K = M + 1`` options (0 = "none") restricted by ``engage_mask``.
 Masked logits are replaced by the dtype's most negative finite value, so masked options get
 probability exactly zero while every log-prob, entropy and gradient stays finite. Option 0 is
 always allowed, so no row is empty. The same joint law read as ``Bernoulli(fire) ×
-Categorical(target | fire)`` defines the mode: fire when firing is more likely than not, at the
-most likely allowed target. (The flat argmax would choose "none" whenever the firing mass is split
-over several targets.)
+Categorical(target | fire)`` defines the deterministic choice: fire when firing is more likely than
+not, at the most likely allowed target. (The flat argmax would choose "none" whenever the firing
+mass is split over several targets.)
 
 Sizes come from the tensors' last dimensions; any leading batch shape ``(...)`` works.
 """
@@ -25,13 +26,16 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+import numpy as np
 import torch
 from torch import Tensor
+from torch.nn import functional as F
 
 LOG_STD_RANGE = (-5.0, 2.0)
-"""``move_log_std`` is clamped to this range: concentrations from ``e^-4`` (nearly uniform) to ``e^10``."""
+"""``move_log_std`` is clamped to this range."""
+_HALF_LOG_2PI = 0.5 * math.log(2.0 * math.pi)
 _LOG_2 = math.log(2.0)
-_EPS = 1e-6  # Beta coordinates are kept in [eps, 1 - eps] where a log is taken
+_HERMITE_X, _HERMITE_W = (torch.from_numpy(v) for v in np.polynomial.hermite.hermgauss(24))
 
 
 @dataclass
@@ -39,12 +43,15 @@ class HybridAction:
     """A hybrid action.
 
     Attributes:
-        move: ``(..., D)`` wheel commands in ``[-1, 1]``.
+        move: ``(..., D)`` wheel commands in ``[-1, 1]`` (what the env is given).
         engage: ``(...)`` int64 option index; 0 = none, ``j+1`` targets entity row ``j``.
+        move_raw: ``(..., D)`` the Gaussian sample before the squash, ``move = tanh(move_raw)``
+            (what ``log_prob`` takes: it keeps the log-prob exact where ``tanh`` saturates).
     """
 
     move: Tensor
     engage: Tensor
+    move_raw: Tensor
 
 
 @dataclass
@@ -52,7 +59,7 @@ class ActionTerms:
     """Per-part log-probs or entropies.
 
     Attributes:
-        move: ``(...)`` Beta term, summed over move dimensions.
+        move: ``(...)`` squashed-Gaussian term, summed over move dimensions.
         engage: ``(...)`` categorical term.
     """
 
@@ -65,25 +72,16 @@ class ActionTerms:
         return self.move + self.engage
 
 
-def _standard_gamma(concentration: Tensor, generator: torch.Generator | None) -> Tensor:
-    """Gamma(concentration, 1) samples; drawn from ``generator`` when one is given.
-
-    ``torch._standard_gamma`` has no generator argument, so with a generator the global stream is
-    forked and seeded from it: the draw is then a function of the generator alone.
-    """
-    if generator is None:
-        return torch._standard_gamma(concentration)
-    seed = int(torch.randint(0, 2**62, (), generator=generator))
-    with torch.random.fork_rng(devices=[]):
-        torch.manual_seed(seed)
-        return torch._standard_gamma(concentration)
+def log1m_tanh_sq(u: Tensor) -> Tensor:
+    """``log(1 − tanh²(u)) = 2·(log 2 − u − softplus(−2u))``, finite for every finite ``u``."""
+    return 2.0 * (_LOG_2 - u - F.softplus(-2.0 * u))
 
 
 class HybridActionDist:
-    """``Beta(mode=tanh(move_mean), κ=exp(-2 move_log_std)) × MaskedCategorical(engage_logits, engage_mask)``.
+    """``tanh(Normal(move_mean, exp(move_log_std))) × MaskedCategorical(engage_logits, engage_mask)``.
 
     Args:
-        move_mean: ``(..., D)`` unbounded location; the mode of the move is ``tanh(move_mean)``.
+        move_mean: ``(..., D)`` mean of the pre-squash Gaussian; the deterministic command is its tanh.
         move_log_std: ``(..., D)`` or broadcastable to it; clamped to ``LOG_STD_RANGE``.
         engage_logits: ``(..., K)`` unmasked logits.
         engage_mask: ``(..., K)`` bool, true where allowed; None allows everything. Entry 0 is
@@ -115,11 +113,8 @@ class HybridActionDist:
         else:
             allowed = engage_mask.to(torch.bool).clone()
             allowed[..., 0] = True
-        self.move_mode = torch.tanh(move_mean)
-        kappa = torch.exp(-2.0 * move_log_std.clamp(*LOG_STD_RANGE))
-        half = 0.5 * (1.0 + self.move_mode)  # the mode in Beta coordinates [0, 1]
-        self.alpha = 1.0 + kappa * half
-        self.beta = 1.0 + kappa * (1.0 - half)
+        self.move_mean = move_mean
+        self.move_log_std = move_log_std.clamp(*LOG_STD_RANGE)
         self.engage_allowed = allowed
         masked = engage_logits.masked_fill(~allowed, torch.finfo(engage_logits.dtype).min)
         self.engage_log_probs = torch.log_softmax(masked, dim=-1)
@@ -131,54 +126,59 @@ class HybridActionDist:
 
     @property
     def move_std(self) -> Tensor:
-        """``(..., D)`` standard deviation of each wheel command."""
-        a, b = self.alpha, self.beta
-        return 2.0 * torch.sqrt(a * b / ((a + b).square() * (a + b + 1.0)))
+        """``(..., D)`` standard deviation of the pre-squash Gaussian."""
+        return self.move_log_std.exp()
 
     def sample(self, generator: torch.Generator | None = None) -> HybridAction:
-        """Draws one action per batch element (a Beta sample as a ratio of two Gamma samples).
+        """Draws one action per batch element.
 
         Args:
             generator: Optional RNG for reproducible sampling.
         """
-        a, b = _standard_gamma(torch.stack([self.alpha.detach(), self.beta.detach()]), generator)
-        move = (2.0 * a / (a + b) - 1.0).clamp(-1.0, 1.0)
+        mean = self.move_mean.detach()
+        noise = torch.randn(mean.shape, generator=generator, device=mean.device, dtype=mean.dtype)
+        raw = mean + self.move_log_std.detach().exp() * noise
         probs = self.engage_probs.detach()
         flat = probs.reshape(-1, probs.shape[-1])
         engage = torch.multinomial(flat, 1, generator=generator).view(probs.shape[:-1])
-        return HybridAction(move=move, engage=engage)
+        return HybridAction(move=torch.tanh(raw), engage=engage, move_raw=raw)
 
     def mode(self) -> HybridAction:
-        """The deterministic action: the move's mode, and fire (at the likeliest allowed target) iff ``P(fire) > ½``."""
+        """The deterministic action: each wheel's median command ``tanh(move_mean)``, and fire (at the likeliest
+        allowed target) iff ``P(fire) > ½``."""
         probs = self.engage_probs
-        target = probs[..., 1:].argmax(-1) + 1 if probs.shape[-1] > 1 else torch.zeros_like(probs[..., 0], dtype=torch.long)
+        if probs.shape[-1] > 1:
+            target = probs[..., 1:].argmax(-1) + 1
+        else:
+            target = torch.zeros(probs.shape[:-1], dtype=torch.long, device=probs.device)
         fire = probs[..., 0] < 0.5
-        return HybridAction(move=self.move_mode, engage=torch.where(fire, target, torch.zeros_like(target)))
+        return HybridAction(move=torch.tanh(self.move_mean), engage=torch.where(fire, target, torch.zeros_like(target)),
+                            move_raw=self.move_mean)
 
-    def log_prob(self, move: Tensor, engage: Tensor) -> ActionTerms:
-        """Log-probabilities of ``move (..., D)`` in ``[-1, 1]`` and ``engage (...)`` int.
-
-        A masked ``engage`` gets a huge negative (finite) log-prob.
+    def log_prob(self, move_raw: Tensor, engage: Tensor) -> ActionTerms:
+        """Log-probabilities of the command ``tanh(move_raw)`` (``move_raw (..., D)``, the pre-squash sample) and of
+        ``engage (...)`` int. A masked ``engage`` gets a huge negative (finite) log-prob.
         """
-        if move.shape != self.move_mode.shape:
-            raise ValueError(f"move: expected shape {tuple(self.move_mode.shape)}, got {tuple(move.shape)}")
+        if move_raw.shape != self.move_mean.shape:
+            raise ValueError(f"move: expected shape {tuple(self.move_mean.shape)}, got {tuple(move_raw.shape)}")
         if engage.shape != self.engage_log_probs.shape[:-1]:
             raise ValueError(
                 f"engage: expected shape {tuple(self.engage_log_probs.shape[:-1])}, got {tuple(engage.shape)}"
             )
-        x = (0.5 * (move + 1.0)).clamp(_EPS, 1.0 - _EPS)
-        a, b = self.alpha, self.beta
-        log_beta_fn = torch.lgamma(a) + torch.lgamma(b) - torch.lgamma(a + b)
-        move_lp = ((a - 1.0) * torch.log(x) + (b - 1.0) * torch.log1p(-x) - log_beta_fn - _LOG_2).sum(-1)
+        z = (move_raw - self.move_mean) * torch.exp(-self.move_log_std)
+        gauss = -0.5 * z.square() - self.move_log_std - _HALF_LOG_2PI
+        move_lp = (gauss - log1m_tanh_sq(move_raw)).sum(-1)
         engage_lp = self.engage_log_probs.gather(-1, engage.long().unsqueeze(-1)).squeeze(-1)
         return ActionTerms(move=move_lp, engage=engage_lp)
 
     def entropy(self) -> ActionTerms:
-        """Closed-form entropies: Beta on ``[-1, 1]`` summed over move dimensions, categorical over allowed options."""
-        a, b = self.alpha, self.beta
-        log_beta_fn = torch.lgamma(a) + torch.lgamma(b) - torch.lgamma(a + b)
-        move_ent = (log_beta_fn - (a - 1.0) * torch.digamma(a) - (b - 1.0) * torch.digamma(b)
-                    + (a + b - 2.0) * torch.digamma(a + b) + _LOG_2).sum(-1)
+        """Entropies: the squashed Gaussian's (Gaussian entropy + ``E[log(1 − tanh²(u))]`` by Gauss–Hermite
+        quadrature) summed over move dimensions, and the categorical's over allowed options."""
+        x = _HERMITE_X.to(self.move_mean)
+        w = _HERMITE_W.to(self.move_mean) / math.sqrt(math.pi)
+        u = self.move_mean.unsqueeze(-1) + math.sqrt(2.0) * self.move_log_std.exp().unsqueeze(-1) * x
+        jacobian = (log1m_tanh_sq(u) * w).sum(-1)
+        move_ent = (0.5 + _HALF_LOG_2PI + self.move_log_std + jacobian).sum(-1)
         log_p = self.engage_log_probs.masked_fill(~self.engage_allowed, 0.0)  # p = 0 there; keep 0·log p = 0
         engage_ent = -(self.engage_probs * log_p).sum(-1)
         return ActionTerms(move=move_ent, engage=engage_ent)

@@ -28,7 +28,7 @@ import torch
 from torch import Tensor, nn
 from torch.nn import functional as F
 
-from hgap_mj.nets.layers import HyperLinear, Hypernet, orthogonal_linear
+from hgap_mj.nets.layers import FactorisedHyperLinear, HyperLinear, Hypernet, orthogonal_linear
 
 LEAKY_SLOPE = 0.2
 """LeakyReLU slope of the GATv2 score (Brody et al. 2022)."""
@@ -142,15 +142,19 @@ class EntityGraphEncoder(nn.Module):
         num_layers: Number of relation layers.
         num_heads: Attention heads per layer.
         hyper_hidden_dim: Hidden width of ``H_tran`` and ``H_atten``.
+        hyper_rank: None for ``H_tran``'s full output layer (the paper's); ``r`` for the factorised one
+            (``layers.FactorisedHyperLinear``: still one weight matrix per entity, of rank at most ``r``).
     """
 
     def __init__(
-        self, own_dim: int, entity_dim: int, embed_dim: int, num_layers: int, num_heads: int, hyper_hidden_dim: int
+        self, own_dim: int, entity_dim: int, embed_dim: int, num_layers: int, num_heads: int, hyper_hidden_dim: int,
+        hyper_rank: int | None = None,
     ) -> None:
         super().__init__()
         self.embed_dim = embed_dim
         self.own_embed = orthogonal_linear(own_dim, embed_dim)
-        self.entity_embed = HyperLinear(entity_dim, embed_dim, hyper_hidden_dim)  # H_tran
+        self.entity_embed = (HyperLinear(entity_dim, embed_dim, hyper_hidden_dim) if hyper_rank is None  # H_tran
+                             else FactorisedHyperLinear(entity_dim, embed_dim, hyper_hidden_dim, hyper_rank))
         self.layers = nn.ModuleList(
             HyperGATv2Layer(own_dim, entity_dim, embed_dim, num_heads, hyper_hidden_dim) for _ in range(num_layers)
         )

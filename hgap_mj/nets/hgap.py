@@ -26,6 +26,10 @@ class HGAPConfig(AgentConfig):
     (width+1)-dimensional family, and ``H_tran`` costs ``(d_ent+1)(width+1)·e`` multiply-adds per
     sensed entity, the bulk of HGAP's compute: 16 (about ``d_ent``) keeps HGAP ~2× cheaper
     than 64 (``bench_nets``); the paper does not give a size."""
+    hyper_rank: int | None = None
+    """None: ``H_tran``'s output layer generates the full ``W(o_j)`` (the paper's form, the default). ``r``:
+    the factorised form ``W(o_j) = A diag(c(o_j)) B`` of rank at most ``r`` (``layers.FactorisedHyperLinear``),
+    several times cheaper; README gives the comparison."""
 
 
 class HGAPAgent(AgentNet):
@@ -49,7 +53,8 @@ class HGAPAgent(AgentNet):
     def __init__(self, dims: ObsDims, cfg: HGAPConfig) -> None:
         super().__init__(dims, cfg)
         self.encoder = EntityGraphEncoder(
-            dims.own_dim, dims.entity_dim, cfg.embed_dim, cfg.num_layers, cfg.num_heads, cfg.hyper_hidden_dim
+            dims.own_dim, dims.entity_dim, cfg.embed_dim, cfg.num_layers, cfg.num_heads, cfg.hyper_hidden_dim,
+            cfg.hyper_rank,
         )
         self.rnn = orthogonal_gru_cell(cfg.embed_dim, cfg.hidden_dim)
         self.ego = EgoHeads(cfg.hidden_dim, cfg.init_log_std)

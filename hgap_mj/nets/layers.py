@@ -119,3 +119,41 @@ class HyperLinear(nn.Module):
         """Maps rows ``x (..., in)`` to ``W(x)ᵀ x + b(x)``, shape ``(..., out)``."""
         outer = F.pad(x, (0, 1), value=1.0).unsqueeze(-1) * self._hidden(x).unsqueeze(-2)
         return outer.flatten(-2) @ self.table
+
+
+class FactorisedHyperLinear(nn.Module):
+    """``HyperLinear`` with a factorised (low-rank) output layer: ``W(x) = A diag(c(x)) B``.
+
+    ``c(x) = V ĝ(x) ∈ R^r`` comes from the same two-layer hypernetwork trunk, so every row still gets
+    its own weight matrix (of rank at most ``r``) and bias ``b(x) = Bᵀ (c(x) ⊙ a₀)``, where ``a₀`` is the row
+    of ``A`` for the constant input 1. ``y = Bᵀ (c(x) ⊙ (Aᵀ x̂))`` costs ``((in+1) + (hh+1) + out)·r``
+    multiply-adds per row instead of ``(in+1)(hh+1)·out``.
+
+    Args:
+        in_dim: Row feature size.
+        out_dim: Output size.
+        hyper_hidden_dim: Hidden width of the hypernetwork.
+        rank: ``r``.
+    """
+
+    def __init__(self, in_dim: int, out_dim: int, hyper_hidden_dim: int, rank: int) -> None:
+        super().__init__()
+        self.in_dim, self.out_dim = in_dim, out_dim
+        self.trunk = orthogonal_linear(in_dim, hyper_hidden_dim)
+        self.scale = orthogonal_linear(hyper_hidden_dim, rank, gain=1.0)  # V (its bias: the constant of ĝ)
+        nn.init.ones_(self.scale.bias)  # start as a fixed rank-r linear map, modulated per row
+        self.left = orthogonal_linear(in_dim + 1, rank, gain=1.0, bias=False)  # Aᵀ
+        self.right = orthogonal_linear(rank, out_dim, gain=1.0, bias=False)  # Bᵀ
+
+    def _scales(self, x: Tensor) -> Tensor:
+        return self.scale(F.relu(self.trunk(x)))
+
+    def generate(self, x: Tensor) -> tuple[Tensor, Tensor]:
+        """Returns the generated ``W(x) (..., in, out)`` and ``b(x) (..., out)`` for rows ``x (..., in)``."""
+        a, b = self.left.weight.t(), self.right.weight.t()  # (in+1, r), (r, out)
+        params = torch.einsum("ir,...r,ro->...io", a, self._scales(x), b)
+        return params[..., : self.in_dim, :], params[..., self.in_dim, :]
+
+    def forward(self, x: Tensor) -> Tensor:
+        """Maps rows ``x (..., in)`` to ``W(x)ᵀ x + b(x)``, shape ``(..., out)``."""
+        return self.right(self._scales(x) * self.left(F.pad(x, (0, 1), value=1.0)))
