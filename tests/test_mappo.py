@@ -26,7 +26,8 @@ from hgap_mj.algos.checkpoint import (
     save_checkpoint,
 )
 from hgap_mj.algos.evaluation import EvalResult, t_interval, t_quantile_975, wilson_interval
-from hgap_mj.algos.mappo import MAPPOConfig, Optimisers, RolloutStats, compute_targets, ppo_update, unroll_actor
+from hgap_mj.algos.mappo import MAPPOConfig, Optimisers, RolloutStats, compute_targets, ppo_update
+from hgap_mj.nets.base import unroll_steps
 from hgap_mj.algos.normalizers import ValueNorm, masked_mean, normalize_advantages
 from hgap_mj.nets import AgentOut
 
@@ -208,7 +209,7 @@ def test_rollout_and_chunked_unroll_reset_hidden_at_episode_starts() -> None:
     assert buf.done[:, 0].nonzero().flatten().tolist() == [6, 13]
     # the chunked training unroll, started from the recorded hidden states, sees exactly the rollout's states
     ch = buf.chunks(L)
-    mean, _, _ = unroll_actor(actor, ch["own"], ch["entities"], ch["entity_mask"], ch["starts"], ch["hidden"][:, 0])
+    mean, _, _ = unroll_steps(actor, ch["own"], ch["entities"], ch["entity_mask"], ch["starts"], ch["hidden"][:, 0])
     assert torch.equal(mean, ch["hidden"])
     # the next rollout continues the running episodes and hidden states (no reset between iterations)
     mappo.collect_rollout(runner, actor, buf)

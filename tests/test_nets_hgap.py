@@ -116,3 +116,4 @@ def test_hgap_forward_composes_encoder_gru_and_heads() -> None:
     torch.testing.assert_close(out.move_mean, net.ego.move_mean(h))
     assert (out.engage_logits[:, 1:][~mask] == 0).all(), "unsensed rows have τ' = 0"
     assert (graph.nodes[:, 1:][~mask] == 0).all()
+

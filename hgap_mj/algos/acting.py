@@ -12,6 +12,7 @@ import torch
 from torch import Tensor
 
 from hgap_mj.nets import AgentNet, AgentOut, HybridAction, HybridActionDist
+from hgap_mj.nets.base import episode_keep
 
 
 @dataclass
@@ -42,5 +43,4 @@ def act(actor: AgentNet, obs: dict[str, Tensor], hidden: Tensor, deterministic: 
 
 def reset_hidden(hidden: Tensor, done: np.ndarray, num_agents: int) -> Tensor:
     """Zeroes the ``(B*N, H)`` recurrent state of the arenas whose episode ended (``done (B,)``)."""
-    keep = torch.from_numpy(~done).repeat_interleave(num_agents).unsqueeze(-1).to(hidden.dtype)
-    return hidden * keep
+    return hidden * episode_keep(torch.from_numpy(done), num_agents, hidden.dtype)

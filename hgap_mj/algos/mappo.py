@@ -82,6 +82,7 @@ from hgap_mj.algos.normalizers import ValueNorm, masked_mean, normalize_advantag
 from hgap_mj.algos.runlog import RunLogger
 from hgap_mj.env import TaskSpec, VecEnv, load_task
 from hgap_mj.nets import AgentNet, HybridActionDist, ValueCritic, build_agent, build_critic
+from hgap_mj.nets.base import unroll_steps
 
 
 # ============================================================================ configuration
@@ -141,8 +142,9 @@ class MAPPOConfig:
     """GAE λ."""
     epochs: int = 5
     """PPO epochs over each rollout."""
-    minibatch_size: int = 8192
-    """Agent steps per minibatch, rounded to whole (chunk, arena) units."""
+    minibatch_size: int = 4096
+    """Agent steps per minibatch, rounded to whole (chunk, arena) units (4 minibatches of a default rollout:
+    twice the updates of 8192 per sample, which learned faster; README)."""
     chunk_length: int = 10
     """L, length of the recurrent training sequences (must divide T)."""
     clip_coef: float = 0.2
@@ -327,32 +329,6 @@ def critic_values(critic: ValueCritic, own: Tensor, entities: Tensor, batch: int
     return torch.cat(out).view(lead)
 
 
-def unroll_actor(actor: AgentNet, own: Tensor, entities: Tensor, entity_mask: Tensor, starts: Tensor,
-                 hidden0: Tensor) -> tuple[Tensor, Tensor, Tensor]:
-    """Runs the recurrent actor over chunks, resetting the hidden state at episode starts.
-
-    Args:
-        own: ``(U, L, N, d_own)``; entities ``(U, L, N, M, d_ent)``; entity_mask ``(U, L, N, M)``.
-        starts: ``(U, L)`` bool, step ``l`` of unit ``u`` starts an episode (its arena's agents reset).
-        hidden0: ``(U, N, H)`` hidden state fed into step 0 (recorded during the rollout).
-
-    Returns:
-        ``move_mean (U, L, N, 2)``, ``move_log_std (U, L, N, 2)``, ``engage_logits (U, L, N, M+1)``.
-    """
-    U, L, N = own.shape[:3]
-    h = hidden0.reshape(U * N, -1)
-    means, log_stds, logits = [], [], []
-    for step in range(L):
-        keep = (~starts[:, step]).repeat_interleave(N).unsqueeze(-1).to(h.dtype)
-        out = actor(own[:, step].reshape(U * N, -1), entities[:, step].reshape(U * N, *entities.shape[-2:]),
-                    entity_mask[:, step].reshape(U * N, -1), h * keep)
-        h = out.hidden
-        means.append(out.move_mean.view(U, N, -1))
-        log_stds.append(out.move_log_std.view(U, N, -1))
-        logits.append(out.engage_logits.view(U, N, -1))
-    return torch.stack(means, 1), torch.stack(log_stds, 1), torch.stack(logits, 1)
-
-
 # ============================================================================ rollout
 @dataclass
 class Runner:
@@ -530,7 +506,7 @@ def ppo_update(actor: AgentNet, critic: ValueCritic, opt: Optimisers, value_norm
             active = mb["active"]
 
             # ---- actor: clipped surrogate + per-part entropy bonus, with the engage mask
-            mean, log_std, logits = unroll_actor(actor, mb["own"], mb["entities"], mb["entity_mask"], mb["starts"],
+            mean, log_std, logits = unroll_steps(actor, mb["own"], mb["entities"], mb["entity_mask"], mb["starts"],
                                                  mb["hidden"][:, 0])
             dist = HybridActionDist(mean, log_std, logits, mb["engage_mask"])
             logp = dist.log_prob(mb["move"], mb["engage"]).total

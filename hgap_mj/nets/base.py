@@ -217,6 +217,37 @@ class AgentNet(nn.Module, abc.ABC):
         """
 
 
+def unroll_steps(net: nn.Module, own: Tensor, entities: Tensor, entity_mask: Tensor, starts: Tensor,
+                 hidden0: Tensor) -> tuple[Tensor, Tensor, Tensor]:
+    """Runs a recurrent net step by step over chunks, resetting the hidden state at episode starts.
+
+    Args:
+        net: An ``AgentNet`` (anything with its ``forward``).
+        own: ``(U, L, N, d_own)``; entities ``(U, L, N, M, d_ent)``; entity_mask ``(U, L, N, M)``.
+        starts: ``(U, L)`` bool, step ``l`` of unit ``u`` starts an episode (its arena's agents reset).
+        hidden0: ``(U, N, H)`` hidden state fed into step 0.
+
+    Returns:
+        ``move_mean (U, L, N, 2)``, ``move_log_std (U, L, N, 2)``, ``engage_logits (U, L, N, M+1)``.
+    """
+    U, L, N = own.shape[:3]
+    h = hidden0.reshape(U * N, -1)
+    means, log_stds, logits = [], [], []
+    for step in range(L):
+        out = net(own[:, step].reshape(U * N, -1), entities[:, step].reshape(U * N, *entities.shape[-2:]),
+                  entity_mask[:, step].reshape(U * N, -1), h * episode_keep(starts[:, step], N, h.dtype))
+        h = out.hidden
+        means.append(out.move_mean.view(U, N, -1))
+        log_stds.append(out.move_log_std.view(U, N, -1))
+        logits.append(out.engage_logits.view(U, N, -1))
+    return torch.stack(means, 1), torch.stack(log_stds, 1), torch.stack(logits, 1)
+
+
+def episode_keep(starts: Tensor, num_agents: int, dtype: torch.dtype) -> Tensor:
+    """``(U·N, 1)`` 0 for the agents of units whose episode starts now (``starts (U,)``), else 1."""
+    return (~starts).repeat_interleave(num_agents).unsqueeze(-1).to(dtype)
+
+
 def check_entity_inputs(dims: ObsDims, own: Tensor, entities: Tensor, entity_mask: Tensor) -> None:
     """Raises ValueError unless ``own (B, d_own)``, ``entities (B, M, d_ent)``, ``entity_mask (B, M)``."""
     batch = own.shape[0]
