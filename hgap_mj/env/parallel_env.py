@@ -59,14 +59,14 @@ class ArenaParallelEnv(ParallelEnv):
             for a, i in ((a, self._index[a]) for a in self.agents)
         }
 
-    def _infos(self, obs: dict[str, np.ndarray], extra: dict[str, Any]) -> dict[str, dict]:
-        return {a: {"action_mask": {"move": None, "engage": obs["engage_mask"][0, self._index[a]].astype(np.int8)}, **extra}
-                for a in self.agents}
+    def _infos(self, extra: dict[str, Any]) -> dict[str, dict]:
+        # numbers only (DESIGN §2): the engage mask lives in the observation, and TorchRL needs numeric infos
+        return {a: dict(extra) for a in self.agents}
 
     def reset(self, seed: int | None = None, options: dict | None = None):
         obs, _ = self.vec.reset(seed)
         self.agents = list(self.possible_agents)
-        return self._split(obs), self._infos(obs, {})
+        return self._split(obs), self._infos({})
 
     def step(self, actions: dict[str, dict]):
         missing = [a for a in self.agents if a not in actions]
@@ -93,7 +93,7 @@ class ArenaParallelEnv(ParallelEnv):
             extra.update({k: info[k][0].item() for k in
                           ("battle_won", "dead_allies", "dead_enemies", "episode_return", "episode_length")})
         observations = self._split(view)
-        infos = self._infos(view, extra)
+        infos = self._infos(extra)
         self.agents = [] if done else [a for a in live if alive[self._index[a]]]
         return observations, rewards, terminations, truncations, infos
 

@@ -109,13 +109,11 @@ class VecEnv:
 
     def reset_to(self, poses: np.ndarray) -> Obs:
         """Place every arena's robots at `poses` (B, R, 3) at rest with full health: hand-made scenes for tests and demos."""
-        ids = np.arange(self.num_envs)
-        self._reset_arenas(ids)
-        self.world.reset(ids, poses)
+        self._reset_arenas(np.arange(self.num_envs), np.asarray(poses, dtype=np.float64))
         self._obs = self.observe()
         return self._obs
 
-    def _reset_arenas(self, ids: np.ndarray) -> None:
+    def _reset_arenas(self, ids: np.ndarray, poses: np.ndarray | None = None) -> None:
         if ids.size == 0:
             return
         task, rng = self.task, self._rng
@@ -128,7 +126,8 @@ class VecEnv:
             fresh = self._stats(self.units)
             for f in fresh.__dataclass_fields__:
                 getattr(self.stats, f)[ids] = getattr(fresh, f)[ids]
-        poses = np.stack([draw_layout(task, rng) for _ in ids])
+        if poses is None:
+            poses = np.stack([draw_layout(task, rng) for _ in ids])
         self.world.reset(ids, poses)
         self.health[ids] = self.stats.max_health[ids]
         self.cooldown_left[ids] = 0.0
