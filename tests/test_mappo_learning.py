@@ -1,4 +1,4 @@
-"""Bounded learning check: HGAP-MAPPO learns to beat the static opponent on arena_3v3 (slow: ~2 minutes).
+"""Bounded learning check: HGAP-MAPPO learns to beat the static opponent on arena_3v3 (slow: ~1.5 minutes).
 
     pytest -m slow tests/test_mappo_learning.py -s      # -s prints the curve
 
@@ -18,12 +18,18 @@ import pytest
 
 from hgap_mj.algos import mappo
 
-BUDGET = 96_000
-"""30 iterations of the default 64 arenas × 50 steps; every other setting is the default config."""
+BUDGET = 57_600
+"""12 iterations of 16 arenas × 300 steps (the task's episode_limit)."""
 CONFIG = {
     "task": {"name": "arena_3v3", "opponent": "static"},
-    "seed": 0, "total_steps": BUDGET, "progress": False, "tensorboard": False,
-    "eval": {"every": 32_000, "episodes": 100},
+    # Rollouts as long as an episode: against a static opponent nothing is rewarded until the learners close in,
+    # and with the default 50-step rollouts of 16 arenas the normalised advantages of those reward-free steps
+    # are noise that PPO follows (measured: 0% after 57.6k steps with rollout_length=50, 95% with 300).
+    "rollout_length": 300, "num_envs": 16, "minibatch_size": 2048,
+    "model": {"name": "hgap", "embed_dim": 32, "hidden_dim": 32, "init_log_std": -0.25},
+    "critic": {"name": "hgap", "embed_dim": 32, "hidden_dim": 64},
+    "seed": 0, "total_steps": BUDGET, "torch_threads": 1, "env_threads": 1, "progress": False, "tensorboard": False,
+    "eval": {"every": 19_200, "episodes": 100},
 }
 
 
