@@ -63,6 +63,13 @@ def test_sensing_includes_a_robot_at_exactly_the_fov_edge():
     assert env.observe()["entity_mask"][0, 0].tolist() == [True, False]
 
 
+def test_an_observer_facing_minus_x_senses_robots_ahead_on_both_sides():
+    """Observer at the origin heading 180°; A and B 1.1 m ahead of it, 0.5 m to either side: the bearings wrap
+    across ±180°."""
+    env = _scene(("trooper",), ("trooper", "trooper"), [(0.0, 0.0, math.pi), (-1.0, -0.5, 0.0), (-1.0, 0.5, 0.0)])
+    assert env.observe()["entity_mask"][0, 0].tolist() == [True, True]
+
+
 def test_a_dead_robot_senses_nothing_and_is_seen_as_a_wreck():
     """Learner 0 is killed with an ally behind it and an enemy in front, both of which it saw alive."""
     env = _scene(("trooper", "trooper"), ("trooper",), [(0.0, 0.0, 0.0), (-1.0, 0.5, 0.0), (1.5, 0.0, math.pi)])
@@ -137,6 +144,14 @@ def test_state_holds_the_true_rows_of_unsensed_robots():
     assert state["entity_mask"].shape == (1, 1, 1) and state["entity_mask"].all()
     np.testing.assert_array_equal(state["own"], obs["own"])
     np.testing.assert_array_equal(state["flat"][0, 0], np.concatenate([obs["own"][0, 0], state["entities"][0, 0, 0]]))
+
+
+def test_lidar_rays_turn_counterclockwise_from_the_heading_in_every_arena():
+    """Two arenas, lidar with 4 rays and a 5 m range; the robot stands 1 m left of the centre line of the
+    8 x 6 m arena facing +x: walls 4 m ahead, 2 m to its left, 4 m behind, 4 m to its right."""
+    env = _scene(("trooper",), ("trooper",), [(0.0, 1.0, 0.0), (-3.0, -2.0, 0.0)], num_envs=2,
+                 lidar_rays=4, lidar_range=5.0)
+    np.testing.assert_allclose(env.observe()["own"][:, 0, -4:] * 5.0, [[4.0, 2.0, 4.0, 4.0]] * 2, atol=0.02)
 
 
 def test_lidar_reads_one_beyond_its_range():
@@ -328,6 +343,14 @@ def test_auto_reset_returns_the_new_episodes_observation():
     assert np.abs(obs["own"][0, 0, xy] - info["final_obs"]["own"][0, 0, xy]).min() > 0.1
 
 
+def test_set_state_of_an_incomplete_state_raises():
+    env = _scene(("trooper",), ("trooper",), [(0.0, 0.0, 0.0), FAR])
+    state = env.get_state()
+    del state["rng"]
+    with pytest.raises(ValueError, match=r"env state lacks \['rng'\]"):
+        env.set_state(state)
+
+
 # ------------------------------------------------------------------ wrecks
 def test_a_wreck_does_not_move_under_full_wheel_commands():
     """Two learners side by side get full forward commands for 1 s; learner 0 is a wreck."""
@@ -452,8 +475,10 @@ def test_parallel_env_truncates_at_the_limit_with_the_final_observation():
 def test_parallel_env_spaces_declare_what_it_returns():
     """Dtypes, bounds and sizes of the declared spaces match the observations, actions and state of arena_5v5."""
     env = hgap_mj.make_env("arena_5v5")
+    assert env.agents == []  # until reset
     obs, _ = env.reset(seed=0)
     obs_space, act_space, M = env.observation_space("agent_0"), env.action_space("agent_0"), env.vec.num_entities
+    assert obs_space.contains(obs["agent_0"])
     for key, value in obs["agent_0"].items():
         assert obs_space[key].dtype == value.dtype and obs_space[key].shape == value.shape, key
     assert act_space["move"].dtype == np.float32 and act_space["engage"].n == M + 1
@@ -474,6 +499,15 @@ def test_parallel_env_reset_seed_fixes_the_episode():
         a.step(actions)
         b.step(actions)
     np.testing.assert_array_equal(a.state(), b.state())
+
+
+def test_parallel_env_runs_one_arena_on_any_thread_count_and_takes_any_two_element_move():
+    """The adapter on two mujoco threads; agent_0's move arrives as a 2 x 1 column."""
+    env = ArenaParallelEnv(load_task("arena_3v3"), nthread=2)
+    env.reset(seed=0)
+    actions = {a: STILL for a in env.agents} | {"agent_0": {"move": np.array([[0.5], [0.5]]), "engage": 0}}
+    obs, *_ = env.step(actions)
+    assert env.vec.num_envs == 1 and list(obs) == env.agents == ["agent_0", "agent_1", "agent_2"]
 
 
 def test_parallel_env_rejects_an_action_without_move_and_engage():
