@@ -224,7 +224,7 @@ def test_fault_in_one_arena_leaves_other_arenas_advantages_unchanged() -> None:
     step because the faulted arena's reset draws spawns from the env's shared RNG, which would change the
     opponents' later aim noise in every arena.)"""
     T = 10
-    env, cfg, actor, critic = _tiny_setup()
+    _, _, actor, critic = _tiny_setup()
     env = hgap_mj.make_vec_env("arena_3v3", 3, nthread=1)
     results = []
     for inject in (False, True):
