@@ -470,7 +470,8 @@ def test_transfer_3v3_to_5v5_and_gru_refusal(tmp_path: Path) -> None:
     opt = Optimisers(torch.optim.Adam(actor.parameters()), torch.optim.Adam(critic.parameters()))
     resolved = mappo.resolved_config(cfg, hgap_mj.load_task("arena_3v3"), actor, critic)
     src = tmp_path / "hgap3.pt"
-    save_checkpoint(src, mappo.make_checkpoint(resolved, _runner(env3, actor), actor, critic, opt, ValueNorm(), {}))
+    save_checkpoint(src, mappo.make_checkpoint(resolved, _runner(env3, actor), actor, critic, opt, ValueNorm(),
+                                                {"iteration": 0, "env_steps": 0}))
     env5 = hgap_mj.make_vec_env("arena_5v5", 1, nthread=1)
     a5, c5 = mappo.build_nets(MAPPOConfig.from_any({**cfg.__dict__, "eval": {}}), env5)
     msg = mappo.transfer_weights(src, env5, a5, c5, ValueNorm())
@@ -487,7 +488,8 @@ def test_transfer_3v3_to_5v5_and_gru_refusal(tmp_path: Path) -> None:
     gsrc = tmp_path / "gru3.pt"
     gres = mappo.resolved_config(gcfg, hgap_mj.load_task("arena_3v3"), ga, gc)
     save_checkpoint(gsrc, mappo.make_checkpoint(gres, _runner(env3, ga), ga, gc, Optimisers(torch.optim.Adam(ga.parameters()),
-                    torch.optim.Adam(gc.parameters())), ValueNorm(), {}))
+                    torch.optim.Adam(gc.parameters())), ValueNorm(),
+                                                {"iteration": 0, "env_steps": 0}))
     with pytest.raises(CheckpointError, match="M=5 .* M=9.*parameter count depends on M"):
         mappo.train(tiny_config(tmp_path / "g", init_from=str(gsrc), task={"name": "arena_5v5"},
                                 model={"name": "gru"}, critic={"name": "mlp"}))

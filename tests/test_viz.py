@@ -198,7 +198,7 @@ def _checkpoint(path: Path, model: str, task: str = TASK, critic: bool = True) -
         "obs_dims": {"own_dim": env.own_dim, "entity_dim": env.entity_dim, "num_entities": env.num_entities,
                      "num_agents": env.num_agents},
         "task": {**{k: list(v) if isinstance(v, tuple) else v for k, v in dataclasses.asdict(env.task).items()}},
-        "config": {}, "progress": {"iteration": 7}, "actor": actor.state_dict(),
+        "config": {}, "progress": {"iteration": 7, "env_steps": 7000}, "actor": actor.state_dict(),
         **({"critic_state": crit.state_dict(),
             "value_norm": {"running_mean": torch.tensor(2.0, dtype=torch.float64),
                            "running_mean_sq": torch.tensor(8.0, dtype=torch.float64),

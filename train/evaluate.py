@@ -21,6 +21,7 @@ from omegaconf import DictConfig, OmegaConf
 
 from hgap_mj.algos.checkpoint import load_checkpoint, policy_from_checkpoint
 from hgap_mj.algos.evaluation import EvalResult, evaluate_policy
+from hgap_mj.atomic import atomic_write_text
 from hgap_mj.env import VecEnv, load_task
 from train.config import EvaluateConfig, register_configs
 
@@ -30,6 +31,9 @@ register_configs()
 def run(config: Any) -> EvalResult:
     """Evaluates ``config.checkpoint`` (an ``EvaluateConfig`` or dict/OmegaConf of its fields)."""
     cfg = OmegaConf.merge(OmegaConf.structured(EvaluateConfig), config)
+    if OmegaConf.is_missing(cfg, "checkpoint"):
+        raise ValueError("no checkpoint given: pass checkpoint=<path of a .pt file>, "
+                         "e.g. checkpoint=runs/arena_5v5/hgap/<run>/checkpoints/best.pt")
     ckpt = load_checkpoint(cfg.checkpoint)
     task_cfg = OmegaConf.to_container(cfg.task) if cfg.task is not None else dict(ckpt["task"])
     task = load_task(task_cfg["name"], **{k: v for k, v in task_cfg.items() if k != "name"})
@@ -49,7 +53,7 @@ def run(config: Any) -> EvalResult:
         out = {"checkpoint": str(cfg.checkpoint), "task": task.name, "model": ckpt["model"]["name"], "seed": seed,
                "deterministic": cfg.eval.deterministic, **result.as_dict()}
         Path(cfg.output).parent.mkdir(parents=True, exist_ok=True)
-        Path(cfg.output).write_text(json.dumps(out, indent=2))
+        atomic_write_text(cfg.output, json.dumps(out, indent=2))
     return result
 
 

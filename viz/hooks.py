@@ -32,6 +32,7 @@ from collections.abc import Iterator, Mapping
 from pathlib import Path
 from typing import Any
 
+from hgap_mj.atomic import atomic_path
 from viz.episode import EpisodeRecorder
 
 
@@ -185,7 +186,7 @@ class EvalRecorder:
 class ScalarStream:
     """Streams training scalars (each iteration's metrics row) to rerun, against ``env_steps``.
 
-    To a file ``run_dir/metrics.rrd`` (written as ``metrics.rrd.part`` and renamed on `close()`,
+    To a file ``run_dir/metrics.rrd`` (written to a temporary file and renamed on `close()`, ``atomic.atomic_path``,
     so a crash leaves no truncated file under the final name), or live to a viewer at ``url``.
 
     Args:
@@ -206,14 +207,14 @@ class ScalarStream:
         self.rec.set_log_tick_enabled(False)
         bp = rrb.Blueprint(rrb.Grid(*[rrb.TimeSeriesView(origin=f"/{g}", name=g) for g in
                                       ("train", "eval", "loss", "stats", "perf")]), collapse_panels=True)
-        self.path = self._part = None
+        self.path = None
+        self._file = contextlib.ExitStack()  # holds the atomic write of metrics.rrd until close()
         if url is not None:
             self.rec.connect_grpc(url, default_blueprint=bp)
         else:
             self.path = Path(run_dir) / "metrics.rrd"
-            self._part = self.path.with_name(self.path.name + ".part")
             self.path.parent.mkdir(parents=True, exist_ok=True)
-            self.rec.save(self._part, default_blueprint=bp)
+            self.rec.save(self._file.enter_context(atomic_path(self.path)), default_blueprint=bp)
 
     def log(self, row: Mapping[str, Any]) -> None:
         """Logs every finite number of ``row`` (``group/name`` keys) at ``row["env_steps"]``."""
@@ -230,6 +231,4 @@ class ScalarStream:
         """Finish the file (``metrics.rrd``) or disconnect from the viewer."""
         self.rec.flush()
         self.rec.disconnect()
-        if self._part is not None and self._part.exists():
-            os.replace(self._part, self.path)
-            self._part = None
+        self._file.close()

@@ -12,22 +12,34 @@ checkpoint is untrusted input, and loading it executes no code (DESIGN §2). Key
 * ``task``: the full task spec; ``config``: the full trainer config;
 * ``progress``: iteration, env steps, best evaluation so far;
 * ``actor``, ``critic_state``, ``actor_optim``, ``critic_optim``, ``value_norm``: state dicts;
-* ``rng``: torch's global RNG state (the trainer re-derives its other streams from the seed).
+* ``rng``: torch's global RNG state (the trainer re-derives its other streams from the seed);
+* ``runner``: the env state, hidden states and action RNG of the running rollout (exact resume);
+* ``sha256``: ``content_digest`` of everything else. A file whose content no longer matches (a bad copy,
+  flipped bits) is refused on load instead of failing later with NaN actions.
+
+Loading checks the digest, then the type of every key the code reads (``check_layout``) and bounds the
+architecture sizes (``MAX_ARCH_SIZE``) before any network is built from them.
 """
 
 from __future__ import annotations
 
-import os
-import tempfile
+import hashlib
 from pathlib import Path
 from typing import Any
 
 import torch
 
+from hgap_mj.atomic import atomic_path
+
 FORMAT = "hgap_mj.checkpoint"
-VERSION = 1
+VERSION = 2
 REQUIRED_KEYS = ("format", "version", "algo", "model", "critic", "feature_names", "obs_dims", "task", "config",
                  "progress", "actor")
+RESUME_KEYS = ("critic_state", "actor_optim", "critic_optim", "value_norm", "rng", "runner")
+"""What resuming a run needs beyond ``REQUIRED_KEYS`` (evaluation needs only the actor)."""
+MAX_ARCH_SIZE = 4096
+"""Upper bound on every architecture size read from a checkpoint (widths, ranks, layer and head counts,
+observation sizes): a crafted ``hidden_dim=2**22`` would otherwise try to allocate terabytes."""
 ENTITY_SET_MODELS = ("hgap", "hpn", "updet", "deepset")
 """Nets whose parameters do not depend on the entity count M: one checkpoint runs on any team size."""
 
@@ -37,22 +49,38 @@ class CheckpointError(ValueError):
 
 
 def save_checkpoint(path: str | Path, payload: dict[str, Any]) -> None:
-    """Writes ``payload`` atomically: to a temporary file in the same folder, fsync, then ``os.replace``.
-
-    A crash or Ctrl-C during the write leaves the previous file intact.
-    """
+    """Writes ``payload`` atomically (``atomic.atomic_path``): a crash or Ctrl-C during the write leaves the
+    previous file intact."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            torch.save(payload, f)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    payload = {k: v for k, v in payload.items() if k != "sha256"}
+    payload["sha256"] = content_digest(payload)
+    with atomic_path(path) as tmp:
+        torch.save(payload, tmp)
+
+
+def content_digest(payload: dict[str, Any]) -> str:
+    """SHA-256 over a canonical walk of ``payload``: key paths, types, tensor dtypes, shapes and bytes."""
+    h = hashlib.sha256()
+
+    def walk(key: str, v: Any) -> None:
+        if isinstance(v, dict):
+            h.update(f"{key}{{{len(v)}".encode())
+            for k in sorted(v, key=str):
+                walk(f"{key}.{k}", v[k])
+        elif isinstance(v, (list, tuple)):  # torch.load may return either
+            h.update(f"{key}[{len(v)}".encode())
+            for i, e in enumerate(v):
+                walk(f"{key}[{i}]", e)
+        elif isinstance(v, torch.Tensor):
+            t = v.detach().cpu().contiguous()
+            h.update(f"{key}:{t.dtype}:{tuple(t.shape)}".encode())
+            h.update(t.reshape(-1).view(torch.uint8).numpy().tobytes())
+        else:
+            h.update(f"{key}={type(v).__name__}:{v!r}".encode())
+
+    walk("", payload)
+    return h.hexdigest()
 
 
 def load_checkpoint(path: str | Path) -> dict[str, Any]:
@@ -63,6 +91,11 @@ def load_checkpoint(path: str | Path) -> dict[str, Any]:
             dict that is not an hgap_mj checkpoint.
     """
     path = Path(path)
+    if path.is_dir():
+        hint = next((c for c in (path / "checkpoints" / "best.pt", path / "best.pt", path / "checkpoints" / "last.pt",
+                                 path / "last.pt") if c.is_file()), None)
+        raise CheckpointError(f"checkpoint {str(path)!r} is a directory; pass the path of a .pt file"
+                              + (f", e.g. {hint}" if hint else " (runs/<task>/<model>/<run>/checkpoints/best.pt)"))
     if not path.is_file():
         raise CheckpointError(f"checkpoint {str(path)!r} does not exist; pass the path of a .pt file "
                               "(e.g. runs/<task>/<model>/<run>/checkpoints/best.pt)")
@@ -85,10 +118,71 @@ def load_checkpoint(path: str | Path) -> dict[str, Any]:
     if ckpt.get("version") != VERSION:
         raise CheckpointError(f"checkpoint {str(path)!r} has format version {ckpt.get('version')}, this code reads "
                               f"version {VERSION}")
-    missing = [k for k in REQUIRED_KEYS if k not in ckpt]
-    if missing:
-        raise CheckpointError(f"checkpoint {str(path)!r} lacks {missing}; it is incomplete")
+    if ckpt.get("sha256") != content_digest({k: v for k, v in ckpt.items() if k != "sha256"}):
+        raise CheckpointError(
+            f"checkpoint {str(path)!r} is corrupt: its content does not match the SHA-256 stored when it was written "
+            "(a bad copy or a disk error changed it). Use another checkpoint of the run (checkpoints/last.pt or "
+            "best.pt), or copy the file again"
+        )
+    check_layout(ckpt, path, REQUIRED_KEYS)
     return ckpt
+
+
+def check_layout(ckpt: dict[str, Any], path: str | Path, keys: tuple[str, ...]) -> None:
+    """Checks that ``keys`` are present with the types the code reads, and bounds the architecture sizes.
+
+    Raises:
+        CheckpointError: Naming the first missing or mistyped key (``progress.iteration``, ...).
+    """
+    def fail(key: str, want: str, got: Any = None, missing: bool = False) -> None:
+        what = "lacks" if missing else f"has {type(got).__name__} {got!r:.60} for"
+        raise CheckpointError(f"checkpoint {str(path)!r} {what} {key!r} (expected {want}); it is incomplete or "
+                              "was not written by hgap_mj. Use another checkpoint of the run")
+
+    def need(key: str, value: Any, types: type | tuple[type, ...], want: str) -> None:
+        if not isinstance(value, types) or isinstance(value, bool):  # bool is an int, but never a valid one here
+            fail(key, want, value)
+
+    for key in keys:
+        if key not in ckpt:
+            fail(key, "present", missing=True)
+    layout: dict[str, tuple[type | tuple[type, ...], str]] = {
+        "algo": (str, "a string"), "model": (dict, "a dict"), "critic": (dict, "a dict"),
+        "feature_names": (dict, "a dict"), "obs_dims": (dict, "a dict"), "task": (dict, "a dict"),
+        "config": (dict, "a dict"), "progress": (dict, "a dict"), "actor": (dict, "a state dict"),
+        "critic_state": (dict, "a state dict"), "actor_optim": (dict, "an optimiser state dict"),
+        "critic_optim": (dict, "an optimiser state dict"), "value_norm": (dict, "a dict"), "rng": (dict, "a dict"),
+        "runner": (dict, "a dict"),
+    }
+    for key in keys:
+        if key in layout:
+            need(key, ckpt[key], *layout[key])
+    for net in ("model", "critic"):
+        for sub, types, want in (("name", str, "a string"), ("config", dict, "a dict")):
+            if sub not in ckpt[net]:
+                fail(f"{net}.{sub}", want, missing=True)
+            need(f"{net}.{sub}", ckpt[net][sub], types, want)
+        for k, v in ckpt[net]["config"].items():  # sizes are bounded before any network is built from them
+            if isinstance(v, int) and not isinstance(v, bool) and (k.endswith(("_dim", "_rank")) or k.startswith("num_")):
+                if not 1 <= v <= MAX_ARCH_SIZE:
+                    raise CheckpointError(f"checkpoint {str(path)!r} has {net}.config.{k}={v}, outside 1..{MAX_ARCH_SIZE}; "
+                                          "it was not written by hgap_mj training. Use another checkpoint")
+    for k in ("own_dim", "entity_dim", "num_entities", "num_agents"):
+        v = ckpt["obs_dims"].get(k)
+        need(f"obs_dims.{k}", v, int, "an int")
+        if not 1 <= v <= MAX_ARCH_SIZE:
+            raise CheckpointError(f"checkpoint {str(path)!r} has obs_dims.{k}={v}, outside 1..{MAX_ARCH_SIZE}")
+    for k in ("own", "entities"):
+        names = ckpt["feature_names"].get(k)
+        if not isinstance(names, (list, tuple)) or not all(isinstance(n, str) for n in names):
+            fail(f"feature_names.{k}", "a list of strings", names)
+    for k in ("iteration", "env_steps"):
+        need(f"progress.{k}", ckpt["progress"].get(k), int, "an int")
+    if "name" not in ckpt["task"] or not isinstance(ckpt["task"]["name"], str):
+        fail("task.name", "a string", ckpt["task"].get("name"))
+    for k, v in ckpt["actor"].items():
+        if not isinstance(v, torch.Tensor):
+            fail(f"actor.{k}", "a tensor", v)
 
 
 def check_compatible(

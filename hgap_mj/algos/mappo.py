@@ -68,9 +68,11 @@ from hgap_mj.algos.acting import act, obs_tensors, reset_hidden
 from hgap_mj.algos.buffers import Rollout, compute_gae, minibatch_units
 from hgap_mj.algos.checkpoint import (
     FORMAT,
+    RESUME_KEYS,
     VERSION,
     CheckpointError,
     check_compatible,
+    check_layout,
     check_model_config,
     load_checkpoint,
     load_weights,
@@ -78,6 +80,7 @@ from hgap_mj.algos.checkpoint import (
     save_checkpoint,
 )
 from hgap_mj.algos.evaluation import EvalResult, evaluate_policy
+from hgap_mj.atomic import atomic_write_text, remove_stale
 from hgap_mj.algos.normalizers import ValueNorm, masked_mean, normalize_advantages
 from hgap_mj.algos.runlog import RunLogger
 from hgap_mj.env import TaskSpec, VecEnv, load_task
@@ -635,9 +638,20 @@ def find_run_to_resume(task: str, model: str, seed: int) -> Path:
 
 
 def check_resume(saved: dict[str, Any], now: dict[str, Any], path: Path) -> None:
-    """Raises unless ``now`` equals the checkpoint's config up to ``RESUME_MAY_CHANGE`` keys."""
-    diff = [f"{k}: {saved.get(k)!r} (run) vs {now.get(k)!r} (now)"
-            for k in sorted(set(saved) | set(now)) if k not in RESUME_MAY_CHANGE and saved.get(k) != now.get(k)]
+    """Raises unless ``now`` equals the checkpoint's config up to ``RESUME_MAY_CHANGE`` keys.
+
+    Differences inside a group (``task``, ``model``, ``critic``) are named key by key (``task.sight_radius``).
+    """
+    diff = []
+    for k in sorted(set(saved) | set(now)):
+        a, b = saved.get(k), now.get(k)
+        if k in RESUME_MAY_CHANGE or a == b:
+            continue
+        if isinstance(a, dict) and isinstance(b, dict):
+            diff += [f"{k}.{sub}: {a.get(sub)!r} (run) vs {b.get(sub)!r} (now)"
+                     for sub in sorted(set(a) | set(b)) if a.get(sub) != b.get(sub)]
+        else:
+            diff.append(f"{k}: {a!r} (run) vs {b!r} (now)")
     if diff:
         raise CheckpointError(
             f"resume=true continues {str(path)!r} with the config it was started with, but these differ:\n  "
@@ -730,50 +744,70 @@ def train(config: Any, callback: Callable[[int, dict[str, Any]], None] | None = 
                                 "last_eval_env_steps": -1, "wall_time": 0.0}
 
     # ---- resume (same run) or init_from (transfer); both fully checked before the run dir is touched
+    env_seed, act_seed = start_seeds(cfg.seed)
+    runner = Runner(env, env.reset(seed=env_seed)[0], actor.initial_state(B * N), np.ones(B, dtype=bool),
+                    torch.Generator().manual_seed(act_seed))
+    if cfg.run_dir and Path(cfg.run_dir).exists() and not Path(cfg.run_dir).is_dir():
+        raise CheckpointError(f"run_dir {cfg.run_dir!r} is a file; pass a directory (new, or the run to resume)")
     if cfg.resume:
         run_dir = Path(cfg.run_dir) if cfg.run_dir else find_run_to_resume(task.name, actor.name, cfg.seed)
         last = run_dir / "checkpoints" / "last.pt"
+        if not last.is_file():
+            raise CheckpointError(f"resume=true: {str(run_dir)!r} holds no checkpoints/last.pt, so there is no run to "
+                                  "continue there; pass run_dir=<a run directory with checkpoints/last.pt>, or drop "
+                                  "resume=true to start a new run")
         ckpt = load_checkpoint(last)
+        check_layout(ckpt, last, RESUME_KEYS)
         check_resume(ckpt["config"], resolved, last)
         load_weights(actor, ckpt["actor"], last, "actor")
         load_weights(critic, ckpt["critic_state"], last, "critic")
-        opt.actor.load_state_dict(ckpt["actor_optim"])
-        opt.critic.load_state_dict(ckpt["critic_optim"])
-        if value_norm is not None:
-            value_norm.load_state_dict(ckpt["value_norm"])
+        try:
+            opt.actor.load_state_dict(ckpt["actor_optim"])
+            opt.critic.load_state_dict(ckpt["critic_optim"])
+            if value_norm is not None:
+                value_norm.load_state_dict(ckpt["value_norm"])
+            runner.load_state_dict(ckpt["runner"])
+        except (KeyError, ValueError, RuntimeError, TypeError) as err:
+            raise CheckpointError(f"checkpoint {str(last)!r}: its optimiser, value-normaliser or rollout state does not "
+                                  f"fit this run ({type(err).__name__}: {err}); it is damaged or from another "
+                                  "version. Start a new run (init_from=<checkpoint> keeps its weights)") from None
         torch.set_rng_state(ckpt["rng"]["torch"])
-        runner_state = ckpt["runner"]
         progress.update(ckpt["progress"])
+        if progress["iteration"] >= num_iterations:  # nothing to train: say so, and leave every file as it is
+            print(f"resume=true: {run_dir} has already trained {progress['env_steps']:,} env steps "
+                  f"({progress['iteration']} iterations), at least total_steps={cfg.total_steps:,}; nothing to do. "
+                  "Pass a larger total_steps to train further")
+            return {"run_dir": str(run_dir), "eval": None, "metrics": {}, "iterations": progress["iteration"]}
         print(f"resuming {run_dir} at iteration {progress['iteration']} ({progress['env_steps']:,} env steps)")
     else:
-        runner_state = None
         if cfg.init_from:
             print(transfer_weights(Path(cfg.init_from), env, actor, critic, value_norm))
         run_dir = Path(cfg.run_dir) if cfg.run_dir else default_run_dir(task.name, actor.name, cfg.seed)
-        if (run_dir / "checkpoints" / "last.pt").exists():
-            raise CheckpointError(f"run_dir {str(run_dir)!r} already holds a run (checkpoints/last.pt); pass "
-                                  "resume=true to continue it, or choose another run_dir")
+        if run_dir.is_dir() and any(run_dir.iterdir()):
+            held = sorted(p.name for p in run_dir.iterdir())
+            raise CheckpointError(
+                f"run_dir {str(run_dir)!r} is not empty ({', '.join(held[:5])}{', ...' if len(held) > 5 else ''}); a new "
+                "run would overwrite its files. Pass resume=true to continue the run in it, or choose another run_dir"
+            )
     resolved["run_dir"] = str(run_dir)
     resolved["resume"] = cfg.resume
 
     # ---- run directory: the full resolved config is printed and saved first
     from omegaconf import OmegaConf
 
-    run_dir.mkdir(parents=True, exist_ok=True)
     ckpt_dir = run_dir / "checkpoints"
+    ckpt_dir.mkdir(parents=True, exist_ok=True)
+    for final in (ckpt_dir / "last.pt", ckpt_dir / "best.pt", run_dir / "config.yaml", run_dir / "metrics.csv",
+                  run_dir / "curves.png"):
+        remove_stale(final)  # temporary files a crashed write left behind
     yaml_text = OmegaConf.to_yaml(OmegaConf.create(resolved))
     print(f"run directory: {run_dir}\n--- config ---\n{yaml_text}--------------")
-    (run_dir / "config.yaml").write_text(yaml_text)  # on resume: the same config, with resume=true and the new budget
+    atomic_write_text(run_dir / "config.yaml", yaml_text)  # on resume: the same config, with resume=true and the new budget
     logger = RunLogger(run_dir, METRICS, resume_iteration=progress["iteration"] if cfg.resume else None,
                        tensorboard=cfg.tensorboard)
     eval_env = VecEnv(task, min(cfg.eval.num_envs, cfg.eval.episodes), cfg.env_threads)
     eval_seed = cfg.eval.seed if cfg.eval.seed is not None else cfg.seed + 1_000_000
     buf = Rollout.allocate(T, B, N, M, env.own_dim, env.entity_dim, actor.hidden_dim)
-    env_seed, act_seed = start_seeds(cfg.seed)
-    runner = Runner(env, env.reset(seed=env_seed)[0], actor.initial_state(B * N), np.ones(B, dtype=bool),
-                    torch.Generator().manual_seed(act_seed))
-    if runner_state is not None:
-        runner.load_state_dict(runner_state)
     last_eval: EvalResult | None = None
     metrics: dict[str, Any] = {}
     start_wall = time.time() - progress["wall_time"]  # wall time accumulates across resumes

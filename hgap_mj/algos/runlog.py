@@ -14,6 +14,8 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from hgap_mj.atomic import atomic_path
+
 INDEX_COLUMNS = ("iteration", "env_steps", "agent_steps", "wall_time")
 
 
@@ -36,7 +38,8 @@ class RunLogger:
         if resume_iteration is not None and self.csv_path.is_file():
             with self.csv_path.open(newline="") as f:
                 self.rows = [_parse(r) for r in csv.DictReader(f) if int(r["iteration"]) <= resume_iteration]
-        with self.csv_path.open("w", newline="") as f:  # rewrite: header plus the kept rows
+        # rewrite (atomically: a crash keeps the old file): header plus the kept rows
+        with atomic_path(self.csv_path) as tmp, tmp.open("w", newline="") as f:
             writer = csv.DictWriter(f, self.columns)
             writer.writeheader()
             writer.writerows({k: _fmt(r.get(k)) for k in self.columns} for r in self.rows)
@@ -92,10 +95,9 @@ class RunLogger:
             ax.grid(alpha=0.3)
             ax.legend(loc="best", fontsize=8)
         fig.tight_layout()
-        tmp = path.with_name(".curves.tmp.png")
-        fig.savefig(tmp, dpi=100)
+        with atomic_path(path) as tmp:
+            fig.savefig(tmp, dpi=100, format="png")
         plt.close(fig)
-        tmp.replace(path)
         return path
 
     def close(self) -> None:

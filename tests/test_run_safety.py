@@ -1,0 +1,157 @@
+"""No lost runs: run-directory refusals, no-op resumes, checkpoint validation, crash leftovers, file modes."""
+
+from __future__ import annotations
+
+import os
+import stat
+from pathlib import Path
+
+import pytest
+import torch
+
+from hgap_mj.algos import mappo
+from hgap_mj.algos.checkpoint import MAX_ARCH_SIZE, CheckpointError, load_checkpoint, save_checkpoint
+from hgap_mj.atomic import atomic_path, atomic_write_text
+from test_mappo import tiny_config
+
+
+@pytest.fixture(scope="module")
+def finished_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A finished tiny run (80 env steps); tests copy it before changing anything."""
+    run = tmp_path_factory.mktemp("finished") / "run"
+    mappo.train(tiny_config(run))
+    return run
+
+
+def _copy_run(src: Path, dst: Path) -> Path:
+    import shutil
+
+    shutil.copytree(src, dst)
+    return dst
+
+
+def _snapshot(run: Path) -> dict[str, bytes]:
+    return {str(p.relative_to(run)): p.read_bytes() for p in sorted(run.rglob("*")) if p.is_file()}
+
+
+def test_new_run_refuses_a_non_empty_run_dir_and_a_file(tmp_path: Path) -> None:
+    run = tmp_path / "old"
+    run.mkdir()
+    (run / "metrics.csv").write_text("precious\n")
+    with pytest.raises(CheckpointError, match="is not empty \\(metrics.csv\\).*resume=true"):
+        mappo.train(tiny_config(run))
+    assert (run / "metrics.csv").read_text() == "precious\n" and sorted(p.name for p in run.iterdir()) == ["metrics.csv"]
+    (tmp_path / "file").write_text("x")
+    with pytest.raises(CheckpointError, match="is a file; pass a directory"):
+        mappo.train(tiny_config(tmp_path / "file"))
+
+
+def test_resume_without_last_pt_says_what_to_pass(tmp_path: Path) -> None:
+    run = tmp_path / "run"
+    run.mkdir()
+    with pytest.raises(CheckpointError, match="holds no checkpoints/last.pt") as err:
+        mappo.train(tiny_config(run, resume=True))
+    assert "best.pt" not in str(err.value)  # best.pt cannot be resumed from
+
+
+def test_no_op_and_failed_resumes_leave_every_file_alone(finished_run: Path, tmp_path: Path,
+                                                         capsys: pytest.CaptureFixture) -> None:
+    run = _copy_run(finished_run, tmp_path / "run")
+    before = _snapshot(run)
+    out = mappo.train(tiny_config(run, resume=True, total_steps=40))
+    assert "nothing to do" in capsys.readouterr().out and out["iterations"] == 4
+    assert _snapshot(run) == before
+    with pytest.raises(CheckpointError, match="lr_actor"):
+        mappo.train(tiny_config(run, resume=True, total_steps=200, lr_actor=1e-3))
+    assert _snapshot(run) == before
+
+
+def test_task_mismatch_on_resume_names_the_differing_keys(finished_run: Path, tmp_path: Path) -> None:
+    run = _copy_run(finished_run, tmp_path / "run")
+    cfg = tiny_config(run, resume=True, total_steps=200)
+    cfg["task"] = {**cfg["task"], "episode_limit": 20}
+    with pytest.raises(CheckpointError, match="task.episode_limit: 15 \\(run\\) vs 20 \\(now\\)") as err:
+        mappo.train(cfg)
+    assert "sight_radius" not in str(err.value)  # only the keys that differ, not the whole task
+
+
+def test_flipped_bytes_in_a_weight_are_refused(finished_run: Path, tmp_path: Path) -> None:
+    good = finished_run / "checkpoints" / "last.pt"
+    weight = load_checkpoint(good)["actor"]["ego.move_mean.weight"]
+    data = bytearray(good.read_bytes())
+    at = data.find(weight.numpy().tobytes())
+    assert at > 0
+    data[at + 4: at + 12] = bytes(b ^ 0xFF for b in data[at + 4: at + 12])
+    bad = tmp_path / "bad.pt"
+    bad.write_bytes(bytes(data))
+    flipped = torch.load(bad, weights_only=True)["actor"]["ego.move_mean.weight"]
+    assert not torch.equal(flipped, weight)  # torch itself loads the damaged file silently
+    with pytest.raises(CheckpointError, match="corrupt: its content does not match the SHA-256"):
+        load_checkpoint(bad)
+
+
+@pytest.mark.parametrize("damage, key", [
+    (lambda c: c.update(model="hgap"), "'model'"),
+    (lambda c: c["progress"].update(iteration="two"), "'progress.iteration'"),
+    (lambda c: c["model"].pop("config"), "'model.config'"),
+    (lambda c: c["obs_dims"].update(own_dim=True), "'obs_dims.own_dim'"),
+    (lambda c: c["feature_names"].update(own="rel_x"), "'feature_names.own'"),
+    (lambda c: c["actor"].update({"ego.move_mean.weight": [1.0]}), "'actor.ego.move_mean.weight'"),
+    (lambda c: c["model"]["config"].update(hidden_dim=2**22), f"model.config.hidden_dim=4194304, outside 1..{MAX_ARCH_SIZE}"),
+])
+def test_mistyped_or_oversized_keys_are_named(finished_run: Path, tmp_path: Path, damage, key: str) -> None:
+    ckpt = load_checkpoint(finished_run / "checkpoints" / "last.pt")
+    damage(ckpt)
+    crafted = tmp_path / "crafted.pt"
+    save_checkpoint(crafted, ckpt)  # a consistent digest: only the layout checks can catch it
+    with pytest.raises(CheckpointError, match=key.replace(".", "\\.").replace("(", "\\(")):
+        load_checkpoint(crafted)
+
+
+def test_resume_names_a_missing_critic_state(finished_run: Path, tmp_path: Path) -> None:
+    run = _copy_run(finished_run, tmp_path / "run")
+    last = run / "checkpoints" / "last.pt"
+    ckpt = load_checkpoint(last)
+    del ckpt["critic_state"]
+    save_checkpoint(last, ckpt)
+    with pytest.raises(CheckpointError, match="lacks 'critic_state'"):
+        mappo.train(tiny_config(run, resume=True, total_steps=200))
+
+
+def test_a_directory_given_as_checkpoint_points_at_its_file(finished_run: Path) -> None:
+    with pytest.raises(CheckpointError, match=f"is a directory; pass the path of a .pt file, e.g. {finished_run}/checkpoints/best.pt"):
+        load_checkpoint(finished_run)
+
+
+def test_evaluate_without_checkpoint_says_how_to_pass_one() -> None:
+    from train.evaluate import run
+
+    with pytest.raises(ValueError, match="no checkpoint given: pass checkpoint="):
+        run({})
+
+
+def test_crash_leftovers_are_removed_and_files_get_the_normal_mode(finished_run: Path, tmp_path: Path) -> None:
+    run = _copy_run(finished_run, tmp_path / "run")
+    leftovers = [run / "checkpoints" / ".last.pt.k3j2.tmp", run / "checkpoints" / ".best.pt.x9.tmp",
+                 run / ".metrics.csv.a1.tmp"]
+    for p in leftovers:
+        p.write_bytes(b"half a file")
+    old = os.umask(0o022)
+    try:
+        mappo.train(tiny_config(run, resume=True, total_steps=100))
+    finally:
+        os.umask(old)
+    assert not any(p.exists() for p in leftovers)
+    assert not list(run.rglob("*.tmp"))
+    for name in ("checkpoints/last.pt", "config.yaml", "curves.png"):
+        assert stat.S_IMODE((run / name).stat().st_mode) == 0o644, name
+
+
+def test_atomic_write_keeps_the_old_file_when_the_writer_fails(tmp_path: Path) -> None:
+    target = tmp_path / "out.json"
+    atomic_write_text(target, "old")
+    with pytest.raises(RuntimeError, match="crash"):
+        with atomic_path(target) as tmp:
+            tmp.write_text("half")
+            raise RuntimeError("crash")
+    assert target.read_text() == "old" and sorted(p.name for p in tmp_path.iterdir()) == ["out.json"]
