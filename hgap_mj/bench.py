@@ -2,6 +2,7 @@
 
     python -m hgap_mj.bench [--envs 1 16 64] [--seconds 3] [--json bench.json] [--peer vmas]
     python -m hgap_mj.bench --train [--train-iterations 12] [--json bench.json]
+    python -m hgap_mj.bench --soak [--soak-episodes 10000] | --soak-train 40
 
 All figures of one run come from the same process, model and thread count, so their ratios are
 meaningful; absolute rates depend on the machine. Per arena count B it reports:
@@ -20,6 +21,11 @@ overrides but the budget) for a fixed number of iterations and reports, first it
 as warm-up: train_agent_steps_per_s (end to end), train_env_s / train_inference_s / train_learn_s
 (per iteration), env_random_agent_steps_per_s (the same env, the learners acting with the random
 controller, timed in the same run) and train_over_env, their ratio.
+
+--soak runs at least ``--soak-episodes`` episodes of the task at B = 64, half with random and half with
+scripted learners, and reports the resident memory (RSS) after warm-up and at the end: growth must stay
+under 50 MB. --soak-train N runs N iterations of the default training config with an evaluation every 5
+iterations and reports RSS after each, so a leak shows as growth that does not plateau.
 """
 
 from __future__ import annotations
@@ -28,11 +34,13 @@ import argparse
 import json
 import os
 import time
+from pathlib import Path
 from typing import Callable
 
 import mujoco
 import numpy as np
 
+from hgap_mj.atomic import atomic_write_text
 from hgap_mj.sim import BatchedWorld
 
 
@@ -128,9 +136,16 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument("--peer", choices=["vmas"], help="also run a peer simulator side by side")
     parser.add_argument("--train", action="store_true", help="measure the default MAPPO training loop instead")
     parser.add_argument("--train-iterations", type=int, default=12, help="training iterations with --train")
+    parser.add_argument("--soak", action="store_true", help="memory soak: many episodes, RSS growth")
+    parser.add_argument("--soak-episodes", type=int, default=10_000, help="episodes with --soak")
+    parser.add_argument("--soak-train", type=int, metavar="N", help="memory soak of N training iterations")
     args = parser.parse_args(argv)
     if args.train:
         return _report(bench_train(args.task, args.train_iterations, args.seconds), args.json)
+    if args.soak:
+        return _report(bench_soak(args.task, args.soak_episodes), args.json)
+    if args.soak_train:
+        return _report(bench_soak_train(args.task, args.soak_train), args.json)
 
     nthread = args.threads or os.cpu_count() or 1
     results: dict = {"task": args.task, "cores": os.cpu_count(), "threads": nthread,
@@ -157,10 +172,7 @@ def _report(flat: dict, path: str | None, results: dict | None = None) -> dict:
         print(f"  {k:32s} {v:12.3f}" if isinstance(v, float) else f"  {k:32s} {v}")
     results = flat if results is None else results
     if path:
-        tmp = f"{path}.tmp"
-        with open(tmp, "w") as f:
-            json.dump(results, f, indent=2)
-        os.replace(tmp, path)
+        atomic_write_text(path, json.dumps(results, indent=2))
         print(f"wrote {path}")
     return results
 
@@ -202,6 +214,69 @@ def bench_train(task: str, iterations: int, seconds: float) -> dict:
         "env_random_agent_steps_per_s": env_rate,
         "train_over_env": train_rate / env_rate,
     }
+
+
+def rss_mib() -> float:
+    """This process's resident memory now (Linux ``/proc``; elsewhere the peak, ``ru_maxrss``)."""
+    try:
+        pages = int(Path("/proc/self/statm").read_text().split()[1])
+        return pages * os.sysconf("SC_PAGE_SIZE") / 2**20
+    except OSError:
+        import resource
+
+        return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**10
+
+
+SOAK_LIMIT_MIB = 50 / 1.048576
+"""The soak's bound: 50 MB of RSS growth."""
+
+
+def bench_soak(task: str, episodes: int, num_envs: int = 64) -> dict:
+    """At least ``episodes`` episodes at B = ``num_envs``, random then scripted learners; RSS growth."""
+    from tqdm.auto import tqdm
+
+    import hgap_mj
+
+    env = hgap_mj.make_vec_env(task, num_envs, seed=0)
+    env.reset(0)
+    for _ in range(200):  # warm-up: allocator pools, thread pools, first resets
+        env.step(*env.team_actions(0, "random"))
+    start, t0 = rss_mib(), time.perf_counter()
+    done = steps = 0
+    trace = [start]
+    with tqdm(total=episodes, unit="episode", desc=f"soak {task} B={num_envs}") as bar:
+        while done < episodes:
+            controller = "random" if done < episodes // 2 else "scripted"
+            _, _, _, _, info = env.step(*env.team_actions(0, controller))
+            ended = int(info["episode_done"].sum())
+            done, steps = done + ended, steps + 1
+            bar.update(ended)
+            if steps % 2000 == 0:
+                trace.append(rss_mib())
+    end = rss_mib()
+    return {"task": task, "num_envs": num_envs, "episodes": done, "env_steps": steps * num_envs,
+            "seconds": time.perf_counter() - t0, "rss_start_mib": start, "rss_end_mib": end,
+            "rss_growth_mib": end - start, "rss_max_mib": max(trace + [end]),
+            "rss_growth_under_50mb": end - start < SOAK_LIMIT_MIB}
+
+
+def bench_soak_train(task: str, iterations: int) -> dict:
+    """``iterations`` iterations of the default MAPPO config, evaluating every 5; RSS after each iteration."""
+    import tempfile
+
+    from hgap_mj.algos.mappo import MAPPOConfig, train
+
+    cfg = MAPPOConfig()
+    per_iter = cfg.rollout_length * cfg.num_envs
+    rss: list[float] = []
+    with tempfile.TemporaryDirectory() as tmp:
+        train({"task": {"name": task}, "total_steps": iterations * per_iter, "run_dir": f"{tmp}/run",
+               "progress": False, "eval": {"every": 5 * per_iter, "episodes": 20, "num_envs": 20}},
+              callback=lambda _i, _m: rss.append(rss_mib()))
+    half = len(rss) // 2
+    return {"task": task, "iterations": len(rss), "rss_first_iteration_mib": rss[0], "rss_mid_mib": rss[half],
+            "rss_end_mib": rss[-1], "rss_growth_first_half_mib": rss[half] - rss[0],
+            "rss_growth_second_half_mib": rss[-1] - rss[half], "rss_per_iteration_mib": [round(r, 1) for r in rss]}
 
 
 def bench_env(task: str, num_envs: int, seconds: float, nthread: int) -> dict[str, float]:
