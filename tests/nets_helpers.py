@@ -5,6 +5,7 @@ Imported by the test modules as ``nets_helpers`` (pytest puts ``tests/`` on ``sy
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Any
 
@@ -80,10 +81,45 @@ class Layout:
 
 
 def build(name: str, num_entities: int = 6, seed: int = 0, **overrides: Any) -> AgentNet:
-    """A small agent net, with feature names, in float64 so invariance checks are exact to 1e-5."""
+    """A small agent net, with feature names, in float64 so invariance checks are exact to 1e-5.
+
+    Freshly initialised: every bias is zero and the output heads have a small gain, which hides
+    masking leaks (``φ(0) = 0`` for a bias-free ReLU MLP). Property tests use ``build_random``.
+    """
     torch.manual_seed(seed)
     cfg = {**SMALL_CFG[name], **overrides}
     return build_agent(name, obs_space(num_entities), feature_names=feature_names(), **cfg).double()
+
+
+BIAS_STD = 0.5
+"""Std of the randomised 1-D parameters (biases, LayerNorm scales and shifts)."""
+
+
+def randomise_parameters(module: torch.nn.Module, seed: int) -> torch.nn.Module:
+    """Redraws every parameter of ``module`` in place from a seeded normal; returns ``module``.
+
+    1-D parameters (biases, LayerNorm affine) get std ``BIAS_STD``; matrices get std
+    ``1/sqrt(fan_in)`` so pre-activations stay O(1) (outputs of the small nets are O(1), GRU
+    states mostly unsaturated, attention far from one-hot). ``fan_in`` is the input dimension
+    of a ``(out, in)`` weight; for ``HyperLinear.table`` (``y = (x̂ ⊗ ĝ) table``) it is dim 0.
+    Non-zero biases make ``f(0) ≠ 0`` for every layer, so a row that is zeroed but not masked
+    (or masked before a layer but not after it) changes the outputs.
+    """
+    gen = torch.Generator().manual_seed(seed)
+    with torch.no_grad():
+        for pname, p in module.named_parameters():
+            if p.ndim == 1:
+                std = BIAS_STD
+            else:
+                fan_in = p.shape[0] if pname.endswith("table") else math.prod(p.shape[1:])
+                std = 1.0 / math.sqrt(fan_in)
+            p.copy_(torch.randn(p.shape, generator=gen, dtype=torch.float64).to(p.dtype) * std)
+    return module
+
+
+def build_random(name: str, num_entities: int = 6, seed: int = 0, **overrides: Any) -> AgentNet:
+    """``build`` with every parameter randomised (``randomise_parameters``): for PI/PE and masking tests."""
+    return randomise_parameters(build(name, num_entities, seed, **overrides), seed)  # type: ignore[return-value]
 
 
 def random_obs(layout: Layout, batch: int, gen: torch.Generator, sensed: float = 0.7) -> tuple[Tensor, Tensor, Tensor]:
@@ -125,3 +161,27 @@ def permute_rows(x: Tensor, perm: Tensor) -> Tensor:
     """Reorders dim 1 of ``x (B, M, ...)`` by ``perm (B, M)``: ``out[b, i] = x[b, perm[b, i]]``."""
     index = perm.view(*perm.shape, *([1] * (x.ndim - 2))).expand(*perm.shape, *x.shape[2:])
     return torch.gather(x, 1, index)
+
+
+def padded_rows(real: Layout, padded: Layout) -> Tensor:
+    """``(real.m,)`` row of each real entity in the padded layout: each team group's rows first, then padding.
+
+    The env's layout for a larger task: a 3v3 agent's 2 allies and 3 enemies laid out as an 8v9
+    agent's 7 ally and 9 enemy slots, with the extra slots unsensed.
+    """
+    rows = []
+    for src, dst in zip(real.groups, padded.groups, strict=True):
+        if len(dst) < len(src):
+            raise ValueError(f"padded layout {padded} has fewer rows than {real} in a group")
+        rows.extend(range(dst.start, dst.start + len(src)))
+    return torch.tensor(rows, dtype=torch.long)
+
+
+def pad_rows(x: Tensor, rows: Tensor, m: int, fill: Tensor | None = None) -> Tensor:
+    """Scatters dim 1 of ``x (B, M, ...)`` to ``rows`` of a ``(B, m, ...)`` tensor.
+
+    The other rows are zero (False for bool), as the env gives unsensed rows, or taken from ``fill``.
+    """
+    out = x.new_zeros(x.shape[0], m, *x.shape[2:]) if fill is None else fill.clone()
+    out[:, rows] = x
+    return out

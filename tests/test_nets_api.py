@@ -14,6 +14,7 @@ from nets_helpers import (
     SMALL_CFG,
     Layout,
     build,
+    build_random,
     feature_names,
     obs_space,
     random_obs,
@@ -117,7 +118,7 @@ def test_parameter_count_independent_of_entity_count(name: str) -> None:
 
 @pytest.mark.parametrize("name", SET_NETS)
 def test_net_runs_on_other_entity_counts(name: str) -> None:
-    net = build(name, num_entities=9)
+    net = build_random(name, num_entities=9)
     for layout in (Layout(1, 2, 1), Layout(4, 9, 11)):
         own, entities, mask = random_obs(layout, 3, torch.Generator().manual_seed(layout.m))
         out = net(own, entities, mask, net.initial_state(3))
@@ -134,8 +135,11 @@ def test_gru_depends_on_entity_count_and_rejects_others() -> None:
 
 @pytest.mark.parametrize("name", AGENT_NAMES)
 def test_checkpoint_round_trip_without_pickled_objects(name: str) -> None:
-    """name + feature names + config + tensors load with weights_only=True and rebuild the same net."""
-    net = build(name).float()
+    """name + feature names + config + tensors load with weights_only=True and rebuild the same net.
+
+    Random parameters: at a fresh init biases are zero and the logits ~1e-3, within the float32
+    tolerance of a wrong load."""
+    net = build_random(name).float()
     ckpt = {"model": net.name, "feature_names": feature_names(), "config": net.config, "state_dict": net.state_dict()}
     buffer = io.BytesIO()
     torch.save(ckpt, buffer)
@@ -148,7 +152,9 @@ def test_checkpoint_round_trip_without_pickled_objects(name: str) -> None:
         for t in random_obs(Layout(1, 3, 2), 2, torch.Generator().manual_seed(0))
     )
     h = torch.randn(2, net.hidden_dim)
-    torch.testing.assert_close(rebuilt(own, entities, mask, h).engage_logits, net(own, entities, mask, h).engage_logits)
+    got, want = rebuilt(own, entities, mask, h), net(own, entities, mask, h)
+    for field in ("move_mean", "move_log_std", "engage_logits", "hidden", "attention"):
+        torch.testing.assert_close(getattr(got, field), getattr(want, field), msg=field)
     assert loaded["config"] == {**rebuilt.config}
     assert set(SMALL_CFG[name]) <= set(loaded["config"])
 

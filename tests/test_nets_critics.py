@@ -10,8 +10,11 @@ from nets_helpers import (
     Layout,
     any_permutation,
     obs_space,
+    pad_rows,
+    padded_rows,
     permute_rows,
     random_obs,
+    randomise_parameters,
 )
 
 from hgap_mj.nets import CRITICS, Q_CRITICS, build_critic, build_q_critic
@@ -26,13 +29,15 @@ def n_params(module: torch.nn.Module) -> int:
 
 
 def small_v(m: int = 6):
+    """Small HGAP value critic with every parameter randomised (zero init biases would hide masking leaks)."""
     torch.manual_seed(0)
-    return build_critic("hgap", obs_space(m), **SMALL).double()
+    return randomise_parameters(build_critic("hgap", obs_space(m), **SMALL).double(), seed=0)
 
 
 def small_q(m: int = 6):
+    """Small HGAP Q critic with every parameter randomised."""
     torch.manual_seed(0)
-    return build_q_critic("hgap", obs_space(m), action_dim=A, **SMALL).double()
+    return randomise_parameters(build_q_critic("hgap", obs_space(m), action_dim=A, **SMALL).double(), seed=1)
 
 
 V, Q = small_v(), small_q()
@@ -78,6 +83,34 @@ def test_q_critic_sees_actions_and_ignores_masked_rows() -> None:
         noisy = entities.clone()
         noisy[:, 1] = 3.0
         torch.testing.assert_close(Q(own, noisy, mask, own_action, hidden_row), base, atol=1e-12, rtol=0)
+
+
+def test_hgap_critics_ignore_padding_rows_of_a_larger_layout() -> None:
+    """A 3v3 global state laid out as 8v9 (extra slots masked, zero features and actions): same V and Q.
+
+    The mlp critics are excluded: they flatten the M rows into their input layer, so they have
+    no 8v9 layout for a 3v3 state (and reject another M).
+    """
+    gen = torch.Generator().manual_seed(5)
+    real, padded = Layout(2, 3, 0), Layout(7, 9, 0)  # a 3v3 agent's allies and enemies; an 8v9 agent's slots
+    own, entities, mask, own_action, actions = global_state(real, 6, gen)
+    rows = padded_rows(real, padded)
+    p_ent, p_mask, p_act = (pad_rows(x, rows, padded.m) for x in (entities, mask, actions))
+    with torch.no_grad():
+        torch.testing.assert_close(V(own, p_ent, p_mask), V(own, entities, mask), atol=1e-10, rtol=0)
+        torch.testing.assert_close(
+            Q(own, p_ent, p_mask, own_action, p_act), Q(own, entities, mask, own_action, actions), atol=1e-10, rtol=0
+        )
+        # arbitrary features and actions in the padding rows change nothing either
+        noise = 5 * torch.randn(6, padded.m, entities.shape[-1], generator=gen, dtype=torch.float64)
+        other_actions = torch.randn(6, padded.m, A, generator=gen, dtype=torch.float64)
+        noisy_act = pad_rows(actions, rows, padded.m, fill=other_actions)
+        noisy_ent = pad_rows(entities, rows, padded.m, fill=noise)
+        torch.testing.assert_close(V(own, noisy_ent, p_mask), V(own, entities, mask), atol=1e-10, rtol=0)
+        torch.testing.assert_close(
+            Q(own, noisy_ent, p_mask, own_action, noisy_act), Q(own, entities, mask, own_action, actions),
+            atol=1e-10, rtol=0,
+        )
 
 
 @pytest.mark.parametrize("builder", ["value", "q"])

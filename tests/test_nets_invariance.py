@@ -1,4 +1,8 @@
-"""Permutation invariance/equivariance and masking of the agent networks (DESIGN §4 properties)."""
+"""Permutation invariance/equivariance and masking of the agent networks (DESIGN §4 properties).
+
+Every net here has all its parameters randomised (``build_random``): at a fresh init every bias is
+zero, so ``φ(0) = 0`` and a net that stops masking after a layer still passes these tests.
+"""
 
 from __future__ import annotations
 
@@ -14,12 +18,15 @@ from nets_helpers import (
     SET_NETS,
     Layout,
     any_permutation,
-    build,
+    build_random,
     feature_names,
     group_permutation,
     obs_space,
+    pad_rows,
+    padded_rows,
     permute_rows,
     random_obs,
+    randomise_parameters,
 )
 
 from hgap_mj.nets import AgentOut, build_agent
@@ -32,7 +39,7 @@ seeds = st.integers(0, 2**31 - 1)
 
 @functools.cache
 def net(name: str):  # one net per name: set nets run on any M, so hypothesis varies M freely
-    return build(name)
+    return build_random(name)
 
 
 def run(name: str, own, entities, mask, hidden) -> AgentOut:
@@ -85,7 +92,7 @@ def test_gru_is_not_permutation_invariant() -> None:
     gen = torch.Generator().manual_seed(0)
     layout = Layout(2, 3, 1)
     own, entities, mask = random_obs(layout, 4, gen, sensed=1.0)
-    gru = build("gru", num_entities=layout.m)
+    gru = build_random("gru", num_entities=layout.m)
     hidden = torch.randn(4, gru.hidden_dim, generator=gen, dtype=torch.float64)
     perm = group_permutation(layout, 4, gen)
     perm[:, 2:5] = torch.tensor([3, 4, 2])  # make sure rows really move
@@ -102,7 +109,7 @@ def test_gru_is_not_permutation_invariant() -> None:
 def test_masked_rows_cannot_leak(name: str, layout: Layout, seed: int) -> None:
     """Arbitrary features in unsensed rows change no output (gru zeroes them too; it sees the mask)."""
     gen = torch.Generator().manual_seed(seed)
-    model = build(name, num_entities=layout.m) if name == "gru" else net(name)
+    model = build_random(name, num_entities=layout.m) if name == "gru" else net(name)
     own, entities, mask = random_obs(layout, 3, gen, sensed=0.5)
     hidden = torch.randn(3, model.hidden_dim, generator=gen, dtype=torch.float64)
     noisy = torch.where(
@@ -120,7 +127,7 @@ def test_masked_rows_cannot_leak(name: str, layout: Layout, seed: int) -> None:
 def test_all_rows_masked_gives_finite_outputs(name: str) -> None:
     gen = torch.Generator().manual_seed(1)
     layout = Layout(2, 3, 2)
-    model = build(name, num_entities=layout.m)
+    model = build_random(name, num_entities=layout.m)
     own, entities, mask = random_obs(layout, 4, gen, sensed=0.0)
     assert not mask.any()
     with torch.no_grad():
@@ -154,7 +161,7 @@ def test_attention_rows_are_distributions_over_sensed_nodes(name: str, layout: L
 def test_float32_default_config_is_permutation_invariant(name: str) -> None:
     """The default-size float32 nets meet atol 1e-5 too (the hypothesis tests use float64)."""
     torch.manual_seed(0)
-    model = build_agent(name, obs_space(8), feature_names=feature_names())
+    model = randomise_parameters(build_agent(name, obs_space(8), feature_names=feature_names()), seed=0)
     layout = Layout(2, 4, 2)
     gen = torch.Generator().manual_seed(3)
     own, entities, mask = (t.float() if t.is_floating_point() else t for t in random_obs(layout, 6, gen))
@@ -164,3 +171,75 @@ def test_float32_default_config_is_permutation_invariant(name: str) -> None:
         base = model(own, entities, mask, hidden)
         permuted = model(own, permute_rows(entities, perm), permute_rows(mask, perm), hidden)
     assert_permuted(base, permuted, perm)
+
+
+PAD_ATOL = 1e-10
+"""Masked rows must be absent, not merely small: float64 sums over extra zero rows differ by rounding only."""
+REAL_3V3 = Layout(allies=2, enemies=3, landmarks=0)
+"""What an agent of a 3v3 task senses: its 2 allies, then 3 enemies (the env has no landmark rows)."""
+AS_8V9 = Layout(allies=7, enemies=9, landmarks=0)
+"""The same agent's rows in an 8v9 task's layout: 7 ally slots, then 9 enemy slots."""
+
+
+def assert_same_on_real_rows(base: AgentOut, padded: AgentOut, rows: torch.Tensor) -> None:
+    """``padded`` ran on ``base``'s rows scattered to ``rows`` among masked padding rows: same outputs."""
+    for field in ("move_mean", "move_log_std", "hidden"):
+        torch.testing.assert_close(getattr(padded, field), getattr(base, field), atol=PAD_ATOL, rtol=0, msg=field)
+    torch.testing.assert_close(padded.engage_logits[:, 0], base.engage_logits[:, 0], atol=PAD_ATOL, rtol=0,
+                               msg="none logit")
+    torch.testing.assert_close(padded.engage_logits[:, rows + 1], base.engage_logits[:, 1:], atol=PAD_ATOL, rtol=0,
+                               msg="logits of the real rows")
+    assert (base.attention is None) == (padded.attention is None)
+    if base.attention is not None:
+        nodes = torch.cat([torch.zeros(1, dtype=torch.long), rows + 1])  # node 0 is the agent
+        torch.testing.assert_close(padded.attention[:, nodes][:, :, nodes], base.attention, atol=PAD_ATOL, rtol=0,
+                                   msg="attention among the real nodes")
+        pad = torch.ones(padded.attention.shape[-1], dtype=torch.bool)
+        pad[nodes] = False
+        assert (padded.attention[:, pad] == 0).all() and (padded.attention[:, :, pad] == 0).all()
+
+
+# gru is excluded: it flattens the M rows into its input layer, so an 8v9 layout is another net
+# (another input size, other weights), not the same net on padded input; it rejects other M.
+@pytest.mark.parametrize("name", SET_NETS)
+def test_3v3_observation_laid_out_as_8v9_gives_identical_outputs(name: str) -> None:
+    """Padding a 3v3 observation with masked, zero rows to the 8v9 layout changes no output.
+
+    Same move mean/log-std, "none" logit, logits of the real rows, hidden state (and attention
+    among the real nodes): an entity-set net trained on 3v3 acts the same when its rows arrive
+    in a larger task's layout, as long as the extra slots are unsensed.
+    """
+    gen = torch.Generator().manual_seed(11)
+    batch = 8
+    model = net(name)
+    own, entities, mask = random_obs(REAL_3V3, batch, gen, sensed=0.7)
+    mask[0] = True  # one observation senses every real row
+    entities[0] = random_obs(REAL_3V3, 1, gen, sensed=1.0)[1][0]
+    hidden = torch.randn(batch, model.hidden_dim, generator=gen, dtype=torch.float64)
+    rows = padded_rows(REAL_3V3, AS_8V9)
+    assert rows.tolist() == [0, 1, 7, 8, 9]
+    padded_entities, padded_mask = pad_rows(entities, rows, AS_8V9.m), pad_rows(mask, rows, AS_8V9.m)
+    assert padded_entities.shape == (batch, 16, entities.shape[-1]) and padded_mask.sum() == mask.sum()
+    with torch.no_grad():
+        base = model(own, entities, mask, hidden)
+        padded = model(own, padded_entities, padded_mask, hidden)
+    assert_same_on_real_rows(base, padded, rows)
+
+
+@pytest.mark.parametrize("name", SET_NETS)
+@settings(max_examples=20, deadline=None)
+@given(layout=layouts, extra=st.integers(1, 6), seed=seeds)
+def test_masked_rows_anywhere_are_as_if_absent(name: str, layout: Layout, extra: int, seed: int) -> None:
+    """Inserting ``extra`` masked rows, with arbitrary features, at random positions changes no output."""
+    gen = torch.Generator().manual_seed(seed)
+    batch = 3
+    own, entities, mask = random_obs(layout, batch, gen, sensed=0.7)
+    hidden = torch.randn(batch, net(name).hidden_dim, generator=gen, dtype=torch.float64)
+    m = layout.m + extra
+    rows = torch.randperm(m, generator=gen)[: layout.m].sort().values  # real rows keep their order
+    garbage = 5 * torch.randn(batch, m, entities.shape[-1], generator=gen, dtype=entities.dtype)
+    padded_entities = pad_rows(entities, rows, m, fill=garbage)
+    padded_mask = pad_rows(mask, rows, m)
+    base = run(name, own, entities, mask, hidden)
+    padded = run(name, own, padded_entities, padded_mask, hidden)
+    assert_same_on_real_rows(base, padded, rows)
