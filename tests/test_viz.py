@@ -182,6 +182,76 @@ def test_opponent_arrows_exactly_on_engage_target_steps(battle):
         np.testing.assert_array_equal(drawn, target[:, robot] >= 0, err_msg=f"robot {robot}")
 
 
+# ------------------------------------------------------------------------------ bulk columns
+def _by_descriptor(cols) -> dict:
+    return {str(c.component_descriptor()): (c.component_descriptor(), c.as_arrow_array()) for c in cols}
+
+
+def _assert_same_columns(got, want) -> None:
+    got, want = _by_descriptor(got), _by_descriptor(want)
+    assert got.keys() == want.keys()
+    for name, (descriptor, array) in want.items():
+        assert got[name][0] == descriptor, name  # archetype, component and component type
+        assert got[name][1].type == array.type and got[name][1].equals(array), name
+
+
+def test_bulk_columns_equal_rerun_item_by_item_conversion():
+    """`viz.columns` repeats the Arrow layout rerun's public API gives one item; a rerun release that changes
+    a layout (or drops a public call it uses) fails here, not in a recording that opens empty."""
+    import pyarrow as pa
+    import rerun as rr
+
+    from viz import columns as C
+
+    strict = rr.strict_mode()
+    rr.set_strict_mode(True)  # a conversion rerun refuses raises instead of warning
+    try:
+        _check_bulk_columns(pa, rr, C)
+    finally:
+        rr.set_strict_mode(strict)
+
+
+def _check_bulk_columns(pa, rr, C) -> None:
+    rng = np.random.default_rng(0)
+    counts = np.array([3, 0, 1, 4])
+    pts = rng.normal(size=(counts.sum(), 3))
+    strips = np.split(pts.astype(np.float32), np.cumsum(counts)[:-1])
+    colors = rng.integers(0, 256, size=(4, 4)).astype(np.uint8)
+    radii = np.arange(1, 5, dtype=np.float32)
+    bulk = C.bulk_columns(rr.LineStrips3D, strips=C.strips3d(pts, counts), radii=radii, colors=C.rgba(colors))
+    _assert_same_columns(bulk.partition([1, 3]),  # variable-length strips (trails, FOV shapes), packed colours
+                         rr.LineStrips3D.columns(strips=strips, radii=radii, colors=colors).partition([1, 3]))
+    a, b = rng.normal(size=(5, 3)), rng.normal(size=(5, 3))
+    _assert_same_columns(C.bulk_columns(rr.LineStrips3D, strips=C.segments3d(a, b)),  # sensing and attention lines
+                         rr.LineStrips3D.columns(strips=[np.array([p, q], dtype=np.float32) for p, q in zip(a, b)]))
+    _assert_same_columns(C.bulk_columns(rr.LineStrips3D, strips=C.segments3d(a[:0], b[:0])),
+                         rr.LineStrips3D.columns(strips=[]))
+    A = rng.random((4, 3, 3)).astype(np.float32)  # attention matrices: a column of tensors
+    for names in (["from node", "to node"], None):
+        per_tensor = [batch for k in range(4) for batch in rr.Tensor(A[k], dim_names=names).as_component_batches()
+                      if batch.component_descriptor() == rr.Tensor.descriptor_data()]
+        (descriptor, column), = _by_descriptor(C.bulk_columns(rr.Tensor, data=C.tensors(A, names))).values()
+        assert descriptor == rr.Tensor.descriptor_data() == per_tensor[0].component_descriptor()
+        ref = pa.concat_arrays([batch.as_arrow_array() for batch in per_tensor])
+        assert column.values.type == ref.type and column.values.equals(ref) and len(column) == 4
+        np.testing.assert_array_equal([tensor_values([t]) for t in column.values.to_pylist()], A)
+    table = np.array(["L0", "L1", "O0 0.25"], dtype=object)  # graph node ids, labels, edges
+    idx = np.array([2, 0, 0, 1])
+    _assert_same_columns(
+        rr.GraphNodes.columns(node_ids=C.take_strings(table, idx), labels=C.take_strings(table, idx[::-1])),
+        rr.GraphNodes.columns(node_ids=[table[i] for i in idx], labels=[table[i] for i in idx[::-1]]))
+    _assert_same_columns(rr.GraphEdges.columns(edges=C.utf8_pairs(table, idx, idx[::-1])),
+                         rr.GraphEdges.columns(edges=[(table[i], table[j]) for i, j in zip(idx, idx[::-1])]))
+
+
+def test_viz_uses_no_private_rerun_names():
+    import re
+
+    for path in sorted((Path(__file__).resolve().parents[1] / "viz").glob("*.py")):
+        src = path.read_text()
+        assert not re.search(r"\b(rerun|rr|rrb)\._|_unions|\._[A-Z][A-Z_]+\b", src), path.name
+
+
 # ------------------------------------------------------------------------------- bad input
 def _checkpoint(path: Path, model: str, task: str = TASK, critic: bool = True) -> Path:
     env = hgap_mj.make_vec_env(task, 1, nthread=1)
@@ -277,6 +347,69 @@ def test_builtin_policies_record(tmp_path):
         assert rb.rows("/world/robots/O2", "Transform3D:translation")[0].tolist() == list(range(6))
         assert not any(e.startswith("/attention") for e in rb.entities)  # no net, no attention
         assert rb.static("/world/arena/walls", "Boxes3D:half_sizes") is not None
+
+
+def test_record_config_composes_to_dataclass_defaults():
+    """Hydra composes train/conf/record.yaml to `RecordConfig`'s defaults, the task group defaulting to arena_5v5."""
+    from omegaconf import OmegaConf
+
+    from hgap_mj.algos.mappo import to_plain
+
+    cfg = OmegaConf.to_container(record_cli.compose_config([]))
+    defaults = dataclasses.asdict(record_cli.RecordConfig())
+    assert list(cfg) == list(defaults) == ["checkpoint", "policy", "task", "episodes", "out", "seed", "max_steps",
+                                           "deterministic", "trail_stride", "edge_min", "threads"]  # the old keys
+    assert {k: v for k, v in cfg.items() if k != "task"} == {k: v for k, v in defaults.items() if k != "task"}
+    assert cfg["task"] == to_plain(dataclasses.asdict(hgap_mj.load_task("arena_5v5")))
+
+
+def test_record_task_overrides_apply_to_the_preset_or_the_checkpoints_task():
+    cfg = record_cli.parse_args(["task=arena_3v3", "task.sight_radius=2.5", "episodes=2", "edge_min=1"])
+    assert (cfg.task["name"], cfg.task["sight_radius"], len(cfg.task["learner_units"])) == ("arena_3v3", 2.5, 3)
+    assert cfg.episodes == 2 and cfg.edge_min == 1.0 and isinstance(cfg.edge_min, float)
+    assert record_cli.parse_args(["checkpoint=x.pt", "task.lidar_rays=4", "task.opponent=static"]).task == \
+        {"lidar_rays": 4, "opponent": "static"}  # only the keys given: the rest is the checkpoint's own task
+    assert record_cli.parse_args(["checkpoint=x.pt", "task=arena_3v3"]).task["name"] == "arena_3v3"
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["episodes=many"], "episodes"),                  # wrong type
+    (["deterministic=maybe"], "deterministic"),
+    (["task.episode_limit=long"], "task.episode_limit"),
+    (["episodes=0"], "episodes must be >= 1"),        # range
+    (["trail_stride=-1"], "trail_stride"),
+    (["policy"], "key=value"),                        # malformed
+    (["+colour=red"], "valid keys"),                  # forced new key
+])
+def test_record_bad_override_names_the_key(tmp_path, capsys, argv, message):
+    assert record_cli.main([*argv, f"out={tmp_path}/x.rrd"]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("error: ") and message in err and "Traceback" not in err
+    assert _no_rrd(tmp_path)
+
+
+def test_record_cli_prints_the_full_config_and_sets_checkpoint_task_keys(tmp_path, capsys):
+    ckpt = _checkpoint(tmp_path / "hgap.pt", "hgap")  # trained on arena_3v3 (episode_limit 300)
+    out = tmp_path / "ck.rrd"
+    assert record_cli.main([f"checkpoint={ckpt}", "task.episode_limit=4", f"out={out}"]) == 0
+    text = capsys.readouterr().out
+    assert "--- config ---" in text and "name: arena_3v3" in text and "episode_limit: 4" in text
+    rb = Readback(out)
+    assert rb.rows("/world/robots/L0", "Transform3D:translation")[0].tolist() == list(range(5))
+    assert "task `arena_3v3` with overrides `{'episode_limit': 4}`" in str(rb.static("/info", "TextDocument:text"))
+
+
+def test_record_help_is_hydras_with_every_key_and_leaves_logging_alone(capsys):
+    import logging
+
+    root = logging.getLogger()
+    handlers, level = list(root.handlers), root.level
+    assert record_cli.main(["--help"]) == 0
+    text = capsys.readouterr().out
+    assert "python -m viz.record" in text and "task: arena_3v3, arena_5v5" in text  # usage, the task presets
+    for key in dataclasses.asdict(record_cli.RecordConfig()):
+        assert f"\n{key}:" in text, key  # Hydra's config listing, with defaults
+    assert root.handlers == handlers and root.level == level
 
 
 # ----------------------------------------------------------------------------------- hooks

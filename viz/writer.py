@@ -28,19 +28,17 @@ k-1 ended, plus one) and ``time`` (``step × control_dt``).
 
 from __future__ import annotations
 
-import contextlib
 import os
-import tempfile
 import uuid
-from collections.abc import Iterator, Sequence
+from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
-import pyarrow as pa
 import rerun as rr
 
+from hgap_mj.atomic import atomic_path
 from viz.blueprint import default_blueprint
-from viz.columns import rgba, segments3d, strips3d, take_strings, tensors, utf8_pairs
+from viz.columns import bulk_columns, rgba, segments3d, strips3d, take_strings, tensors, utf8_pairs
 from viz.episode import Episode, sensed_nodes, team_health_fraction
 from viz.scene import (
     CHASSIS_HALF_HEIGHT, CHASSIS_Z, FLOOR_COLOR, HEAL_COLOR, KILL_COLOR, OBSTACLE_COLOR, SENSOR_Z, SHOT_COLORS,
@@ -73,24 +71,6 @@ def check_output_path(path: str | os.PathLike) -> Path:
     if not os.access(parent, os.W_OK):
         raise RecordingError(f"out={str(p)!r}: folder {str(parent)!r} is not writable")
     return p
-
-
-@contextlib.contextmanager
-def atomic_path(path: Path) -> Iterator[Path]:
-    """Yields a temporary path next to ``path``; on success it replaces ``path``, on any error it is removed.
-
-    A crash or Ctrl-C while writing leaves no truncated file under the final name.
-    """
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent if str(path.parent) else ".")
-    os.close(fd)
-    try:
-        yield Path(tmp)
-        with open(tmp, "rb+") as f:
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
 
 
 def write_recording(path: str | os.PathLike, scene: SceneInfo, episodes: Sequence[Episode], *, title: str = "",
@@ -265,7 +245,7 @@ def _log_episode(rec: rr.RecordingStream, scene: SceneInfo, ep: Episode, start: 
         rows = [0] + ([int(died[0])] if died.size and died[0] > 0 else [])
         shapes = [wedge(ep.sight[i], ep.fov[i], 0.012 - CHASSIS_Z), circle(ep.sight[i], 0.012 - CHASSIS_Z)]
         first = 2 if ep.alive[0, i] and not (team[i] == 1 and scene.opponent_full_info) else 0
-        col = rr.LineStrips3D.columns(strips=strips3d(np.concatenate(shapes[:first] or [np.zeros((0, 3))]),
+        col = bulk_columns(rr.LineStrips3D, strips=strips3d(np.concatenate(shapes[:first] or [np.zeros((0, 3))]),
                                                       np.array([len(x) for x in shapes[:first]], dtype=int)))
         rec.send_columns(f"world/sensing/fov/{name}", indexes=_times(steps[rows], dt),
                          columns=col.partition([first] + [0] * (len(rows) - 1)))
@@ -279,8 +259,8 @@ def _log_episode(rec: rr.RecordingStream, scene: SceneInfo, ep: Episode, start: 
         c = counts[owner]
         robot, p = o // c, np.repeat(starts, counts * R) + o % c
         pts = np.concatenate([xy[idx[p], robot], np.full((len(p), 1), 0.012)], axis=1)
-        rec.send_columns("world/trails", indexes=times, columns=rr.LineStrips3D.columns(
-            strips=strips3d(pts, np.repeat(counts, R))).partition(np.full(S, R)))
+        rec.send_columns("world/trails", indexes=times, columns=bulk_columns(
+            rr.LineStrips3D, strips=strips3d(pts, np.repeat(counts, R))).partition(np.full(S, R)))
 
     eye = np.concatenate([xy, (z + SENSOR_Z)[..., None]], axis=-1)  # (S, R, 3) sight origins
 
@@ -289,7 +269,7 @@ def _log_episode(rec: rr.RecordingStream, scene: SceneInfo, ep: Episode, start: 
     t, i, j = np.nonzero(seen)
     counts = np.bincount(t, minlength=S)
     rec.send_columns("world/sensing/lines/learners", indexes=times,
-                     columns=rr.LineStrips3D.columns(strips=segments3d(eye[t, i], eye[t, j])).partition(counts))
+                     columns=bulk_columns(rr.LineStrips3D, strips=segments3d(eye[t, i], eye[t, j])).partition(counts))
 
     # ---- engagements: arrows on the step they happen, kill markers
     t, i = np.nonzero(ep.target >= 0)
@@ -391,8 +371,8 @@ def _log_attention(rec: rr.RecordingStream, scene: SceneInfo, ep: Episode, learn
 
     # the full matrix as a heat map
     rec.send_columns(f"attention/L{learner}/matrix", indexes=times,
-                     columns=rr.Tensor.columns(data=tensors(A, ["from node", "to node"]),
-                                               value_range=np.tile([0.0, 1.0], (S1, 1))))
+                     columns=bulk_columns(rr.Tensor, data=tensors(A, ["from node", "to node"]),
+                                     value_range=np.tile([0.0, 1.0], (S1, 1))))
 
     # 3D: learner -> each sensed entity, width and colour encode its weight
     t, k = np.nonzero(sensed[:, 1:])
@@ -401,29 +381,29 @@ def _log_attention(rec: rr.RecordingStream, scene: SceneInfo, ep: Episode, learn
     e = eye[valid]
     a = e[t, learner] + [0, 0, 0.12]
     b = e[t, node_robot[k]] + [0, 0, 0.12]
-    rec.send_columns(f"world/attention/L{learner}", indexes=times, columns=rr.LineStrips3D.columns(
-        strips=segments3d(a, b), radii=(0.003 + 0.03 * w).astype(np.float32),
+    rec.send_columns(f"world/attention/L{learner}", indexes=times, columns=bulk_columns(
+        rr.LineStrips3D, strips=segments3d(a, b), radii=(0.003 + 0.03 * w).astype(np.float32),
         colors=rgba(colormap(w, alpha=230))).partition(np.bincount(t, minlength=S1)))
 
 
-_LABELS: dict[tuple[str, ...], tuple[pa.Array, pa.Array]] = {}
+_LABELS: dict[tuple[str, ...], tuple[np.ndarray, np.ndarray]] = {}
 
 
-def _names(scene: SceneInfo) -> pa.Array:
+def _names(scene: SceneInfo) -> np.ndarray:
     return _tables(scene)[0]
 
 
-def _weight_labels(scene: SceneInfo) -> pa.Array:
+def _weight_labels(scene: SceneInfo) -> np.ndarray:
     """``"{name} {w:.2f}"`` for every robot and w in 0.00..1.00, then the same with ``(self)``: indexed in C."""
     return _tables(scene)[1]
 
 
-def _tables(scene: SceneInfo) -> tuple[pa.Array, pa.Array]:
+def _tables(scene: SceneInfo) -> tuple[np.ndarray, np.ndarray]:
     key = tuple(scene.names)
     if key not in _LABELS:
         labels = [f"{n} {q / 100:.2f}" for n in key for q in range(101)]
         labels += [f"{n} (self) {q / 100:.2f}" for n in key for q in range(101)]
-        _LABELS[key] = (pa.array(list(key), pa.utf8()), pa.array(labels, pa.utf8()))
+        _LABELS[key] = (np.array(key, dtype=object), np.array(labels, dtype=object))
     return _LABELS[key]
 
 
