@@ -434,11 +434,16 @@ def test_parallel_env_terminates_an_agent_on_the_step_it_dies():
     assert term == {"agent_0": True, "agent_1": False} and trunc == {"agent_0": False, "agent_1": False}
     assert env.agents == ["agent_1"] and rewards == {"agent_0": 0.0, "agent_1": 0.0}
     assert not obs["agent_0"]["own"].any() and not obs["agent_0"]["entity_mask"].any()  # its last observation
-    assert "battle_won" not in infos["agent_1"]  # the episode goes on
-    with pytest.raises(ValueError, match=r"unexpected \['agent_0'\]"):
-        env.step({"agent_0": STILL, "agent_1": STILL})
-    obs, *_ = env.step({"agent_1": STILL})
+    info = infos["agent_1"]  # the episode goes on: its running figures
+    assert info["battle_won"] is False and info["dead_allies"] == 1 and info["episode_length"] == 1
+    with pytest.raises(ValueError, match=r"missing \['agent_1'\], unknown \['agent_7'\]"):
+        env.step({"agent_0": STILL, "agent_7": STILL})
+    with pytest.raises(ValueError, match="move of agent_0"):  # a done agent's action is still checked
+        env.step({"agent_0": {"move": np.array([2.0, 0.0]), "engage": 0}, "agent_1": STILL})
+    before = env.vec.world.robot_poses().copy()
+    obs, *_ = env.step({"agent_0": {"move": np.ones(2), "engage": 0}, "agent_1": STILL})  # ... and ignored
     assert list(obs) == ["agent_1"]
+    assert np.allclose(env.vec.world.robot_poses()[0, 0], before[0, 0], atol=1e-3)  # the wreck did not drive
 
 
 def test_parallel_env_terminates_every_agent_when_the_battle_is_won():

@@ -106,12 +106,6 @@ def test_truncated_episode_ends_the_torchrl_episode() -> None:
     assert td["agent", "mask"][10].all()  # the reset brought every agent back
 
 
-@pytest.mark.xfail(
-    raises=ValueError,
-    strict=True,
-    reason="env: ArenaParallelEnv.step raises 'unexpected [agent_k]' on the actions torchrl sends for done agents "
-    "(PettingZooWrapper._step_parallel passes an action for every agent of the group); it should ignore them",
-)
 def test_rollout_goes_on_past_an_agent_death() -> None:
     """With ``use_mask`` the episode goes on when one learner dies: it is masked out and done, the others act."""
     env = benchmarl_wrapper("arena_3v3")
@@ -130,13 +124,6 @@ def test_rollout_goes_on_past_an_agent_death() -> None:
     assert not mask[t:, dead].any()
 
 
-@pytest.mark.xfail(
-    raises=KeyError,
-    strict=True,
-    reason="env: reset() returns empty infos, so torchrl builds no info spec and drops every step's infos; reset "
-    "infos need every key a step can return (invalid_engagements, battle_won, dead_allies, dead_enemies, "
-    "episode_return, episode_length): torchrl fails (TypeError) on a step info key it has not seen at reset",
-)
 def test_episode_statistics_reach_torchrl() -> None:
     """BenchMARL logs win rates from ``("next", group, "info")``: the episode's stats must arrive there."""
     env = benchmarl_wrapper("arena_3v3", episode_limit=10)

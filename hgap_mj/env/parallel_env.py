@@ -1,11 +1,12 @@
 """PettingZoo ParallelEnv over one arena of the VecEnv (same implementation, dict interface).
 
-Dead learners leave `agents` on the step they die, as PettingZoo requires.
+Dead learners leave `agents` on the step they die, as PettingZoo requires. When the episode ends `agents` is
+empty and `step` refuses to run until `reset()`: the VecEnv underneath has already begun a hidden new episode,
+which stepping on would silently play.
 """
 
 from __future__ import annotations
 
-import functools
 from typing import Any
 
 import numpy as np
@@ -13,7 +14,10 @@ from gymnasium import spaces
 from pettingzoo import ParallelEnv
 
 from hgap_mj.env.task import TaskSpec
-from hgap_mj.env.vec_env import VecEnv
+from hgap_mj.env.vec_env import VecEnv, check_engage, check_move
+
+EPISODE_INFO = ("battle_won", "dead_allies", "dead_enemies", "episode_return", "episode_length")
+"""The running episode's figures in every step's infos (final on the step the episode ends)."""
 
 
 class ArenaParallelEnv(ParallelEnv):
@@ -40,11 +44,10 @@ class ArenaParallelEnv(ParallelEnv):
     def _flat_state_dim(self) -> int:
         return self.vec.own_dim + self.vec.num_entities * self.vec.entity_dim
 
-    @functools.cache
+    # plain methods over spaces built once in __init__: functools.cache here would keep every env alive
     def observation_space(self, agent: str) -> spaces.Space:
         return self._obs_space
 
-    @functools.cache
     def action_space(self, agent: str) -> spaces.Space:
         return self._act_space
 
@@ -66,20 +69,41 @@ class ArenaParallelEnv(ParallelEnv):
     def reset(self, seed: int | None = None, options: dict | None = None):
         obs, _ = self.vec.reset(seed)
         self.agents = list(self.possible_agents)
-        return self._split(obs), self._infos({})
+        # the keys every step returns (TorchRL builds its info spec from the reset's infos)
+        start = {"invalid_engagements": 0, **dict(zip(EPISODE_INFO, (False, 0, 0, 0.0, 0)))}
+        return self._split(obs), self._infos(start)
 
     def step(self, actions: dict[str, dict]):
+        """Step every live agent with its action, a dict of `move` (2 real numbers in [-1, 1]) and `engage`
+        (an integer in [0, M]).
+
+        Actions of agents that are already done are checked and ignored: TorchRL's `PettingZooWrapper`
+        (the path into BenchMARL) sends an action for every agent of a group, dead ones included.
+
+        Raises:
+            RuntimeError: no live agents, before the first `reset()` or after the episode ended; call `reset()`.
+            ValueError: a live agent without an action, an agent name that does not exist, or an action that
+                is not a valid move and engage; the state is unchanged.
+        """
+        if not self.agents:
+            raise RuntimeError("the episode is over (or never began): every agent is done, so call reset() "
+                               "before step()")
         missing = [a for a in self.agents if a not in actions]
-        unknown = [a for a in actions if a not in self.agents]
+        unknown = [a for a in actions if a not in self._index]
         if missing or unknown:
-            raise ValueError(f"actions must cover exactly the live agents {self.agents}; missing {missing}, unexpected {unknown}")
-        N = self.task.num_agents
+            raise ValueError(f"actions must cover the live agents {self.agents} (and may include done ones of "
+                             f"{self.possible_agents}); missing {missing}, unknown {unknown}")
+        N, M = self.task.num_agents, self.vec.num_entities
         move, engage = np.zeros((1, N, 2)), np.zeros((1, N), dtype=np.int64)
         for a, act in actions.items():
             if not isinstance(act, dict) or set(act) != {"move", "engage"}:
                 raise ValueError(f"action of {a} must be a dict with keys 'move' and 'engage', got {act!r}")
-            move[0, self._index[a]] = np.asarray(act["move"], dtype=np.float64).reshape(2)
-            engage[0, self._index[a]] = int(np.asarray(act["engage"]))
+            if np.size(act["move"]) != 2 or np.size(act["engage"]) != 1:
+                raise ValueError(f"action of {a} needs 2 move values and 1 engage value, got {act!r}")
+            m = check_move(act["move"], f"move of {a}").reshape(2)
+            e = check_engage(act["engage"], M, f"engage of {a}").reshape(())
+            if a in self.agents:  # a done agent's action is checked, then ignored
+                move[0, self._index[a]], engage[0, self._index[a]] = m, e
         obs, reward, term, trunc, info = self.vec.step(move, engage)
         done = bool(info["episode_done"][0])
         view = info["final_obs"] if done else obs
@@ -88,10 +112,8 @@ class ArenaParallelEnv(ParallelEnv):
         rewards = {a: float(reward[0, self._index[a]]) for a in live}
         terminations = {a: bool(term[0, 0]) or not alive[self._index[a]] for a in live}
         truncations = {a: bool(trunc[0, 0]) for a in live}
-        extra: dict[str, Any] = {"invalid_engagements": int(info["invalid_engagements"][0].sum())}
-        if done:
-            extra.update({k: info[k][0].item() for k in
-                          ("battle_won", "dead_allies", "dead_enemies", "episode_return", "episode_length")})
+        extra = {"invalid_engagements": int(info["invalid_engagements"][0].sum()),
+                 **{k: info[k][0].item() for k in EPISODE_INFO}}
         observations = self._split(view)
         infos = self._infos(extra)
         self.agents = [] if done else [a for a in live if alive[self._index[a]]]

@@ -7,16 +7,56 @@ A task file sets only the keys that differ from the defaults below. Every key ca
 from __future__ import annotations
 
 import dataclasses
+import math
+import numbers
 import types
 import typing
-from pathlib import Path
+from collections.abc import Callable
 from typing import Any, Literal
 
 import yaml
 
-from hgap_mj.sim import ArenaModel, ArenaSpec, Obstacle, RobotSpec, SimConfig, build_arena, get_unit
+from hgap_mj.sim import UNIT_NAMES, ArenaModel, ArenaSpec, Obstacle, RobotSpec, SimConfig, build_arena, get_unit
+from hgap_mj.sim.builder import data_dir
 
-TASKS_DIR = Path(__file__).resolve().parents[2] / "tasks"
+TASKS_DIR = data_dir("tasks")
+
+# numpy's Generator.choice refuses probabilities whose sum is further than sqrt(float64 eps) from 1
+PROB_SUM_TOLERANCE = 1e-8
+_OBSTACLE_KEYS = tuple(f.name for f in dataclasses.fields(Obstacle))
+_OBSTACLE_DEFAULTS = {f.name: f.default for f in dataclasses.fields(Obstacle) if f.default is not dataclasses.MISSING}
+# float fields: (condition on a finite value, the allowed range for messages); None is allowed for _OPTIONAL
+_RANGES: dict[str, tuple[Callable[[float], bool], str]] = {
+    "arena_width": (lambda v: v > 0, "a finite number > 0 (metres)"),
+    "arena_height": (lambda v: v > 0, "a finite number > 0 (metres)"),
+    "spawn_jitter": (lambda v: v >= 0, "a finite number >= 0 (metres)"),
+    "timestep": (lambda v: v > 0, "a finite number > 0 (seconds)"),
+    "sight_radius": (lambda v: v > 0, "null or a finite number > 0 (metres)"),
+    "fov_deg": (lambda v: 0 < v <= 360, "null or a number in (0, 360] (degrees)"),
+    "lidar_range": (lambda v: v > 0, "a finite number > 0 (metres)"),
+    # bonuses; the reward divides by enemy health + kills + win, so negative ones could flip or zero it
+    "reward_kill": (lambda v: v >= 0, "a finite number >= 0 (health points)"),
+    "reward_win": (lambda v: v >= 0, "a finite number >= 0 (health points)"),
+    "reward_scale": (lambda v: v > 0, "a finite number > 0 (a perfect episode's return)"),
+}
+_OPTIONAL = ("sight_radius", "fov_deg")
+_COUNTS = {"substeps": 1, "episode_limit": 1, "lidar_rays": 0}  # int fields and their minimum
+
+
+def _is_real(value: Any) -> bool:
+    return isinstance(value, numbers.Real) and not isinstance(value, bool)
+
+
+def _units(key: str, units: Any, at_least: int) -> None:
+    """Check a tuple of at least `at_least` known unit names."""
+    if not isinstance(units, tuple) or len(units) < at_least or not all(isinstance(u, str) for u in units):
+        raise ValueError(f"task key {key!r} must be a tuple (a list in YAML) of unit names "
+                         f"({', '.join(UNIT_NAMES)}), at least {at_least} of them, got {units!r}")
+    for u in units:
+        try:
+            get_unit(u)
+        except ValueError as err:
+            raise ValueError(f"task key {key!r}: {err}") from None
 
 
 @dataclasses.dataclass(frozen=True)
@@ -74,17 +114,78 @@ class TaskSpec:
     reward_scale: float = 20.0
 
     def __post_init__(self) -> None:
-        for u in (*self.learner_units, *self.opponent_units, *self.unit_pool):
-            get_unit(u)
+        """Check every field's type and range, so that a bad value fails here and not deep inside a reset.
+
+        Raises:
+            ValueError: naming the key, the allowed range and the offending value.
+        """
+        if not isinstance(self.name, str) or not self.name:
+            raise ValueError(f"task key 'name' must be a non-empty string, got {self.name!r}")
+        _units("learner_units", self.learner_units, at_least=1)
+        _units("opponent_units", self.opponent_units, at_least=1)
+        _units("unit_pool", self.unit_pool, at_least=0)
+        self._check_unit_probs()
+        for key, (ok, allowed) in _RANGES.items():
+            value = getattr(self, key)
+            valid = _is_real(value) and math.isfinite(value) and ok(value)
+            if not valid and not (value is None and key in _OPTIONAL):
+                raise ValueError(f"task key {key!r} must be {allowed}, got {value!r}")
+        for key, low in _COUNTS.items():
+            value = getattr(self, key)
+            if not isinstance(value, numbers.Integral) or isinstance(value, bool) or value < low:
+                raise ValueError(f"task key {key!r} must be an integer >= {low}, got {value!r}")
+        if not isinstance(self.opponent_full_info, bool):
+            raise ValueError(f"task key 'opponent_full_info' must be true or false, got {self.opponent_full_info!r}")
         _choice("formation", self.formation, ("lines", "reflect", "surround", "random"))
         _choice("opponent", self.opponent, ("scripted", "random", "static"))
         _choice("opponent_difficulty", self.opponent_difficulty, ("easy", "normal", "hard"))
-        if not self.learner_units or not self.opponent_units:
-            raise ValueError("a task needs at least one learner and one opponent")
-        if self.unit_probs and len(self.unit_probs) != len(self.unit_pool):
-            raise ValueError(f"unit_probs has {len(self.unit_probs)} entries for {len(self.unit_pool)} units in unit_pool")
-        if self.episode_limit < 1 or self.lidar_rays < 0:
-            raise ValueError("episode_limit must be >= 1 and lidar_rays >= 0")
+        if not isinstance(self.obstacles, tuple):
+            raise ValueError(f"task key 'obstacles' must be a tuple (a list in YAML) of obstacle dicts, "
+                             f"got {self.obstacles!r}")
+        for k, o in enumerate(self.obstacles):
+            self._check_obstacle(k, o)
+
+    def _check_unit_probs(self) -> None:
+        probs = self.unit_probs
+        if not isinstance(probs, tuple) or not all(_is_real(p) and math.isfinite(p) and p >= 0 for p in probs):
+            raise ValueError(f"task key 'unit_probs' must be a tuple (a list in YAML) of finite numbers >= 0, "
+                             f"got {probs!r}")
+        if probs and len(probs) != len(self.unit_pool):
+            raise ValueError(f"unit_probs has {len(probs)} entries for {len(self.unit_pool)} units in unit_pool; "
+                             "give one probability per unit_pool entry, or none for uniform draws")
+        if probs and abs(math.fsum(probs) - 1.0) > PROB_SUM_TOLERANCE:
+            raise ValueError(f"task key 'unit_probs' must sum to 1 (within {PROB_SUM_TOLERANCE:g}), "
+                             f"got {probs!r} summing to {math.fsum(probs):.10g}")
+
+    def _check_obstacle(self, k: int, o: Any) -> None:
+        where = f"task key 'obstacles' entry {k}"
+        if not isinstance(o, dict):
+            raise ValueError(f"{where} must be a dict of {', '.join(_OBSTACLE_KEYS)}, got {o!r}")
+        missing = [key for key in ("kind", "x", "y", "size") if key not in o]
+        if missing:
+            raise ValueError(f"{where} lacks {missing}: an obstacle needs kind, x, y and size (optional: height, yaw); "
+                             f"got {o!r}")
+        unknown = sorted(set(o) - set(_OBSTACLE_KEYS))
+        if unknown:
+            raise ValueError(f"{where} has unknown keys {unknown}; valid keys: {', '.join(_OBSTACLE_KEYS)}")
+        half = {"x": self.arena_width / 2, "y": self.arena_height / 2}
+        for key in ("x", "y", "height", "yaw"):
+            value = o.get(key, _OBSTACLE_DEFAULTS.get(key))
+            if not (_is_real(value) and math.isfinite(value)):
+                raise ValueError(f"{where}: {key} must be a finite number, got {value!r}")
+            if key in half and abs(value) >= half[key]:  # centred outside the walls, it would do nothing
+                raise ValueError(f"{where}: {key} must lie inside the arena, |{key}| < {half[key]:g}, got {value!r}")
+            if key == "height" and value <= 0:
+                raise ValueError(f"{where}: height must be > 0 (metres), got {value!r}")
+        size = o["size"]
+        if isinstance(size, (str, bytes)) or not hasattr(size, "__iter__") or not all(
+                _is_real(v) and math.isfinite(v) for v in size):
+            raise ValueError(f"{where}: size must be a list of finite numbers, box [sx, sy] or cylinder [radius], "
+                             f"got {size!r}")
+        try:  # kind, and the count and sign of size
+            Obstacle(**{**o, "size": tuple(size)})
+        except ValueError as err:
+            raise ValueError(f"{where}: {err}") from None
 
     @property
     def num_agents(self) -> int:

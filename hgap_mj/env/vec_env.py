@@ -7,6 +7,7 @@ Each arena auto-resets when its episode ends; the last observation is kept in `i
 
 from __future__ import annotations
 
+import numbers
 from typing import Any
 
 import numpy as np
@@ -22,6 +23,64 @@ from hgap_mj.sim import UNIT_NAMES, BatchedWorld, get_unit
 
 Obs = dict[str, np.ndarray]
 
+# About 80 KB per arena (arena_8v9 after reset, measured): 65536 arenas take ~5 GB and minutes per step on a
+# CPU, so a larger count is a typo (num_envs=1e9 would die in std::bad_alloc), not a configuration.
+MAX_NUM_ENVS = 65536
+MAX_THREADS = 1024  # mujoco.batch takes any count; more threads than this is a typo, not a machine
+_REAL_KINDS = "iuf"  # numpy dtype kinds of real numbers: bool, complex, str and object are refused
+
+
+def _check_count(key: str, value: Any, low: int, high: int, meaning: str) -> int:
+    """`value` as an int after checking it is an integer (not a bool) in [low, high]."""
+    if not isinstance(value, numbers.Integral) or isinstance(value, bool) or not low <= value <= high:
+        raise ValueError(f"{key} must be an integer in [{low}, {high}] ({meaning}), got {value!r}")
+    return int(value)
+
+
+def _example(values: np.ndarray, bad: np.ndarray | None = None) -> str:
+    """The first offending entry of `values` (where `bad`; by default the first that is not a real number) and
+    the dtype, for error messages."""
+    flat = values.ravel().tolist() if bad is None else values[bad].tolist()  # Python scalars read plainly
+    culprits = [v for v in flat if bad is not None or isinstance(v, bool) or not isinstance(v, numbers.Real)]
+    return f"{culprits[0]!r} (dtype {values.dtype})" if culprits else f"dtype {values.dtype}"
+
+
+def check_move(move: Any, name: str = "move") -> np.ndarray:
+    """`move` as float64 after checking it holds finite real numbers in [-1, 1] (any shape).
+
+    Raises:
+        ValueError: naming `name`, the problem, an offending value and the allowed range.
+    """
+    values = np.asarray(move)
+    if values.dtype.kind not in _REAL_KINDS:
+        raise ValueError(f"{name} must hold real numbers in [-1, 1], got {_example(values)}")
+    values = values.astype(np.float64)
+    if not np.isfinite(values).all():
+        raise ValueError(f"{name} contains NaN or inf; wheel commands must be finite numbers in [-1, 1]")
+    if np.abs(values).max(initial=0.0) > 1.0 + 1e-6:
+        raise ValueError(f"{name} must lie in [-1, 1] (got max |move| {np.abs(values).max():.4g}); clip policy outputs")
+    return values
+
+
+def check_engage(engage: Any, num_entities: int, name: str = "engage") -> np.ndarray:
+    """`engage` as int64 after checking it holds integers (integral floats too) in [0, num_entities] (any shape).
+
+    Raises:
+        ValueError: naming `name`, the problem, an offending value and the allowed range.
+    """
+    values = np.asarray(engage)
+    allowed = f"integers in [0, {num_entities}] (0 = none, j+1 = entity row j)"
+    if values.dtype.kind not in _REAL_KINDS:
+        raise ValueError(f"{name} must hold {allowed}, got {_example(values)}")
+    if values.dtype.kind == "f":
+        fractional = ~np.isfinite(values) | (values != np.round(values))
+        if fractional.any():
+            raise ValueError(f"{name} must hold {allowed}, got {_example(values, fractional)}")
+    if values.min(initial=0) < 0 or values.max(initial=0) > num_entities:
+        raise ValueError(f"{name} must lie in [0, {num_entities}] (0 = none, j+1 = entity row j), "
+                         f"got {values.min()}..{values.max()}")
+    return values.astype(np.int64)
+
 
 class VecEnv:
     """B arenas of one task.
@@ -31,11 +90,15 @@ class VecEnv:
         num_envs: B.
         nthread: mujoco.batch threads (0: all cores).
         seed: seed for spawns, unit mixes and opponent noise (reset(seed) reseeds).
+
+    Raises:
+        ValueError: num_envs not an integer in [1, MAX_NUM_ENVS], or nthread not one in [0, MAX_THREADS].
     """
 
     def __init__(self, task: TaskSpec, num_envs: int, nthread: int = 0, seed: int | None = None):
         self.task = task
-        self.num_envs = B = num_envs
+        self.num_envs = B = _check_count("num_envs", num_envs, 1, MAX_NUM_ENVS, "arenas; the bound keeps memory sane")
+        nthread = _check_count("nthread", nthread, 0, MAX_THREADS, "mujoco.batch threads; 0 = all cores")
         self.num_agents = N = task.num_agents
         self.num_opponents = E = task.num_opponents
         self.num_robots = R = N + E
@@ -252,24 +315,13 @@ class VecEnv:
 
     # ------------------------------------------------------------------ step
     def _check_actions(self, move: np.ndarray, engage: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        B, N, M = self.num_envs, self.num_agents, self.num_entities
-        move = np.asarray(move, dtype=np.float64)
-        engage = np.asarray(engage)
+        B, N = self.num_envs, self.num_agents
+        move, engage = np.asarray(move), np.asarray(engage)
         if move.shape != (B, N, 2):
             raise ValueError(f"move: expected shape {(B, N, 2)} (arenas, agents, wheels), got {move.shape}")
         if engage.shape != (B, N):
             raise ValueError(f"engage: expected shape {(B, N)} (arenas, agents), got {engage.shape}")
-        if not np.isfinite(move).all():
-            raise ValueError("move contains NaN or inf; wheel commands must be finite numbers in [-1, 1]")
-        if np.abs(move).max(initial=0.0) > 1.0 + 1e-6:
-            raise ValueError(f"move must lie in [-1, 1] (got max |move| {np.abs(move).max():.4g}); clip policy outputs")
-        if not np.issubdtype(engage.dtype, np.integer):
-            if not (np.isfinite(engage).all() and np.all(engage == np.round(engage))):
-                raise ValueError(f"engage must hold integers in [0, {M}], got dtype {engage.dtype}")
-            engage = engage.astype(np.int64)
-        if engage.min(initial=0) < 0 or engage.max(initial=0) > M:
-            raise ValueError(f"engage must lie in [0, {M}] (0 = none, j+1 = entity row j), got {engage.min()}..{engage.max()}")
-        return move, engage.astype(np.int64)
+        return check_move(move), check_engage(engage, self.num_entities)
 
     def opponent_actions(self) -> tuple[np.ndarray, np.ndarray]:
         """The opponents' moves (B, E, 2) and engagements (B, E) for this step."""

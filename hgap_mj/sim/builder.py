@@ -8,6 +8,7 @@ the unit type's physical parameters to that robot's copy of the MJCF.
 from __future__ import annotations
 
 import dataclasses
+import importlib.resources
 import math
 from pathlib import Path
 
@@ -18,7 +19,18 @@ from dm_control import mjcf
 from hgap_mj.sim.spec import ArenaSpec, SimConfig
 from hgap_mj.sim.units import WHEEL_RADIUS, UnitType, get_unit
 
-ASSETS = Path(__file__).resolve().parents[2] / "assets"
+
+def data_dir(name: str) -> Path:
+    """A data folder shipped with hgap_mj: `assets` (MJCF) or `tasks` (presets).
+
+    A wheel holds it inside the package (pyproject.toml maps the repository's top-level folder there); an
+    editable install or a bare checkout (PYTHONPATH, mutmut's copy) finds it at the top level, beside hgap_mj/.
+    """
+    packaged = Path(str(importlib.resources.files("hgap_mj") / name))
+    return packaged if packaged.is_dir() else Path(__file__).resolve().parents[2] / name
+
+
+ASSETS = data_dir("assets")
 WALL_HEIGHT = 0.4
 SPAWN_CLEARANCE = 0.001  # metres above resting height, so spawns start out of contact
 
