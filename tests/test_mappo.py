@@ -1,4 +1,5 @@
-"""MAPPO maths and machinery: GAE, value normalisation, chunk layout, active masks, checkpoints, resume.
+"""MAPPO maths and its run machinery: GAE, value normalisation, chunk layout, active masks, evaluation, checkpoints,
+resume.
 
 Fast: tiny arenas, few steps. The bounded learning check is in test_mappo_learning.py (slow).
 """
@@ -16,7 +17,8 @@ import torch
 from torch import nn
 
 import hgap_mj
-from hgap_mj.algos import mappo
+from hgap_mj.algos import experiment, mappo
+from hgap_mj.algos.acting import Runner
 from hgap_mj.algos.buffers import Rollout, chunk_view, compute_gae, minibatch_units
 from hgap_mj.algos.checkpoint import (
     CheckpointError,
@@ -25,8 +27,9 @@ from hgap_mj.algos.checkpoint import (
     policy_from_checkpoint,
     save_checkpoint,
 )
-from hgap_mj.algos.evaluation import EvalResult, t_interval, t_quantile_975, wilson_interval
-from hgap_mj.algos.mappo import MAPPOConfig, Optimisers, RolloutStats, compute_targets, ppo_update
+from hgap_mj.algos.evaluation import EvalResult, evaluate_policy, t_interval, t_quantile_975, wilson_interval
+from hgap_mj.algos.experiment import train
+from hgap_mj.algos.mappo import MAPPO, MAPPOConfig, Optimisers, RolloutStats, compute_targets, ppo_update
 from hgap_mj.nets.base import unroll_steps
 from hgap_mj.algos.normalizers import ValueNorm, masked_mean, normalize_advantages
 from hgap_mj.nets import AgentOut
@@ -190,9 +193,9 @@ class CounterActor(nn.Module):
                         engage_logits=torch.zeros(b, self.m + 1), hidden=hidden + 1)
 
 
-def _runner(env, actor, seed: int = 0) -> mappo.Runner:
+def _runner(env, actor, seed: int = 0) -> Runner:
     B, N = env.num_envs, env.num_agents
-    return mappo.Runner(env, env.reset(seed=seed)[0], actor.initial_state(B * N), np.ones(B, dtype=bool),
+    return Runner(env, env.reset(seed=seed)[0], actor.initial_state(B * N), np.ones(B, dtype=bool),
                         torch.Generator().manual_seed(seed))
 
 
@@ -304,8 +307,8 @@ def test_diverged_run_stops_and_keeps_a_finite_last_checkpoint(tmp_path: Path) -
     every checkpoint it wrote holds finite weights only."""
     run = tmp_path / "div"
     try:
-        mappo.train(tiny_config(run, lr_actor=1e4, lr_critic=1e4, total_steps=400))
-    except mappo.DivergedError as err:
+        train(MAPPO, tiny_config(run, lr_actor=1e4, lr_critic=1e4, total_steps=400))
+    except experiment.DivergedError as err:
         assert "diverged" in str(err) or "non-finite" in str(err)
     for name in ("last.pt", "best.pt"):
         ckpt = load_checkpoint(run / "checkpoints" / name)
@@ -355,14 +358,14 @@ def test_all_dead_gives_zero_loss_gradients() -> None:
 
 
 # ------------------------------------------------------------------- runs, checkpoints, resume
-def tiny_config(run_dir: Path, **kw) -> dict:
+def tiny_config(run_dir: Path | None, **kw) -> dict:
     cfg = {
         "task": {"name": "arena_3v3", "opponent": "static", "episode_limit": 15},  # episodes span rollouts
         "model": {"name": "hgap", "embed_dim": 16, "hidden_dim": 16, "hyper_hidden_dim": 8},
         "critic": {"name": "hgap", "embed_dim": 16, "hidden_dim": 16, "hyper_hidden_dim": 8},
         "num_envs": 2, "rollout_length": 10, "chunk_length": 5, "epochs": 2, "minibatch_size": 30,
         "total_steps": 80, "env_threads": 1, "checkpoint_every": 1, "progress": False, "tensorboard": False,
-        "eval": {"every": 40, "episodes": 2, "num_envs": 2}, "run_dir": str(run_dir),
+        "eval": {"every": 40, "episodes": 2, "num_envs": 2}, "run_dir": None if run_dir is None else str(run_dir),
     }
     cfg.update(kw)
     return cfg
@@ -370,11 +373,11 @@ def tiny_config(run_dir: Path, **kw) -> dict:
 
 def _rows(run_dir: Path) -> list[dict[str, str]]:
     with (run_dir / "metrics.csv").open() as f:
-        return [{k: v for k, v in r.items() if k not in mappo.TIMING_COLUMNS} for r in csv.DictReader(f)]
+        return [{k: v for k, v in r.items() if k not in experiment.TIMING_COLUMNS} for r in csv.DictReader(f)]
 
 
 def test_run_dir_checkpoint_roundtrip_and_exact_resume(tmp_path: Path) -> None:
-    full = mappo.train(tiny_config(tmp_path / "full", tensorboard=True))
+    full = train(MAPPO, tiny_config(tmp_path / "full", tensorboard=True))
     run = Path(full["run_dir"])
     for name in ("config.yaml", "metrics.csv", "curves.png", "checkpoints/last.pt", "checkpoints/best.pt"):
         assert (run / name).is_file(), name
@@ -403,9 +406,9 @@ def test_run_dir_checkpoint_roundtrip_and_exact_resume(tmp_path: Path) -> None:
 
     part = tmp_path / "part"
     with pytest.raises(KeyboardInterrupt):
-        mappo.train(tiny_config(part, tensorboard=True), callback=interrupt)
+        train(MAPPO, tiny_config(part, tensorboard=True), callback=interrupt)
     assert load_checkpoint(part / "checkpoints" / "last.pt")["progress"]["iteration"] == 2
-    mappo.train(tiny_config(part, resume=True, tensorboard=True))
+    train(MAPPO, tiny_config(part, resume=True, tensorboard=True))
     assert _rows(part) == _rows(run)
     resumed = load_checkpoint(part / "checkpoints" / "last.pt")
     for key, value in ckpt["actor"].items():
@@ -415,22 +418,26 @@ def test_run_dir_checkpoint_roundtrip_and_exact_resume(tmp_path: Path) -> None:
 
     # a resume that changes the algorithm, or torch's thread count (its reductions depend on it), is refused
     with pytest.raises(CheckpointError, match="lr_actor"):
-        mappo.train(tiny_config(part, resume=True, lr_actor=1e-3))
+        train(MAPPO, tiny_config(part, resume=True, lr_actor=1e-3))
     with pytest.raises(CheckpointError, match="torch_threads: 0 \\(run\\) vs 1 \\(now\\)"):
-        mappo.train(tiny_config(part, resume=True, torch_threads=1))
+        train(MAPPO, tiny_config(part, resume=True, torch_threads=1))
     # a fresh run into an existing run directory is refused
     with pytest.raises(CheckpointError, match="resume=true"):
-        mappo.train(tiny_config(part))
+        train(MAPPO, tiny_config(part))
+
+
+def _save_initial_checkpoint(path: Path, cfg: MAPPOConfig, env) -> MAPPO:
+    """Builds MAPPO for ``env`` and saves its iteration-0 checkpoint to ``path``."""
+    algo = MAPPO(cfg, env)
+    resolved = experiment.resolved_config(cfg, hgap_mj.load_task(cfg.task["name"]), algo.actor, algo.critic)
+    save_checkpoint(path, experiment.make_checkpoint(resolved, env, algo, {"iteration": 0, "env_steps": 0}))
+    return algo
 
 
 def test_bad_checkpoints_give_clear_errors(tmp_path: Path) -> None:
-    env, cfg, actor, critic = _tiny_setup()
-    opt = Optimisers(torch.optim.Adam(actor.parameters()), torch.optim.Adam(critic.parameters()))
-    task = hgap_mj.load_task("arena_3v3")
-    resolved = mappo.resolved_config(cfg, task, actor, critic)
+    env, cfg, _, _ = _tiny_setup()
     good = tmp_path / "good.pt"
-    save_checkpoint(good, mappo.make_checkpoint(resolved, _runner(env, actor), actor, critic, opt, ValueNorm(), {"iteration": 0,
-                                                "env_steps": 0}))
+    _save_initial_checkpoint(good, cfg, env)
     assert not list(tmp_path.glob(".*tmp"))  # atomic write leaves no temp file
 
     truncated = tmp_path / "truncated.pt"
@@ -456,26 +463,24 @@ def test_bad_checkpoints_give_clear_errors(tmp_path: Path) -> None:
         policy_from_checkpoint(ckpt, good, lidar)
     # training into a task whose features differ is refused before any work
     with pytest.raises(CheckpointError, match="incompatible"):
-        mappo.train(tiny_config(tmp_path / "r", init_from=str(good),
+        train(MAPPO, tiny_config(tmp_path / "r", init_from=str(good),
                                 task={"name": "arena_3v3", "lidar_rays": 4}))
     assert not (tmp_path / "r").exists()
     # an architecture mismatch names the key to pass
     with pytest.raises(CheckpointError, match="model.embed_dim=16"):
-        mappo.train(tiny_config(tmp_path / "r", init_from=str(good),
+        train(MAPPO, tiny_config(tmp_path / "r", init_from=str(good),
                                 model={"name": "hgap", "embed_dim": 32, "hidden_dim": 16, "hyper_hidden_dim": 8}))
 
 
 def test_transfer_3v3_to_5v5_and_gru_refusal(tmp_path: Path) -> None:
-    env3, cfg, actor, critic = _tiny_setup()
-    opt = Optimisers(torch.optim.Adam(actor.parameters()), torch.optim.Adam(critic.parameters()))
-    resolved = mappo.resolved_config(cfg, hgap_mj.load_task("arena_3v3"), actor, critic)
+    env3, cfg, _, _ = _tiny_setup()
     src = tmp_path / "hgap3.pt"
-    save_checkpoint(src, mappo.make_checkpoint(resolved, _runner(env3, actor), actor, critic, opt, ValueNorm(),
-                                                {"iteration": 0, "env_steps": 0}))
+    actor = _save_initial_checkpoint(src, cfg, env3).actor
     env5 = hgap_mj.make_vec_env("arena_5v5", 1, nthread=1)
-    a5, c5 = mappo.build_nets(MAPPOConfig.from_any({**cfg.__dict__, "eval": {}}), env5)
-    msg = mappo.transfer_weights(src, env5, a5, c5, ValueNorm())
-    assert "actor, critic" in msg
+    algo5 = MAPPO(MAPPOConfig.from_any({**cfg.__dict__, "eval": {}}), env5)
+    a5 = algo5.actor
+    msg = experiment.transfer_weights(src, env5, algo5)
+    assert "actor loaded" in msg and "critic and value normaliser loaded" in msg
     for k, v in actor.state_dict().items():
         assert torch.equal(v, a5.state_dict()[k])
     # the transferred policy runs on 5v5
@@ -484,14 +489,10 @@ def test_transfer_3v3_to_5v5_and_gru_refusal(tmp_path: Path) -> None:
     assert a5(o["own"], o["entities"], o["entity_mask"], a5.initial_state(5)).engage_logits.shape == (5, 10)
 
     gcfg = MAPPOConfig.from_any({**cfg.__dict__, "eval": {}, "model": {"name": "gru"}, "critic": {"name": "mlp"}})
-    ga, gc = mappo.build_nets(gcfg, env3)
     gsrc = tmp_path / "gru3.pt"
-    gres = mappo.resolved_config(gcfg, hgap_mj.load_task("arena_3v3"), ga, gc)
-    save_checkpoint(gsrc, mappo.make_checkpoint(gres, _runner(env3, ga), ga, gc, Optimisers(torch.optim.Adam(ga.parameters()),
-                    torch.optim.Adam(gc.parameters())), ValueNorm(),
-                                                {"iteration": 0, "env_steps": 0}))
+    _save_initial_checkpoint(gsrc, gcfg, env3)
     with pytest.raises(CheckpointError, match="M=5 .* M=9.*parameter count depends on M"):
-        mappo.train(tiny_config(tmp_path / "g", init_from=str(gsrc), task={"name": "arena_5v5"},
+        train(MAPPO, tiny_config(tmp_path / "g", init_from=str(gsrc), task={"name": "arena_5v5"},
                                 model={"name": "gru"}, critic={"name": "mlp"}))
     assert not (tmp_path / "g").exists()
 
@@ -513,20 +514,54 @@ def test_bad_config_values_fail_before_any_work(tmp_path: Path) -> None:
         ({"model": {"name": "transformer"}}, "transformer"),
     ):
         with pytest.raises(ValueError, match=match):
-            mappo.train(tiny_config(run, **bad))
+            train(MAPPO, tiny_config(run, **bad))
         assert not run.exists()
 
 
-def test_eval_wrapper_sees_every_evaluation(tmp_path: Path) -> None:
+def test_eval_observer_sees_every_evaluation(tmp_path: Path) -> None:
     import contextlib
 
-    calls = []
+    calls, resets = [], []
+
+    class Resets:
+        def on_reset(self, obs, seed=None):
+            resets.append(seed)
+
+        def on_step(self, obs, reward, info, actor_out=None):
+            pass
 
     @contextlib.contextmanager
-    def wrapper(actor, env, env_steps, critic=None, value_norm=None, run_dir=None):
+    def observer(actor, env, env_steps, critic=None, value_norm=None, run_dir=None):
         calls.append((env_steps, env.num_envs, run_dir is not None, critic is not None))
-        yield
+        yield Resets()
 
-    mappo.train(tiny_config(tmp_path / "w", total_steps=40, eval={"every": 20, "episodes": 2, "num_envs": 2}),
-                eval_wrapper=wrapper)
+    train(MAPPO, tiny_config(tmp_path / "w", total_steps=40, eval={"every": 20, "episodes": 2, "num_envs": 2}),
+          eval_observer=observer)
     assert calls == [(0, 2, True, True), (20, 2, True, True), (40, 2, True, True)]
+    assert resets == [1_000_000] * 3  # the evaluation's observer is the one evaluate_policy calls
+
+
+def test_evaluate_policy_observer_sees_the_reset_and_every_step() -> None:
+    """Static opponents and a 7-step limit: 2 arenas × 2 episodes each are exactly 14 steps of both arenas."""
+    env = hgap_mj.make_vec_env("arena_3v3", 2, nthread=1, opponent="static", episode_limit=7)
+    _, _, actor, _ = _tiny_setup()
+    seen: dict[str, list] = {"reset": [], "steps": []}
+
+    class Observer:
+        def on_reset(self, obs, seed=None):
+            seen["reset"].append((seed, env.robot_poses().copy()))
+
+        def on_step(self, obs, reward, info, actor_out=None):
+            seen["steps"].append((reward.copy(), info["episode_done"].copy(), info["episode_length"].copy(), actor_out))
+
+    plain = evaluate_policy(actor, env, episodes=4, seed=9)
+    watched = evaluate_policy(actor, env, episodes=4, seed=9, observer=Observer())
+    assert watched == plain  # observing changes nothing
+    (seed, poses), = seen["reset"]
+    env.reset(seed=9)
+    assert seed == 9 and np.array_equal(poses, env.robot_poses())  # called after the reset, before any step
+    assert len(seen["steps"]) == 14
+    assert [t for t, s in enumerate(seen["steps"]) if s[1].all()] == [6, 13]  # both episodes' last steps
+    assert all(s[2][0] == 7 for s in seen["steps"] if s[1][0])
+    for *_, out in seen["steps"]:  # the output that chose each step's actions, for all B·N agents
+        assert out is not None and out.hidden.shape[0] == 2 * env.num_agents

@@ -16,7 +16,8 @@ from pathlib import Path
 
 import pytest
 
-from hgap_mj.algos import mappo
+from hgap_mj.algos.experiment import train
+from hgap_mj.algos.mappo import MAPPO
 
 BUDGET = 57_600
 """12 iterations of 16 arenas × 300 steps (the task's episode_limit)."""
@@ -35,7 +36,7 @@ CONFIG = {
 
 @pytest.mark.slow
 def test_hgap_mappo_learns_arena_3v3_vs_static(tmp_path: Path) -> None:
-    out = mappo.train({**CONFIG, "run_dir": str(tmp_path / "run")})
+    out = train(MAPPO, {**CONFIG, "run_dir": str(tmp_path / "run")})
     with (Path(out["run_dir"]) / "metrics.csv").open() as f:
         rows = list(csv.DictReader(f))
     curve = [(int(r["env_steps"]), float(r["eval/win_rate"]), float(r["eval/return"]), float(r["wall_time"]))

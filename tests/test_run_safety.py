@@ -1,4 +1,5 @@
-"""No lost runs: run-directory refusals, no-op resumes, checkpoint validation, crash leftovers, file modes."""
+"""No lost runs: run-directory refusals, run paths per algorithm, no-op resumes, checkpoint validation, crash
+leftovers, file modes."""
 
 from __future__ import annotations
 
@@ -9,8 +10,10 @@ from pathlib import Path
 import pytest
 import torch
 
-from hgap_mj.algos import mappo
+import hgap_mj
 from hgap_mj.algos.checkpoint import MAX_ARCH_SIZE, CheckpointError, load_checkpoint, save_checkpoint
+from hgap_mj.algos.experiment import find_run_to_resume, train, transfer_weights
+from hgap_mj.algos.mappo import MAPPO, MAPPOConfig
 from hgap_mj.atomic import atomic_path, atomic_write_text
 from test_mappo import tiny_config
 
@@ -19,7 +22,7 @@ from test_mappo import tiny_config
 def finished_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """A finished tiny run (80 env steps); tests copy it before changing anything."""
     run = tmp_path_factory.mktemp("finished") / "run"
-    mappo.train(tiny_config(run))
+    train(MAPPO, tiny_config(run))
     return run
 
 
@@ -39,18 +42,18 @@ def test_new_run_refuses_a_non_empty_run_dir_and_a_file(tmp_path: Path) -> None:
     run.mkdir()
     (run / "metrics.csv").write_text("precious\n")
     with pytest.raises(CheckpointError, match="is not empty \\(metrics.csv\\).*resume=true"):
-        mappo.train(tiny_config(run))
+        train(MAPPO, tiny_config(run))
     assert (run / "metrics.csv").read_text() == "precious\n" and sorted(p.name for p in run.iterdir()) == ["metrics.csv"]
     (tmp_path / "file").write_text("x")
     with pytest.raises(CheckpointError, match="is a file; pass a directory"):
-        mappo.train(tiny_config(tmp_path / "file"))
+        train(MAPPO, tiny_config(tmp_path / "file"))
 
 
 def test_resume_without_last_pt_says_what_to_pass(tmp_path: Path) -> None:
     run = tmp_path / "run"
     run.mkdir()
     with pytest.raises(CheckpointError, match="holds no checkpoints/last.pt") as err:
-        mappo.train(tiny_config(run, resume=True))
+        train(MAPPO, tiny_config(run, resume=True))
     assert "best.pt" not in str(err.value)  # best.pt cannot be resumed from
 
 
@@ -58,12 +61,55 @@ def test_no_op_and_failed_resumes_leave_every_file_alone(finished_run: Path, tmp
                                                          capsys: pytest.CaptureFixture) -> None:
     run = _copy_run(finished_run, tmp_path / "run")
     before = _snapshot(run)
-    out = mappo.train(tiny_config(run, resume=True, total_steps=40))
+    out = train(MAPPO, tiny_config(run, resume=True, total_steps=40))
     assert "nothing to do" in capsys.readouterr().out and out["iterations"] == 4
     assert _snapshot(run) == before
     with pytest.raises(CheckpointError, match="lr_actor"):
-        mappo.train(tiny_config(run, resume=True, total_steps=200, lr_actor=1e-3))
+        train(MAPPO, tiny_config(run, resume=True, total_steps=200, lr_actor=1e-3))
     assert _snapshot(run) == before
+
+
+def _as_algorithm(path: Path, algo: str) -> None:
+    """Rewrites the checkpoint at ``path`` as if another algorithm had written it (a consistent digest)."""
+    ckpt = load_checkpoint(path)
+    ckpt["algo"] = algo
+    save_checkpoint(path, ckpt)
+
+
+def test_run_path_names_the_algorithm_and_resume_finds_only_its_own(tmp_path: Path, monkeypatch) -> None:
+    monkeypatch.chdir(tmp_path)
+    quick = {"total_steps": 20, "eval": {"at_start": False, "every": 0, "episodes": 1, "num_envs": 1}}
+    run = Path(train(MAPPO, tiny_config(None, **quick))["run_dir"])
+    assert run.parts[:4] == ("runs", "arena_3v3", "mappo", "hgap") and run.name.startswith("0-")
+    other = Path("runs/arena_3v3/maddpg/hgap/0-99991231-235959")  # same task, model and seed, and newer
+    _copy_run(run, other)
+    _as_algorithm(other / "checkpoints" / "last.pt", "maddpg")
+    assert find_run_to_resume("arena_3v3", "mappo", "hgap", 0) == run
+    assert train(MAPPO, tiny_config(None, **quick, resume=True))["run_dir"] == str(run)
+    with pytest.raises(CheckpointError, match="under runs/arena_3v3/mappo/gru/0-"):
+        find_run_to_resume("arena_3v3", "mappo", "gru", 0)
+
+
+def test_another_algorithms_checkpoint_is_never_resumed_but_its_actor_transfers(finished_run: Path,
+                                                                               tmp_path: Path) -> None:
+    run = _copy_run(finished_run, tmp_path / "run")
+    last = run / "checkpoints" / "last.pt"
+    _as_algorithm(last, "maddpg")
+    before = _snapshot(run)
+    with pytest.raises(CheckpointError, match="is a maddpg run, not mappo; continue it with python -m train.maddpg "
+                                              "resume=true"):
+        train(MAPPO, tiny_config(run, resume=True, total_steps=200))
+    assert _snapshot(run) == before
+    # init_from: the actor (same policy interface) is taken, the critic and normaliser are not
+    cfg = MAPPOConfig.from_any(tiny_config(tmp_path / "new"))
+    algo = MAPPO(cfg, hgap_mj.make_vec_env("arena_3v3", 2, nthread=1, opponent="static", episode_limit=15))
+    critic = {k: v.clone() for k, v in algo.critic.state_dict().items()}
+    msg = transfer_weights(last, algo.runner.env, algo)
+    assert "actor loaded" in msg and "by maddpg" in msg and "everything else starts fresh" in msg
+    ckpt = load_checkpoint(last)
+    assert all(torch.equal(v, ckpt["actor"][k]) for k, v in algo.actor.state_dict().items())
+    assert all(torch.equal(v, critic[k]) for k, v in algo.critic.state_dict().items())
+    assert not all(torch.equal(v, ckpt["critic_state"][k]) for k, v in algo.critic.state_dict().items())
 
 
 def test_task_mismatch_on_resume_names_the_differing_keys(finished_run: Path, tmp_path: Path) -> None:
@@ -71,7 +117,7 @@ def test_task_mismatch_on_resume_names_the_differing_keys(finished_run: Path, tm
     cfg = tiny_config(run, resume=True, total_steps=200)
     cfg["task"] = {**cfg["task"], "episode_limit": 20}
     with pytest.raises(CheckpointError, match="task.episode_limit: 15 \\(run\\) vs 20 \\(now\\)") as err:
-        mappo.train(cfg)
+        train(MAPPO, cfg)
     assert "sight_radius" not in str(err.value)  # only the keys that differ, not the whole task
 
 
@@ -115,7 +161,7 @@ def test_resume_names_a_missing_critic_state(finished_run: Path, tmp_path: Path)
     del ckpt["critic_state"]
     save_checkpoint(last, ckpt)
     with pytest.raises(CheckpointError, match="lacks 'critic_state'"):
-        mappo.train(tiny_config(run, resume=True, total_steps=200))
+        train(MAPPO, tiny_config(run, resume=True, total_steps=200))
 
 
 def test_a_directory_given_as_checkpoint_points_at_its_file(finished_run: Path) -> None:
@@ -138,7 +184,7 @@ def test_crash_leftovers_are_removed_and_files_get_the_normal_mode(finished_run:
         p.write_bytes(b"half a file")
     old = os.umask(0o022)
     try:
-        mappo.train(tiny_config(run, resume=True, total_steps=100))
+        train(MAPPO, tiny_config(run, resume=True, total_steps=100))
     finally:
         os.umask(old)
     assert not any(p.exists() for p in leftovers)

@@ -13,9 +13,9 @@ from hydra import compose, initialize_config_dir
 from omegaconf import OmegaConf
 
 import hgap_mj
-from hgap_mj.algos import mappo
 from hgap_mj.algos.checkpoint import CheckpointError
-from hgap_mj.algos.mappo import MAPPOConfig, to_plain
+from hgap_mj.algos.experiment import to_plain, train
+from hgap_mj.algos.mappo import MAPPO, MAPPOConfig
 from hgap_mj.nets import AGENTS, CRITICS
 from train.config import GROUPS, register_configs
 
@@ -90,14 +90,14 @@ def test_bad_override_fails_at_composition(override: str, key: str) -> None:
 def test_non_finite_learning_rates_are_refused_before_any_work(tmp_path: Path, override: str) -> None:
     cfg = compose_cfg(overrides=[override, f"run_dir={tmp_path / 'never'}"])
     with pytest.raises(ValueError, match=override.split("=")[0]):
-        mappo.train(cfg)
+        train(MAPPO, cfg)
     assert not (tmp_path / "never").exists()
 
 
 def test_task_override_choices_are_validated_by_taskspec_before_any_work(tmp_path: Path) -> None:
     cfg = compose_cfg(overrides=["task.opponent=rocks", f"run_dir={tmp_path / 'never'}"])  # a str: composes
     with pytest.raises(ValueError, match="opponent"):
-        mappo.train(cfg)
+        train(MAPPO, cfg)
     assert not (tmp_path / "never").exists()
 
 
@@ -121,6 +121,7 @@ def test_cli_train_then_resume(tmp_path: Path) -> None:
     assert p.returncode == 0, p.stderr
     assert "--- config ---" in p.stdout and "lr_actor: 0.0005" in p.stdout and "[eval @ 40 env steps]" in p.stdout
     assert OmegaConf.load(run / "config.yaml").task.opponent == "static"
+    assert [p.name for p in tmp_path.iterdir()] == ["run"]  # trainer.yaml's Hydra settings: Hydra writes nothing
     # resume extends the run; only the new budget is on the command line, the rest comes from the run
     p = _cli(["train.mappo", "resume=true", f"run_dir={run}", "total_steps=60"], tmp_path)
     assert p.returncode == 0, p.stderr
@@ -130,7 +131,7 @@ def test_cli_train_then_resume(tmp_path: Path) -> None:
 
 def _tiny_checkpoint(tmp_path: Path) -> Path:
     cfg = compose_cfg(overrides=[*TINY, "total_steps=20", "eval.at_start=false", f"run_dir={tmp_path / 'r'}"])
-    return Path(mappo.train(cfg)["run_dir"]) / "checkpoints" / "last.pt"
+    return Path(train(MAPPO, cfg)["run_dir"]) / "checkpoints" / "last.pt"
 
 
 def test_cli_evaluate_on_another_team_size_and_incompatible_task(tmp_path: Path) -> None:
@@ -148,10 +149,10 @@ def test_cli_multirun_sweep(tmp_path: Path) -> None:
     p = _cli(["train.mappo", "-m", "seed=0,1", "model=hgap,gru", *tiny, "critic=mlp", "critic.hidden_dim=16",
               "total_steps=20", "eval.at_start=false"], tmp_path, timeout=300)
     assert p.returncode == 0, p.stderr
-    runs = sorted(str(r.relative_to(tmp_path / "runs")) for r in (tmp_path / "runs").glob("arena_3v3/*/*"))
-    assert [r.rsplit("-", 2)[0] for r in runs] == ["arena_3v3/gru/0", "arena_3v3/gru/1", "arena_3v3/hgap/0",
-                                                   "arena_3v3/hgap/1"]
-    for r in (tmp_path / "runs").glob("arena_3v3/*/*"):
+    runs = sorted(str(r.relative_to(tmp_path / "runs")) for r in (tmp_path / "runs").glob("arena_3v3/*/*/*"))
+    assert [r.rsplit("-", 2)[0] for r in runs] == ["arena_3v3/mappo/gru/0", "arena_3v3/mappo/gru/1",
+                                                   "arena_3v3/mappo/hgap/0", "arena_3v3/mappo/hgap/1"]
+    for r in (tmp_path / "runs").glob("arena_3v3/*/*/*"):
         assert (r / "checkpoints" / "last.pt").is_file() and (r / "metrics.csv").is_file()
 
 

@@ -253,7 +253,7 @@ def test_viz_uses_no_private_rerun_names():
 
 
 # ------------------------------------------------------------------------------- bad input
-def _checkpoint(path: Path, model: str, task: str = TASK, critic: bool = True) -> Path:
+def _checkpoint(path: Path, model: str, task: str = TASK, critic: bool = True, algo: str = "mappo") -> Path:
     env = hgap_mj.make_vec_env(task, 1, nthread=1)
     space = observation_space(env.own_dim, env.num_entities, env.entity_dim)
     torch.manual_seed(0)
@@ -262,7 +262,7 @@ def _checkpoint(path: Path, model: str, task: str = TASK, critic: bool = True) -
     cfg = {k: v for k, v in actor.config.items() if k != "feature_names"}
     ccfg = {k: v for k, v in crit.config.items() if k != "feature_names"}
     save_checkpoint(path, {
-        "format": FORMAT, "version": VERSION, "algo": "mappo",
+        "format": FORMAT, "version": VERSION, "algo": algo,
         "model": {"name": model, "config": cfg}, "critic": {"name": "hgap", "config": ccfg},
         "feature_names": env.feature_names(),
         "obs_dims": {"own_dim": env.own_dim, "entity_dim": env.entity_dim, "num_entities": env.num_entities,
@@ -339,6 +339,18 @@ def test_checkpoint_records_attention_and_value(tmp_path, capsys):
     assert "hgap checkpoint" in str(rb.static("/info", "TextDocument:text"))
 
 
+def test_record_and_evaluate_take_any_algorithms_checkpoint(tmp_path, capsys):
+    """They need only the actor: a checkpoint of another algorithm, without MAPPO's critic state, works."""
+    from train.evaluate import run as evaluate
+
+    ckpt = _checkpoint(tmp_path / "other.pt", "hgap", critic=False, algo="maddpg")
+    out = tmp_path / "other.rrd"
+    assert record_cli.main([f"checkpoint={ckpt}", "episodes=1", "max_steps=4", f"out={out}"]) == 0
+    assert Readback(out).rows("/world/robots/L0", "Transform3D:translation")[0].tolist() == list(range(5))
+    assert evaluate({"checkpoint": str(ckpt), "task": {"name": TASK, **SHORT},
+                     "eval": {"episodes": 2, "num_envs": 2}}).episodes == 2
+
+
 def test_builtin_policies_record(tmp_path):
     for policy in ("random", "scripted"):
         out = tmp_path / f"{policy}.rrd"
@@ -353,7 +365,7 @@ def test_record_config_composes_to_dataclass_defaults():
     """Hydra composes train/conf/record.yaml to `RecordConfig`'s defaults, the task group defaulting to arena_5v5."""
     from omegaconf import OmegaConf
 
-    from hgap_mj.algos.mappo import to_plain
+    from hgap_mj.algos.experiment import to_plain
 
     cfg = OmegaConf.to_container(record_cli.compose_config([]))
     defaults = dataclasses.asdict(record_cli.RecordConfig())
@@ -413,7 +425,7 @@ def test_record_help_is_hydras_with_every_key_and_leaves_logging_alone(capsys):
 
 
 # ----------------------------------------------------------------------------------- hooks
-def test_eval_recorder_hook_leaves_evaluation_unchanged(tmp_path):
+def test_eval_recorder_records_every_evaluation_step_without_patching(tmp_path):
     from hgap_mj.algos.evaluation import evaluate_policy
     from viz.hooks import EvalRecorder, ScalarStream, should_record
 
@@ -421,17 +433,19 @@ def test_eval_recorder_hook_leaves_evaluation_unchanged(tmp_path):
     env = hgap_mj.make_vec_env(TASK, 2, nthread=1, **SHORT)
     actor = untrained("hgap", env, seed=0).actor
     plain = evaluate_policy(actor, env, episodes=2, seed=5)
+    untouched = (dict(vars(env)), dict(vars(actor)), dict(actor._forward_hooks), dict(actor._forward_pre_hooks))
     hook = EvalRecorder(every=2)
     with hook.evaluation(actor, env, env_steps=100, run_dir=tmp_path) as rec:
         assert rec is not None
-        recorded = evaluate_policy(actor, env, episodes=2, seed=5)
-    assert recorded == plain  # watching does not change what is evaluated
+        assert (dict(vars(env)), dict(vars(actor)), dict(actor._forward_hooks), dict(actor._forward_pre_hooks)) == untouched
+        recorded = evaluate_policy(actor, env, episodes=2, seed=5, observer=rec)  # the recorder is its observer
+    assert recorded == plain  # observing does not change what is evaluated
     assert hook.last_path == tmp_path / "recordings" / "eval_000000000100.rrd" and hook.last_path.is_file()
-    assert "step" not in env.__dict__ and "reset" not in env.__dict__ and not actor._forward_hooks  # detached afterwards
     with hook.evaluation(actor, env, env_steps=200, run_dir=tmp_path) as rec:
         assert rec is None  # every=2: the second evaluation is not recorded
     rb = Readback(hook.last_path)
-    assert rb.rows("/world/robots/L0", "Transform3D:translation")[0].tolist() == list(range(16))
+    assert rb.rows("/world/robots/L0", "Transform3D:translation")[0].tolist() == list(range(16))  # reset + 15 steps
+    assert rb.rows("/attention/L0/matrix", "Tensor:data")[0].tolist() == list(range(16))  # from the evaluation's acting
     stream = ScalarStream(tmp_path)
     for it in range(3):
         stream.log({"iteration": it, "env_steps": 1000 * it, "train/win_rate": 0.1 * it, "perf/sps": float("nan")})

@@ -2,7 +2,8 @@
 
 Every value Hydra composes is type-checked against a dataclass (BenchMARL style):
 
-* ``mappo_config``: ``hgap_mj.algos.mappo.MAPPOConfig``, the trainer's one config dataclass.
+* ``<algo>_config``: each trainer's one config dataclass (``ALGORITHMS``; ``mappo_config`` is
+  ``hgap_mj.algos.mappo.MAPPOConfig``: ``ExperimentConfig``'s shared fields and MAPPO's own).
 * ``task/<name>``: one node per preset in ``tasks/*.yaml`` (``hgap_mj.list_tasks()``), typed by a
   schema generated from ``TaskSpec``'s fields and holding the preset's *full* resolved spec, so
   every TaskSpec key can be overridden (``task.opponent=static``) and an unknown key fails.
@@ -27,11 +28,14 @@ from typing import Any, Literal, Optional
 from hydra.core.config_store import ConfigStore
 from omegaconf import MISSING
 
-from hgap_mj.algos.mappo import EvalConfig, MAPPOConfig, to_plain
+from hgap_mj.algos.experiment import Algorithm, EvalConfig, to_plain
+from hgap_mj.algos.mappo import MAPPO
 from hgap_mj.env import TaskSpec, list_tasks, load_task
 from hgap_mj.nets import AGENTS, CRITICS
 
 GROUPS = ("task", "model", "critic")
+ALGORITHMS: tuple[type[Algorithm], ...] = (MAPPO,)
+"""The trainers: each has a schema ``<name>_config``, a ``train/conf/<name>.yaml`` and ``python -m train.<name>``."""
 
 
 def _omegaconf_type(hint: Any) -> Any:
@@ -108,7 +112,8 @@ class EvaluateConfig:
 def register_configs() -> None:
     """Registers every schema and group node in Hydra's ConfigStore (idempotent)."""
     cs = ConfigStore.instance()
-    cs.store(name="mappo_config", node=MAPPOConfig)
+    for algorithm in ALGORITHMS:
+        cs.store(name=f"{algorithm.name}_config", node=algorithm.config_cls)
     cs.store(name="evaluate_config", node=EvaluateConfig)
     for name in list_tasks():
         cs.store(group="task", name=name, node=task_node(name))

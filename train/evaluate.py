@@ -1,6 +1,6 @@
 """``python -m train.evaluate``: deterministic evaluation of any checkpoint on any compatible task.
 
-    python -m train.evaluate checkpoint=runs/arena_5v5/hgap/<run>/checkpoints/best.pt
+    python -m train.evaluate checkpoint=runs/arena_5v5/mappo/hgap/<run>/checkpoints/best.pt
     python -m train.evaluate checkpoint=<3v3 ckpt> task=arena_5v5 eval.episodes=200
     python -m train.evaluate checkpoint=<ckpt> task=arena_3v3 task.opponent=static output=eval.json
 
@@ -33,7 +33,7 @@ def run(config: Any) -> EvalResult:
     cfg = OmegaConf.merge(OmegaConf.structured(EvaluateConfig), config)
     if OmegaConf.is_missing(cfg, "checkpoint"):
         raise ValueError("no checkpoint given: pass checkpoint=<path of a .pt file>, "
-                         "e.g. checkpoint=runs/arena_5v5/hgap/<run>/checkpoints/best.pt")
+                         "e.g. checkpoint=runs/arena_5v5/mappo/hgap/<run>/checkpoints/best.pt")
     ckpt = load_checkpoint(cfg.checkpoint)
     task_cfg = OmegaConf.to_container(cfg.task) if cfg.task is not None else dict(ckpt["task"])
     task = load_task(task_cfg["name"], **{k: v for k, v in task_cfg.items() if k != "name"})

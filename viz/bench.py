@@ -2,9 +2,8 @@
 
 Measures, on one machine in one run:
 
-* capture: the `EpisodeRecorder`'s cost per env step (fed by `viz.hooks.watch`: the wrapped public
-  ``env.step`` + forward hook), as the difference of an evaluation (`evaluate_policy`) with and
-  without it, and per recorded step;
+* capture: the `EpisodeRecorder`'s cost per env step (as `evaluate_policy`'s ``observer``), as the
+  difference of an evaluation with and without it, and per recorded step;
 * write: `write_recording`'s fixed cost per file and marginal cost per recorded step;
 * size: bytes per recorded step, with attention (hgap) and without (scripted);
 * the whole hook (capture + write) as a fraction of one evaluation.
@@ -35,7 +34,6 @@ def main(argv: list[str] | None = None) -> int:
     import hgap_mj
     from hgap_mj.algos.evaluation import evaluate_policy
     from viz.episode import EpisodeRecorder
-    from viz.hooks import watch
     from viz.policies import Policy, untrained
     from viz.record import record_episodes
     from viz.scene import SceneInfo
@@ -59,8 +57,8 @@ def main(argv: list[str] | None = None) -> int:
         plain.append(time.perf_counter() - t0)
         t0 = time.perf_counter()
         rec = EpisodeRecorder(env, episodes=1, actor=actor)
-        with watch(env, rec, actor):
-            evaluate_policy(actor, env, episodes=episodes, seed=1)
+        evaluate_policy(actor, env, episodes=episodes, seed=1, observer=rec)
+        rec.close()
         watched.append(time.perf_counter() - t0)
         eps = rec.episodes
         rec_steps = sum(e.length for e in eps)

@@ -15,8 +15,8 @@ writes whole episodes in bulk with `send_columns`.
         rec.on_step(obs, reward, info, actor_out=out)
     rec.close()
 
-`viz.record` runs such a loop. For a loop that cannot call it (the trainer's `evaluate_policy`),
-`viz.hooks.watch` feeds it from the env's public ``reset``/``step`` and a forward hook on the actor.
+`viz.record` runs such a loop; `hgap_mj.algos.evaluation.evaluate_policy` calls a recorder passed as its
+``observer`` the same way (`viz.hooks.EvalRecorder` records the trainer's evaluations so).
 
 Everything comes from the env's public interface: `VecEnv.robot_poses()`, ``env.health``,
 ``env.alive``, ``env.units``, ``env.stats`` and ``env.slots`` for the current state;

@@ -1,22 +1,24 @@
 """What the trainers call: record an evaluation episode every K evaluations, stream training scalars.
 
-Recording an evaluation episode watches the evaluation that runs anyway (`EpisodeRecorder` fed by
-`watch` from the eval env and the actor, `evaluate_policy` unchanged): no extra episode is simulated. Off, it
-costs one integer comparison per evaluation; on, a few microseconds per env step to copy arena 0's
-state, plus writing the `.rrd` once at the end (see the report for measured figures).
+Recording an evaluation episode observes the evaluation that runs anyway: `EvalRecorder.evaluation` yields
+an `EpisodeRecorder`, which `evaluate_policy` calls after its reset and every step (its ``observer``); nothing
+is patched and no extra episode is simulated. Off, it costs one integer comparison per evaluation; on, a few
+microseconds per env step to copy arena 0's state, plus writing the `.rrd` once at the end (see the report
+for measured figures).
 
-    recorder = EvalRecorder(every=cfg.record.every)                    # once (train/mappo.py)
+    recorder = EvalRecorder(every=cfg.record.every)                    # once (train/trainer.py)
     ...
-    with recorder.evaluation(actor, eval_env, env_steps, critic=critic, value_norm=value_norm, run_dir=run_dir):
-        res = evaluate_policy(actor, eval_env, episodes, seed)         # unchanged
+    with recorder.evaluation(actor, eval_env, env_steps, critic=critic, value_norm=value_norm,
+                             run_dir=run_dir) as observer:
+        res = evaluate_policy(actor, eval_env, episodes, seed, observer=observer)
     # -> run_dir/recordings/eval_<env_steps>.rrd on every `every`-th evaluation
 
     stream = ScalarStream(run_dir)                                     # optional, once
     stream.log(metrics)                                                # each iteration's row (e.g. from
     stream.close()                                                     #   train()'s callback) -> run_dir/metrics.rrd
 
-`EvalRecorder.evaluation` has the signature of an evaluation wrapper the trainer can take as an
-argument (``train(config, eval_wrapper=recorder.evaluation)``), so `hgap_mj.algos` never imports viz.
+`EvalRecorder.evaluation` has the signature of the trainer's evaluation observer
+(``train(MAPPO, config, eval_observer=recorder.evaluation)``), so `hgap_mj.algos` never imports viz.
 """
 
 from __future__ import annotations
@@ -36,60 +38,9 @@ from hgap_mj.atomic import atomic_path
 from viz.episode import EpisodeRecorder
 
 
-@contextlib.contextmanager
-def watch(env: Any, rec: EpisodeRecorder, actor: Any = None) -> Iterator[EpisodeRecorder]:
-    """Feeds ``rec`` from a loop that cannot call it, for the duration of the ``with`` block.
-
-    `hgap_mj.algos.evaluation.evaluate_policy` takes no callback (and the trainer's code is not
-    viz's to change), so this wraps the *public* ``env.reset``/``env.step`` of this env instance,
-    calling ``rec.on_reset``/``rec.on_step`` after them with what they returned, and registers a
-    forward hook on ``actor`` that keeps its last output on the env's ``(B * N)`` batch for
-    ``on_step``. Nothing else is touched; on exit both are restored and ``rec`` is closed. A loop
-    of one's own should call the recorder directly instead (as `viz.record.record_episodes` does).
-    """
-    batch = env.num_envs * env.num_agents
-    pending: list[Any] = [None]  # the actor's output that chose the coming step's actions
-    saved = {name: vars(env)[name] for name in ("reset", "step") if name in vars(env)}  # usually none
-    orig_reset, orig_step = env.reset, env.step
-
-    def reset(*args: Any, **kwargs: Any) -> Any:
-        out = orig_reset(*args, **kwargs)
-        try:
-            rec.on_reset(out[0], seed=kwargs.get("seed", args[0] if args else None))
-        finally:
-            pending[0] = None  # the recorder's own forward (attention of a cut episode) is not a decision
-        return out
-
-    def step(*args: Any, **kwargs: Any) -> Any:
-        out = orig_step(*args, **kwargs)
-        try:
-            rec.on_step(out[0], out[1], out[4], actor_out=pending[0])
-        finally:
-            pending[0] = None
-        return out
-
-    def keep(module: Any, inputs: Any, out: Any) -> None:
-        if out.hidden.shape[0] == batch:  # a decision for this env's agents, not some other forward
-            pending[0] = out
-
-    hook = actor.register_forward_hook(keep) if actor is not None else None
-    env.reset, env.step = reset, step
-    try:
-        yield rec
-    finally:
-        for name in ("reset", "step"):
-            if name in saved:
-                setattr(env, name, saved[name])
-            else:
-                vars(env).pop(name, None)  # back to the class's method
-        if hook is not None:
-            hook.remove()
-        rec.close()
-
-
 @dataclasses.dataclass
 class RecordConfig:
-    """The trainer's ``record.*`` keys (`MAPPOConfig.record`, proposed)."""
+    """The trainer's ``record.*`` keys (`ExperimentConfig.record`, proposed)."""
 
     every: int = 0
     """Record an evaluation episode every this many evaluations (1: every evaluation, 0: never)."""
@@ -147,7 +98,8 @@ class EvalRecorder:
             run_dir: the run directory (default: the one given at construction).
 
         Yields:
-            The `EpisodeRecorder`, or None when this evaluation is not recorded.
+            The `EpisodeRecorder` to pass to `evaluate_policy` as its ``observer``, or None when this
+            evaluation is not recorded.
         """
         index, self.evaluations = self.evaluations, self.evaluations + 1
         if not should_record(index, self.every):
@@ -158,8 +110,8 @@ class EvalRecorder:
             raise ValueError("EvalRecorder needs a run_dir (at construction or in evaluation())")
         denorm = value_norm.denormalize if value_norm is not None else None
         rec = EpisodeRecorder(env, arena=0, episodes=self.episodes, actor=actor, critic=critic, value_denorm=denorm)
-        with watch(env, rec, actor):
-            yield rec
+        yield rec
+        rec.close()  # an episode still under way is kept as a cut one
         if rec.episodes:
             self.last_path = self._write(folder / "recordings", env, rec, env_steps, index)
 

@@ -1,6 +1,6 @@
 """Record episodes of a policy to one rerun `.rrd`: ``python -m viz.record key=value ...``.
 
-    python -m viz.record checkpoint=runs/arena_5v5/hgap/<run>/checkpoints/best.pt episodes=2 out=episode.rrd
+    python -m viz.record checkpoint=runs/arena_5v5/mappo/hgap/<run>/checkpoints/best.pt episodes=2 out=episode.rrd
     python -m viz.record policy=scripted task=arena_5v5_obstacles out=scripted.rrd
     python -m viz.record policy=hgap-untrained task=arena_3v3 task.sight_radius=2.5 out=untrained.rrd
     python -m viz.record --help          # every key with its default, and the task presets
@@ -195,7 +195,7 @@ def build(cfg: RecordConfig) -> tuple[Any, Policy, str]:
 
     import hgap_mj
     from hgap_mj.algos.checkpoint import load_checkpoint
-    from hgap_mj.algos.mappo import to_plain
+    from hgap_mj.algos.experiment import to_plain
 
     torch.set_num_threads(cfg.threads)
     ckpt = None
@@ -240,7 +240,7 @@ def build(cfg: RecordConfig) -> tuple[Any, Policy, str]:
 
 def run(cfg: RecordConfig) -> tuple[Path, list[Episode], dict[str, float]]:
     """Checks ``cfg``, prints it in full (task resolved), records, writes; returns path, episodes, timings (s)."""
-    from hgap_mj.algos.mappo import to_plain
+    from hgap_mj.algos.experiment import to_plain
 
     cfg.check()
     out = check_output_path(cfg.out)

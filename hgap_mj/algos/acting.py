@@ -1,16 +1,19 @@
 """The one acting path: observation → actor → distribution → action, and the hidden-state reset.
 
-Rollouts, evaluation and recordings all act through ``act`` so that they cannot drift apart.
+Rollouts, evaluation and recordings all act through ``act`` so that they cannot drift apart. ``Runner``
+is what a training run's acting continues from across iterations (and checkpoints, for exact resume).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import torch
 from torch import Tensor
 
+from hgap_mj.env import VecEnv
 from hgap_mj.nets import AgentNet, AgentOut, HybridAction, HybridActionDist
 from hgap_mj.nets.base import episode_keep
 
@@ -44,3 +47,50 @@ def act(actor: AgentNet, obs: dict[str, Tensor], hidden: Tensor, deterministic: 
 def reset_hidden(hidden: Tensor, done: np.ndarray, num_agents: int) -> Tensor:
     """Zeroes the ``(B*N, H)`` recurrent state of the arenas whose episode ended (``done (B,)``)."""
     return hidden * episode_keep(torch.from_numpy(done), num_agents, hidden.dtype)
+
+
+@dataclass
+class Runner:
+    """What a rollout continues from: the env (with its running episodes), the last observation,
+    the actors' hidden states, which arenas start an episode, and the action-sampling RNG."""
+
+    env: VecEnv
+    obs: dict[str, np.ndarray]
+    hidden: Tensor
+    starts: np.ndarray
+    gen: torch.Generator
+
+    @classmethod
+    def start(cls, env: VecEnv, actor: AgentNet, seed: int) -> Runner:
+        """A run's first state: ``env`` reset and the action RNG seeded, both from streams derived from ``seed``."""
+        env_ss, act_ss = np.random.SeedSequence([seed, 0]).spawn(2)
+        env_seed = int(env_ss.generate_state(1, np.uint32)[0])
+        act_seed = int(act_ss.generate_state(1, np.uint64)[0] >> np.uint64(1))
+        B, N = env.num_envs, env.num_agents
+        return cls(env, env.reset(seed=env_seed)[0], actor.initial_state(B * N), np.ones(B, dtype=bool),
+                   torch.Generator().manual_seed(act_seed))
+
+    def state_dict(self) -> dict[str, Any]:
+        """Everything a checkpoint needs to continue exactly (tensors and plain data)."""
+        return {"env": to_tensors(self.env.get_state()), "hidden": self.hidden.clone(),
+                "starts": torch.from_numpy(self.starts.copy()), "gen": self.gen.get_state()}
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        self.obs = self.env.set_state(from_tensors(state["env"]))
+        self.hidden = state["hidden"].clone()
+        self.starts = state["starts"].numpy().copy()
+        self.gen.set_state(state["gen"])
+
+
+def to_tensors(x: Any) -> Any:
+    """numpy arrays to tensors, recursively (``torch.load(weights_only=True)`` reads no numpy objects)."""
+    if isinstance(x, dict):
+        return {k: to_tensors(v) for k, v in x.items()}
+    return torch.from_numpy(x.copy()) if isinstance(x, np.ndarray) else x
+
+
+def from_tensors(x: Any) -> Any:
+    """The inverse of ``to_tensors``."""
+    if isinstance(x, dict):
+        return {k: from_tensors(v) for k, v in x.items()}
+    return x.numpy() if isinstance(x, Tensor) else x

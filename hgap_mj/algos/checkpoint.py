@@ -4,16 +4,18 @@ A checkpoint is a plain dict of tensors and plain metadata (str, int, float, boo
 dicts), saved with ``torch.save`` and loaded with ``torch.load(..., weights_only=True)``: a shared
 checkpoint is untrusted input, and loading it executes no code (DESIGN §2). Keys:
 
-* ``format`` (``"hgap_mj.checkpoint"``), ``version``, ``algo`` (``"mappo"``);
+* ``format`` (``"hgap_mj.checkpoint"``), ``version``, ``algo`` (``"mappo"``, the algorithm that wrote it);
 * ``model``: ``{"name", "config"}`` of the agent network (config without feature names);
 * ``critic``: ``{"name", "config"}`` of the critic;
 * ``feature_names``: ``{"own": [...], "entities": [...]}`` of the task it was trained on;
 * ``obs_dims``: ``{"own_dim", "entity_dim", "num_entities", "num_agents"}``;
 * ``task``: the full task spec; ``config``: the full trainer config;
 * ``progress``: iteration, env steps, best evaluation so far;
-* ``actor``, ``critic_state``, ``actor_optim``, ``critic_optim``, ``value_norm``: state dicts;
+* ``actor``: its state dict (all that evaluation and recording need, whatever the algorithm);
 * ``rng``: torch's global RNG state (the trainer re-derives its other streams from the seed);
-* ``runner``: the env state, hidden states and action RNG of the running rollout (exact resume);
+* the algorithm's state (``Algorithm.state_keys``; for MAPPO ``critic_state``, ``actor_optim``,
+  ``critic_optim``, ``value_norm`` and ``runner``: the env state, hidden states and action RNG of the
+  running rollout, for exact resume);
 * ``sha256``: ``content_digest`` of everything else. A file whose content no longer matches (a bad copy,
   flipped bits) is refused on load instead of failing later with NaN actions.
 
@@ -35,8 +37,8 @@ FORMAT = "hgap_mj.checkpoint"
 VERSION = 2
 REQUIRED_KEYS = ("format", "version", "algo", "model", "critic", "feature_names", "obs_dims", "task", "config",
                  "progress", "actor")
-RESUME_KEYS = ("critic_state", "actor_optim", "critic_optim", "value_norm", "rng", "runner")
-"""What resuming a run needs beyond ``REQUIRED_KEYS`` (evaluation needs only the actor)."""
+"""What every checkpoint holds, whatever the algorithm (evaluation needs only these); resuming also needs the
+algorithm's ``state_keys`` and ``rng``."""
 MAX_ARCH_SIZE = 4096
 """Upper bound on every architecture size read from a checkpoint (widths, ranks, layer and head counts,
 observation sizes): a crafted ``hidden_dim=2**22`` would otherwise try to allocate terabytes."""
@@ -95,10 +97,10 @@ def load_checkpoint(path: str | Path) -> dict[str, Any]:
         hint = next((c for c in (path / "checkpoints" / "best.pt", path / "best.pt", path / "checkpoints" / "last.pt",
                                  path / "last.pt") if c.is_file()), None)
         raise CheckpointError(f"checkpoint {str(path)!r} is a directory; pass the path of a .pt file"
-                              + (f", e.g. {hint}" if hint else " (runs/<task>/<model>/<run>/checkpoints/best.pt)"))
+                              + (f", e.g. {hint}" if hint else " (runs/<task>/<algo>/<model>/<run>/checkpoints/best.pt)"))
     if not path.is_file():
         raise CheckpointError(f"checkpoint {str(path)!r} does not exist; pass the path of a .pt file "
-                              "(e.g. runs/<task>/<model>/<run>/checkpoints/best.pt)")
+                              "(e.g. runs/<task>/<algo>/<model>/<run>/checkpoints/best.pt)")
     try:
         ckpt = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as err:  # noqa: BLE001 - torch raises RuntimeError, pickle/EOF/zip errors alike

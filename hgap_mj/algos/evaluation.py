@@ -7,19 +7,22 @@
 Episodes are spread evenly over the arenas: each of ``min(num_envs, episodes)`` arenas plays
 ``ceil(episodes / arenas)`` episodes and only those count, so short episodes are not
 over-represented, and the first ``episodes`` of them (in round order) are reported.
+
+An ``EvalObserver`` (a recording) is called after the reset and after every step, and changes nothing.
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import asdict, dataclass
+from typing import Any, Protocol
 
 import numpy as np
 import torch
 
 from hgap_mj.env import VecEnv
 from hgap_mj.algos.acting import act, obs_tensors, reset_hidden
-from hgap_mj.nets import AgentNet
+from hgap_mj.nets import AgentNet, AgentOut
 
 # two-sided 95% quantiles of Student's t for 1..4 degrees of freedom (the expansion below is used beyond)
 _T975_SMALL = {1: 12.7062047, 2: 4.30265273, 3: 3.18244631, 4: 2.77644511}
@@ -103,8 +106,24 @@ class EvalResult:
                 f"length {self.mean_length:.0f}, {self.episodes} episodes")
 
 
+class EvalObserver(Protocol):
+    """Watches an evaluation step by step without changing it (``viz.episode.EpisodeRecorder`` is one).
+
+    Both are needed: ``on_reset`` sees the env's state before the first step (a recording's first frame),
+    ``on_step`` every step after it.
+    """
+
+    def on_reset(self, obs: dict[str, np.ndarray], seed: int | None = None) -> None:
+        """Called after ``env.reset(seed)`` with its observation."""
+
+    def on_step(self, obs: dict[str, np.ndarray], reward: np.ndarray, info: dict[str, Any],
+                actor_out: AgentOut | None = None) -> None:
+        """Called after every ``env.step`` with what it returned and the actor's output that chose its actions."""
+
+
 @torch.inference_mode()
-def evaluate_policy(actor: AgentNet, env: VecEnv, episodes: int, seed: int, deterministic: bool = True) -> EvalResult:
+def evaluate_policy(actor: AgentNet, env: VecEnv, episodes: int, seed: int, deterministic: bool = True,
+                    observer: EvalObserver | None = None) -> EvalResult:
     """Runs ``actor`` for ``episodes`` episodes on ``env`` and summarises them.
 
     Args:
@@ -114,11 +133,14 @@ def evaluate_policy(actor: AgentNet, env: VecEnv, episodes: int, seed: int, dete
         episodes: Number of episodes to report.
         seed: Env seed; also seeds the action sampling when ``deterministic`` is false.
         deterministic: Act with the distribution's mode (``HybridActionDist.mode``).
+        observer: Called after the reset and after every env step (e.g. to record the episodes).
     """
     B, N = env.num_envs, env.num_agents
     per_env = math.ceil(episodes / B)
     gen = torch.Generator().manual_seed(seed)
     obs, _ = env.reset(seed=seed)
+    if observer is not None:
+        observer.on_reset(obs, seed=seed)
     hidden = actor.initial_state(B * N)
     finished = np.zeros(B, dtype=np.int64)
     results: list[list[tuple[bool, float, int]]] = [[] for _ in range(B)]
@@ -128,7 +150,9 @@ def evaluate_policy(actor: AgentNet, env: VecEnv, episodes: int, seed: int, dete
         while (finished < per_env).any():
             step = act(actor, obs_tensors(obs), hidden, deterministic, gen)
             action = step.action
-            obs, _, _, _, info = env.step(action.move.view(B, N, 2).numpy(), action.engage.view(B, N).numpy())
+            obs, reward, _, _, info = env.step(action.move.view(B, N, 2).numpy(), action.engage.view(B, N).numpy())
+            if observer is not None:
+                observer.on_step(obs, reward, info, actor_out=step.out)
             done = info["episode_done"]
             for b in np.flatnonzero(done):
                 if finished[b] < per_env:

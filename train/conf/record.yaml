@@ -22,7 +22,7 @@ hydra:
     header: |
       python -m viz.record key=value ...: run a policy on one arena and write its episodes to one rerun .rrd.
 
-        python -m viz.record checkpoint=runs/<task>/<model>/<run>/checkpoints/best.pt episodes=2 out=episode.rrd
+        python -m viz.record checkpoint=runs/<task>/<algo>/<model>/<run>/checkpoints/best.pt episodes=2 out=episode.rrd
         python -m viz.record policy=scripted task=arena_5v5_obstacles out=scripted.rrd
         python -m viz.record policy=hgap-untrained task=arena_3v3 task.sight_radius=2.5 out=untrained.rrd
 
