@@ -182,14 +182,15 @@ def bench_train(task: str, iterations: int, seconds: float) -> dict:
     import tempfile
 
     import hgap_mj
-    from hgap_mj.algos.mappo import MAPPOConfig, train
+    from hgap_mj.algos.experiment import train
+    from hgap_mj.algos.mappo import MAPPO, MAPPOConfig
 
     cfg = MAPPOConfig()
     budget = iterations * cfg.rollout_length * cfg.num_envs
     rows: list[dict] = []
     with tempfile.TemporaryDirectory() as tmp:
-        train({"task": {"name": task}, "total_steps": budget, "run_dir": f"{tmp}/run", "progress": False,
-               "tensorboard": False, "eval": {"at_start": False, "every": 0, "episodes": 1, "num_envs": 1}},
+        train(MAPPO, {"task": {"name": task}, "total_steps": budget, "run_dir": f"{tmp}/run", "progress": False,
+                      "tensorboard": False, "eval": {"at_start": False, "every": 0, "episodes": 1, "num_envs": 1}},
               callback=lambda _i, m: rows.append({**m, "t": time.perf_counter()}))
     timed = rows[1:]  # the first iteration warms up allocators and thread pools
     # wall time between iteration ends: everything included (logging, checkpoint snapshots and writes)
@@ -264,14 +265,15 @@ def bench_soak_train(task: str, iterations: int) -> dict:
     """``iterations`` iterations of the default MAPPO config, evaluating every 5; RSS after each iteration."""
     import tempfile
 
-    from hgap_mj.algos.mappo import MAPPOConfig, train
+    from hgap_mj.algos.experiment import train
+    from hgap_mj.algos.mappo import MAPPO, MAPPOConfig
 
     cfg = MAPPOConfig()
     per_iter = cfg.rollout_length * cfg.num_envs
     rss: list[float] = []
     with tempfile.TemporaryDirectory() as tmp:
-        train({"task": {"name": task}, "total_steps": iterations * per_iter, "run_dir": f"{tmp}/run",
-               "progress": False, "eval": {"every": 5 * per_iter, "episodes": 20, "num_envs": 20}},
+        train(MAPPO, {"task": {"name": task}, "total_steps": iterations * per_iter, "run_dir": f"{tmp}/run",
+                      "progress": False, "eval": {"every": 5 * per_iter, "episodes": 20, "num_envs": 20}},
               callback=lambda _i, _m: rss.append(rss_mib()))
     half = len(rss) // 2
     return {"task": task, "iterations": len(rss), "rss_first_iteration_mib": rss[0], "rss_mid_mib": rss[half],
