@@ -57,7 +57,7 @@ def test_same_seed_same_300_steps():
     assert _equal(_rollout("arena_hetero_5v5", 7), _rollout("arena_hetero_5v5", 7))
 
 
-@pytest.mark.parametrize("task", ["arena_5v5", "arena_hetero_5v5"])
+@pytest.mark.parametrize("task", ["arena_5v5", "arena_hetero_5v5", "spread_6"])
 def test_set_state_of_get_state_continues_bit_identically(task):
     """get_state after 37 steps, then 200 more steps with episodes ending and resetting in between: a fresh env
     (stepped elsewhere first) given that state reproduces them bit for bit (scripted opponents hold decisions)."""

@@ -186,6 +186,12 @@ BAD_TASK_VALUES = [
     ("reward_win", INF, "task key 'reward_win' must be a finite number >= 0 (health points)"),
     ("reward_scale", NAN, "task key 'reward_scale' must be a finite number > 0 (a perfect episode's return), got nan"),
     ("reward_scale", 0.0, "task key 'reward_scale' must be a finite number > 0"),
+    ("scenario", "race", "scenario='race' is not valid; choose one of: battle, spread"),
+    ("spread_radius", 0.0, "task key 'spread_radius' must be a finite number > 0 (metres), got 0.0"),
+    ("spread_distance_weight", -1.0, "task key 'spread_distance_weight' must be a finite number >= 0 (reward per metre)"),
+    ("spread_collision_penalty", NAN, "task key 'spread_collision_penalty' must be a finite number >= 0"),
+    ("spread_claim_bonus", "1", "task key 'spread_claim_bonus' must be a finite number >= 0"),
+    ("spread_conflict_penalty", INF, "task key 'spread_conflict_penalty' must be a finite number >= 0"),
 ]
 
 

@@ -17,7 +17,8 @@ from hgap_mj.env.task import TaskSpec
 from hgap_mj.env.vec_env import VecEnv, check_engage, check_move
 
 EPISODE_INFO = ("battle_won", "dead_allies", "dead_enemies", "episode_return", "episode_length")
-"""The running episode's figures in every step's infos (final on the step the episode ends)."""
+"""The running episode's figures in every step's infos (final on the step the episode ends); the scenario's
+`episode_info` (spread: `coverage`) follow them."""
 
 
 class ArenaParallelEnv(ParallelEnv):
@@ -31,6 +32,7 @@ class ArenaParallelEnv(ParallelEnv):
         self.possible_agents = [f"agent_{i}" for i in range(task.num_agents)]
         self.agents: list[str] = []
         self._index = {a: i for i, a in enumerate(self.possible_agents)}
+        self._episode_info = (*EPISODE_INFO, *self.vec.scenario.episode_info)
         M, d_own, d_ent = self.vec.num_entities, self.vec.own_dim, self.vec.entity_dim
         self._obs_space = spaces.Dict({
             "own": spaces.Box(-np.inf, np.inf, (d_own,), np.float32),
@@ -70,7 +72,8 @@ class ArenaParallelEnv(ParallelEnv):
         obs, _ = self.vec.reset(seed)
         self.agents = list(self.possible_agents)
         # the keys every step returns (TorchRL builds its info spec from the reset's infos)
-        start = {"invalid_engagements": 0, **dict(zip(EPISODE_INFO, (False, 0, 0, 0.0, 0)))}
+        start = {"invalid_engagements": 0, **dict(zip(EPISODE_INFO, (False, 0, 0, 0.0, 0))),
+                 **{k: 0.0 for k in self.vec.scenario.episode_info}}
         return self._split(obs), self._infos(start)
 
     def step(self, actions: dict[str, dict]):
@@ -113,7 +116,7 @@ class ArenaParallelEnv(ParallelEnv):
         terminations = {a: bool(term[0, 0]) or not alive[self._index[a]] for a in live}
         truncations = {a: bool(trunc[0, 0]) for a in live}
         extra = {"invalid_engagements": int(info["invalid_engagements"][0].sum()),
-                 **{k: info[k][0].item() for k in EPISODE_INFO}}
+                 **{k: info[k][0].item() for k in self._episode_info}}
         observations = self._split(view)
         infos = self._infos(extra)
         self.agents = [] if done else [a for a in live if alive[self._index[a]]]

@@ -55,6 +55,44 @@ def visibility(
     return seen
 
 
+def point_visibility(
+    poses: np.ndarray, alive: np.ndarray, sight: np.ndarray, fov: np.ndarray, points: np.ndarray, clear: np.ndarray
+) -> np.ndarray:
+    """(B, n, L) bool: observer k senses point l (a landmark), by the same sight, FOV and occlusion rules as robots.
+
+    Args:
+        poses: (B, n, 3) observers' x, y, yaw; alive: (B, n) bool.
+        sight, fov: (B, n) sight radius and full field of view (radians) per observer.
+        points: (B, L, 2) world positions.
+        clear: (B, n, L) bool line of sight from each observer's sensor to each point.
+    """
+    delta = points[:, None, :, :] - poses[:, :, None, :2]  # (B, n, L, 2)
+    dist = np.linalg.norm(delta, axis=-1)
+    bearing = wrap_angle(np.arctan2(delta[..., 1], delta[..., 0]) - poses[:, :, None, 2])
+    return (dist <= sight[..., None]) & (np.abs(bearing) <= fov[..., None] / 2) & clear & alive[..., None]
+
+
+def point_rows(poses: np.ndarray, vel: np.ndarray, points: np.ndarray, scale: np.ndarray) -> np.ndarray:
+    """Feature rows (B, n, L, len(ENTITY_FEATURES)) of static points (landmarks) as seen by n observers.
+
+    Position, distance and relative velocity as for robots; no heading (sin and cos 0), health and cooldown 0,
+    `team_landmark` 1, no unit type, `alive` 1.
+
+    Args:
+        poses, vel: (B, n, 3) observers' pose and (vx, vy, yaw rate).
+        points: (B, L, 2) world positions.
+        scale: (B, n) distance scale per observer (its sight radius).
+    """
+    B, n, L = poses.shape[0], poses.shape[1], points.shape[1]
+    rel = body_frame(poses, points[:, None] - poses[:, :, None, :2]) / scale[..., None, None]
+    rel_v = body_frame(poses, np.broadcast_to(-vel[:, :, None, :2], (B, n, L, 2))) / SPEED_SCALE
+    fixed = np.zeros(len(ENTITY_FEATURES) - 5)
+    fixed[ENTITY_FEATURES.index("team_landmark") - 5] = 1.0
+    fixed[ENTITY_FEATURES.index("alive") - 5] = 1.0
+    return np.concatenate([rel, np.linalg.norm(rel, axis=-1, keepdims=True), np.clip(rel_v, -2.0, 2.0),
+                           np.broadcast_to(fixed, (B, n, L, len(fixed)))], axis=-1)
+
+
 def entity_rows(
     poses: np.ndarray,
     vel: np.ndarray,

@@ -38,6 +38,12 @@ _RANGES: dict[str, tuple[Callable[[float], bool], str]] = {
     "reward_kill": (lambda v: v >= 0, "a finite number >= 0 (health points)"),
     "reward_win": (lambda v: v >= 0, "a finite number >= 0 (health points)"),
     "reward_scale": (lambda v: v > 0, "a finite number > 0 (a perfect episode's return)"),
+    "spread_radius": (lambda v: v > 0, "a finite number > 0 (metres)"),
+    # weights of the spread terms; their signs are fixed by the terms, so a negative weight is a mistake
+    "spread_distance_weight": (lambda v: v >= 0, "a finite number >= 0 (reward per metre)"),
+    "spread_collision_penalty": (lambda v: v >= 0, "a finite number >= 0 (reward per colliding pair)"),
+    "spread_claim_bonus": (lambda v: v >= 0, "a finite number >= 0 (reward per claimer on its landmark)"),
+    "spread_conflict_penalty": (lambda v: v >= 0, "a finite number >= 0 (reward per surplus claimer)"),
 }
 _OPTIONAL = ("sight_radius", "fov_deg")
 _COUNTS = {"substeps": 1, "episode_limit": 1, "lidar_rays": 0}  # int fields and their minimum
@@ -72,7 +78,10 @@ class TaskSpec:
         arena_width: inner size in metres along x.
         arena_height: inner size in metres along y.
         obstacles: static obstacles as dicts of `hgap_mj.sim.Obstacle` fields.
-        formation: "lines" (facing lines), "reflect", "surround", or "random" (reflect or surround per episode).
+        scenario: the game: "battle" (two teams fight, SMAC-style reward) or "spread" (learners cover as many
+            landmarks as there are learners, `hgap_mj.env.scenarios.spread`; needs opponent_units empty).
+        formation: "lines" (facing lines), "reflect", "surround", "random" (reflect or surround per episode),
+            or "scatter" (uniformly random, apart and clear of obstacles).
         spawn_jitter: metres of uniform jitter added to formation spawns.
         timestep: physics step (s).
         substeps: physics steps per control step (control at 1 / (timestep × substeps) Hz).
@@ -87,6 +96,12 @@ class TaskSpec:
         reward_kill: bonus per enemy killed, in health points, before normalisation.
         reward_win: bonus for winning, in health points, before normalisation.
         reward_scale: a perfect episode's total team reward.
+        spread_radius: spread: a landmark is covered (and a claimer is on it) within this many metres of a robot.
+        spread_distance_weight: spread: reward per step is minus this times the sum over landmarks of the
+            distance (metres) to the nearest robot.
+        spread_collision_penalty: spread: reward per step lost per pair of robots in contact.
+        spread_claim_bonus: spread: reward per step per robot that claims (engages) a landmark it is on.
+        spread_conflict_penalty: spread: reward per step lost per claim of a landmark beyond its first claimer.
     """
 
     name: str = "custom"
@@ -97,7 +112,8 @@ class TaskSpec:
     arena_width: float = 8.0
     arena_height: float = 6.0
     obstacles: tuple[dict, ...] = ()
-    formation: Literal["lines", "reflect", "surround", "random"] = "lines"
+    scenario: Literal["battle", "spread"] = "battle"
+    formation: Literal["lines", "reflect", "surround", "random", "scatter"] = "lines"
     spawn_jitter: float = 0.15
     timestep: float = 0.01
     substeps: int = 5
@@ -112,6 +128,11 @@ class TaskSpec:
     reward_kill: float = 10.0
     reward_win: float = 200.0
     reward_scale: float = 20.0
+    spread_radius: float = 0.25
+    spread_distance_weight: float = 1.0
+    spread_collision_penalty: float = 1.0
+    spread_claim_bonus: float = 0.5
+    spread_conflict_penalty: float = 0.5
 
     def __post_init__(self) -> None:
         """Check every field's type and range, so that a bad value fails here and not deep inside a reset.
@@ -122,7 +143,11 @@ class TaskSpec:
         if not isinstance(self.name, str) or not self.name:
             raise ValueError(f"task key 'name' must be a non-empty string, got {self.name!r}")
         _units("learner_units", self.learner_units, at_least=1)
-        _units("opponent_units", self.opponent_units, at_least=1)
+        _choice("scenario", self.scenario, ("battle", "spread"))
+        if self.scenario == "spread" and self.opponent_units != ():
+            raise ValueError(f"task key 'opponent_units' must be empty (an empty list in YAML) for scenario 'spread', "
+                             f"which has learners only, got {self.opponent_units!r}")
+        _units("opponent_units", self.opponent_units, at_least=1 if self.scenario == "battle" else 0)
         _units("unit_pool", self.unit_pool, at_least=0)
         self._check_unit_probs()
         for key, (ok, allowed) in _RANGES.items():
@@ -136,7 +161,7 @@ class TaskSpec:
                 raise ValueError(f"task key {key!r} must be an integer >= {low}, got {value!r}")
         if not isinstance(self.opponent_full_info, bool):
             raise ValueError(f"task key 'opponent_full_info' must be true or false, got {self.opponent_full_info!r}")
-        _choice("formation", self.formation, ("lines", "reflect", "surround", "random"))
+        _choice("formation", self.formation, ("lines", "reflect", "surround", "random", "scatter"))
         _choice("opponent", self.opponent, ("scripted", "random", "static"))
         _choice("opponent_difficulty", self.opponent_difficulty, ("easy", "normal", "hard"))
         if not isinstance(self.obstacles, tuple):
@@ -196,6 +221,11 @@ class TaskSpec:
         return len(self.opponent_units)
 
     @property
+    def num_landmarks(self) -> int:
+        """Landmark entity slots: as many as learners in spread, none in battle."""
+        return self.num_agents if self.scenario == "spread" else 0
+
+    @property
     def sim(self) -> SimConfig:
         return SimConfig(self.timestep, self.substeps)
 
@@ -205,13 +235,14 @@ class TaskSpec:
 
         units = units or (*self.learner_units, *self.opponent_units)
         if poses is None:
-            poses = formation_poses(self, "surround" if self.formation == "surround" else "lines", None)
+            poses = formation_poses(self, self.formation if self.formation in ("surround", "scatter") else "lines", None)
         robots = tuple(
             RobotSpec(0 if i < self.num_agents else 1, u, float(p[0]), float(p[1]), float(p[2]))
             for i, (u, p) in enumerate(zip(units, poses))
         )
         obstacles = tuple(Obstacle(**{**o, "size": tuple(o["size"])}) for o in self.obstacles)
-        return ArenaSpec(self.arena_width, self.arena_height, robots, obstacles)
+        return ArenaSpec(self.arena_width, self.arena_height, robots, obstacles,
+                         robot_contacts=self.scenario == "spread")
 
     def build_arena(self) -> ArenaModel:
         return build_arena(self.arena_spec(), self.sim)

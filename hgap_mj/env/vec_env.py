@@ -1,8 +1,9 @@
 """VecEnv: B arenas of one task in batched numpy arrays — the training path.
 
-Shapes: B arenas, N learners, E opponents, R = N + E robots, M = R - 1 entity slots per agent
-(allies N-1 first, then enemies). Dead learners keep their slot and are flagged in `alive`.
+Shapes: B arenas, N learners, E opponents, R = N + E robots, L landmarks, M = R - 1 + L entity slots per agent
+(allies N-1 first, then enemies, then landmarks). Dead learners keep their slot and are flagged in `alive`.
 Each arena auto-resets when its episode ends; the last observation is kept in `info["final_obs"]`.
+The task's scenario (`hgap_mj.env.scenarios`) decides what engaging means, the reward and termination.
 """
 
 from __future__ import annotations
@@ -12,14 +13,17 @@ from typing import Any
 
 import numpy as np
 
-from hgap_mj.env.engagement import UnitStats, engage_mask, resolve
+from hgap_mj.env.engagement import UnitStats
 from hgap_mj.env.opponents import DIFFICULTIES, TeamView, random_policy, scripted, static_policy
+from hgap_mj.env.scenarios import make_scenario
 from hgap_mj.env.sensing import (
-    ENTITY_FEATURES, OWN_FEATURES, YAW_RATE_SCALE, SPEED_SCALE, body_frame, entity_rows, lidar_directions, visibility,
+    ENTITY_FEATURES, OWN_FEATURES, YAW_RATE_SCALE, SPEED_SCALE, body_frame, entity_rows, lidar_directions,
+    point_rows, point_visibility, visibility,
 )
 from hgap_mj.env.spawns import draw_layout
 from hgap_mj.env.task import TaskSpec
 from hgap_mj.sim import UNIT_NAMES, BatchedWorld, get_unit
+from hgap_mj.sim.world import SIGHT_HEIGHT
 
 Obs = dict[str, np.ndarray]
 
@@ -102,7 +106,8 @@ class VecEnv:
         self.num_agents = N = task.num_agents
         self.num_opponents = E = task.num_opponents
         self.num_robots = R = N + E
-        self.num_entities = R - 1
+        self.num_landmarks = L = task.num_landmarks
+        self.num_entities = R - 1 + L
         self.world = BatchedWorld(task.build_arena(), B, task.sim, nthread)
         self.team = self.world.arena.team
         # entity slots of every robot: its own team (minus itself) first, then the other team
@@ -126,6 +131,7 @@ class VecEnv:
         self._held = (np.zeros((B, E, 2)), np.zeros((B, E), dtype=np.int64))
         self._rally = np.zeros((B, 2, 2))  # per team: where to head when no enemy is known
         self._obs: Obs | None = None
+        self.scenario = make_scenario(self)
 
     # ------------------------------------------------------------ properties
     @property
@@ -199,8 +205,10 @@ class VecEnv:
         self._credited[ids] = 0.0
         self._held[0][ids], self._held[1][ids] = 0.0, 0
         N = self.num_agents
-        self._rally[ids, 0] = poses[:, N:, :2].mean(axis=1)  # learners' side heads for the opponents' spawn
-        self._rally[ids, 1] = poses[:, :N, :2].mean(axis=1)
+        if self.num_opponents:
+            self._rally[ids, 0] = poses[:, N:, :2].mean(axis=1)  # learners' side heads for the opponents' spawn
+            self._rally[ids, 1] = poses[:, :N, :2].mean(axis=1)
+        self.scenario.reset(ids, rng)
 
     # ----------------------------------------------------------------- state
     _ARRAYS = ("health", "cooldown_left", "steps", "episode_return", "_credited", "_rally", "units")
@@ -218,6 +226,7 @@ class VecEnv:
         state.update({k: getattr(self, k).copy() for k in self._ARRAYS})
         state["held_move"], state["held_engage"] = self._held[0].copy(), self._held[1].copy()
         state["rng"] = self._rng.bit_generator.state
+        state.update({f"scenario/{k}": getattr(self.scenario, k).copy() for k in self.scenario.state_keys})
         return state
 
     def set_state(self, state: dict[str, Any]) -> Obs:
@@ -226,17 +235,20 @@ class VecEnv:
         Raises:
             ValueError: If the state does not fit this env (a key is missing, or a shape differs).
         """
-        missing = [k for k in (*self._ARRAYS, "held_move", "held_engage", "rng") if k not in state]
+        scenario_keys = [f"scenario/{k}" for k in self.scenario.state_keys]
+        missing = [k for k in (*self._ARRAYS, "held_move", "held_engage", "rng", *scenario_keys) if k not in state]
         if missing:
             raise ValueError(f"env state lacks {missing}; pass what VecEnv.get_state() returned")
-        for k in self._ARRAYS:
-            expected = getattr(self, k).shape
+        for k in (*self._ARRAYS, *scenario_keys):
+            expected = getattr(self.scenario if k.startswith("scenario/") else self, k.removeprefix("scenario/")).shape
             if np.shape(state[k]) != expected:
                 raise ValueError(f"env state {k!r}: expected shape {expected} (this env), got {np.shape(state[k])}")
         self.world.set_state({k.removeprefix("world/"): v for k, v in state.items() if k.startswith("world/")})
         for k in self._ARRAYS:
             setattr(self, k, np.array(state[k], dtype=getattr(self, k).dtype))
         self._held = (np.array(state["held_move"], dtype=float), np.array(state["held_engage"], dtype=np.int64))
+        for k in self.scenario.state_keys:
+            setattr(self.scenario, k, np.array(state[f"scenario/{k}"], dtype=getattr(self.scenario, k).dtype))
         self.stats = self._stats(self.units)
         rng = np.random.default_rng()
         rng.bit_generator.state = state["rng"]
@@ -266,6 +278,23 @@ class VecEnv:
         dist = np.where(dist < 0, 1.0, np.minimum(dist, 1.0))
         return dist.reshape(self.num_envs, N, K)
 
+    def _sense_landmarks(self, poses: np.ndarray, alive: np.ndarray) -> np.ndarray:
+        """(B, N, L) bool: learner k senses landmark l (sight radius and FOV, then one batched ray query for
+        occlusion, cast only for the pairs within sight and FOV: most landmarks are out of sight in big arenas)."""
+        B, N, L = self.num_envs, self.num_agents, self.num_landmarks
+        landmarks = self.scenario.landmarks
+        near = point_visibility(poses[:, :N], alive[:, :N], self.stats.sight[:, :N], self.stats.fov[:, :N],
+                                landmarks, np.ones((B, N, L), dtype=bool)).reshape(B, N * L)
+        K = int(near.sum(axis=1).max(initial=0))
+        if K == 0:
+            return near.reshape(B, N, L)
+        pick = np.argsort(~near, axis=1, kind="stable")[:, :K]  # (B, K) candidate pairs first; the rest is padding
+        points = np.concatenate([np.take_along_axis(landmarks, (pick % L)[..., None], axis=1),
+                                 np.full((B, K, 1), SIGHT_HEIGHT)], axis=-1)
+        clear = np.ones((B, N * L), dtype=bool)
+        np.put_along_axis(clear, pick, self.world.line_of_sight_to_points(pick // L, points), axis=1)
+        return (near & clear).reshape(B, N, L)
+
     def observe(self) -> Obs:
         """Sense, and build every learner's observation and the engage masks of all robots, from the current state."""
         task, N = self.task, self.num_agents
@@ -279,11 +308,17 @@ class VecEnv:
             seen[:, np.arange(N, self.num_robots), np.arange(N, self.num_robots)] = False
         health_frac = self.health / self.stats.max_health
         cool_frac = np.clip(self.cooldown_left / self.stats.cooldown, 0.0, 1.0)
-        mask = engage_mask(poses, alive, self.health, self.cooldown_left, seen, clear, self.stats, self.team, self.slots)
         learners = np.arange(N)
         rows = entity_rows(poses, vel, health_frac, cool_frac, self.team, self.units, alive, self.stats.sight,
                            learners, self.slots[:N])
-        sensed = seen[:, learners[:, None], self.slots[:N]]  # (B, N, M)
+        sensed = seen[:, learners[:, None], self.slots[:N]]  # (B, N, R - 1)
+        landmark_seen = np.zeros((self.num_envs, N, self.num_landmarks), dtype=bool)
+        if self.num_landmarks:
+            landmark_seen = self._sense_landmarks(poses, alive)
+            rows = np.concatenate([rows, point_rows(poses[:, :N], vel[:, :N], self.scenario.landmarks,
+                                                    self.stats.sight[:, :N])], axis=2)
+            sensed = np.concatenate([sensed, landmark_seen], axis=2)  # (B, N, M)
+        mask = self.scenario.engage_mask(poses, alive, seen, clear, landmark_seen)
         own_v = body_frame(poses[:, :N], vel[:, :N, None, :2])[:, :, 0] / SPEED_SCALE
         own = np.concatenate([
             health_frac[:, :N, None], cool_frac[:, :N, None], own_v, vel[:, :N, 2:3] / YAW_RATE_SCALE,
@@ -325,6 +360,8 @@ class VecEnv:
 
     def opponent_actions(self) -> tuple[np.ndarray, np.ndarray]:
         """The opponents' moves (B, E, 2) and engagements (B, E) for this step."""
+        if not self.num_opponents:
+            return np.zeros((self.num_envs, 0, 2)), np.zeros((self.num_envs, 0), dtype=np.int64)
         return self.team_actions(1, self.task.opponent, hold=True)
 
     def team_actions(self, team: int, controller: str = "scripted", hold: bool = False) -> tuple[np.ndarray, np.ndarray]:
@@ -345,6 +382,9 @@ class VecEnv:
             return static_policy(view, self._rng)
         if controller == "random":
             return random_policy(view, self._rng)
+        own = self.scenario.scripted(members)
+        if own is not None:
+            return own
         move, engage = scripted(view, self._difficulty, self._rng)
         if hold and self._difficulty.reaction_steps > 1:  # reaction delay: decide only every few steps
             decide = (self.steps % self._difficulty.reaction_steps == 0)[:, None]
@@ -369,45 +409,33 @@ class VecEnv:
         """
         assert self._obs is not None, "call reset() before step()"
         move, engage = self._check_actions(move, engage)
-        N, E = self.num_agents, self.num_opponents
+        N = self.num_agents
         opp_move, opp_engage = self.opponent_actions()
         all_engage = np.concatenate([engage, opp_engage], axis=1)
         alive_before = self.alive
-        enemy_health_before = self.health[:, N:].copy()
-        self.health, fired, invalid = resolve(all_engage, self._mask, self.health, self.stats, self.slots)
-        self.cooldown_left = np.where(fired, self.stats.cooldown, self.cooldown_left - self.task.sim.control_dt)
-        self.world.disable(alive_before & (self.health <= 0))
+        fired, invalid, target = self.scenario.act(all_engage, self._mask)
         faulted = self.world.step(np.concatenate([move, opp_move], axis=1))
         self.steps += 1
         alive = self.alive
-        # SMAC-style reward: damage dealt, kill bonus, win bonus; normalised so a perfect episode sums to reward_scale
-        kills = (alive_before & ~alive)[:, N:].sum(axis=1)
-        credited = np.minimum(self._credited + np.maximum(enemy_health_before - self.health[:, N:], 0.0),
-                              self.stats.max_health[:, N:])
-        damage = (credited - self._credited).sum(axis=1)
-        self._credited = credited
-        won = ~alive[:, N:].any(axis=1)
-        lost = ~alive[:, :N].any(axis=1)
-        max_reward = self.stats.max_health[:, N:].sum(axis=1) + self.task.reward_kill * E + self.task.reward_win
-        raw = damage + self.task.reward_kill * kills + self.task.reward_win * (won & ~lost)
-        reward = raw / max_reward * self.task.reward_scale
+        reward, ended, won, extra = self.scenario.outcome(alive_before)
         reward = np.where(faulted, 0.0, reward)
         self.episode_return += reward
-        terminated = (won | lost) & ~faulted
+        terminated = ended & ~faulted
         truncated = ((self.steps >= self.task.episode_limit) | faulted) & ~terminated
         done = terminated | truncated
         info: dict[str, Any] = {
             "invalid_engagements": invalid[:, :N].astype(np.int64),
             "engaged": fired[:, :N].copy(),
             # every robot's engagement this step, opponents too: the robot index engaged, -1 for none
-            "engage_target": np.where(fired, self.slots[np.arange(self.num_robots), np.maximum(all_engage - 1, 0)], -1),
+            "engage_target": target,
             "physics_faults": faulted,
             "episode_done": done,
-            "battle_won": won & ~lost & done,
+            "battle_won": won & done,
             "dead_allies": (~alive[:, :N]).sum(axis=1),
             "dead_enemies": (~alive[:, N:]).sum(axis=1),
             "episode_return": self.episode_return.copy(),
             "episode_length": self.steps.copy(),
+            **extra,
         }
         obs = self._obs = self.observe()  # state() below reads the new observation
         if done.any():

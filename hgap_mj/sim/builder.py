@@ -53,6 +53,8 @@ class ArenaModel:
         wheel_geoms: (R, 2) wheel geom ids.
         caster_geoms: (R, 2) front and back caster geom ids.
         wheel_bodies: (R, 2) wheel body ids.
+        contact_sensors: (R, 2) sensordata addresses of each chassis' contact counts, all contacts and those
+            with the world's geoms (walls, obstacles), when the spec asks for robot_contacts; else None.
     """
 
     model: mujoco.MjModel
@@ -69,6 +71,7 @@ class ArenaModel:
     wheel_geoms: np.ndarray
     caster_geoms: np.ndarray
     wheel_bodies: np.ndarray
+    contact_sensors: np.ndarray | None = None
 
     @property
     def num_robots(self) -> int:
@@ -132,6 +135,14 @@ def build_mjcf(spec: ArenaSpec, sim: SimConfig) -> mjcf.RootElement:
         frame.pos = [r.x, r.y, WHEEL_RADIUS + SPAWN_CLEARANCE]
         frame.quat = [math.cos(r.yaw / 2), 0, 0, math.sin(r.yaw / 2)]
         frame.add("freejoint")
+    if spec.robot_contacts:
+        # Robot-robot contact is chassis-chassis only (robot.xml), so a chassis' contacts with other robots are
+        # all its contacts minus those with world geoms. Two sensors per robot keep the cost linear in R, where a
+        # sensor per pair would scan the contact list R(R-1)/2 times per physics step.
+        for i in range(len(spec.robots)):
+            chassis = arena.find("geom", f"r{i}/chassis")
+            arena.sensor.add("contact", name=f"contacts_{i}", geom1=chassis, data="found", num=1)
+            arena.sensor.add("contact", name=f"contacts_static_{i}", geom1=chassis, body2="world", data="found", num=1)
     # contact buffers scale with the number of robots (dm_control soccer does the same)
     arena.size.nconmax = 16 * len(spec.robots) + 64
     return arena
@@ -181,4 +192,7 @@ def build_arena(spec: ArenaSpec, sim: SimConfig | None = None) -> ArenaModel:
         wheel_geoms=pairs(mujoco.mjtObj.mjOBJ_GEOM, "wheel", lr),
         caster_geoms=pairs(mujoco.mjtObj.mjOBJ_GEOM, "caster", ("front", "back")),
         wheel_bodies=pairs(mujoco.mjtObj.mjOBJ_BODY, "wheel", lr),
+        contact_sensors=model.sensor_adr[np.stack([ids(mujoco.mjtObj.mjOBJ_SENSOR, [f"{k}_{i}" for i in range(R)])
+                                                   for k in ("contacts", "contacts_static")], axis=1)]
+        if spec.robot_contacts else None,
     )

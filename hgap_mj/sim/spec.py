@@ -69,6 +69,8 @@ class ArenaSpec:
         robots: every robot, in the order the world indexes them.
         obstacles: static obstacles.
         walls: surround the arena with walls.
+        robot_contacts: add contact sensors that count each chassis' contacts with other robots
+            (``BatchedWorld.robot_contacts``); off by default, as they cost a little every physics step.
     """
 
     width: float
@@ -76,6 +78,7 @@ class ArenaSpec:
     robots: tuple[RobotSpec, ...]
     obstacles: tuple[Obstacle, ...] = ()
     walls: bool = True
+    robot_contacts: bool = False
 
     def validate(self) -> None:
         """Check unit names and that every spawn is inside the arena and collision-free.

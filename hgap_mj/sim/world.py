@@ -17,6 +17,7 @@ from hgap_mj.sim.units import UNIT_NAMES, UnitType, get_unit
 SIGHT_GROUP = 0  # geom group that blocks sight rays: walls, obstacles, wrecks
 LIVE_GROUP = 1  # living chassis: solid, but transparent to sight
 SENSOR_HEIGHT = 0.03  # sensor site above the chassis body origin (robot.xml)
+SIGHT_HEIGHT = WHEEL_RADIUS + SENSOR_HEIGHT  # a resting robot's sensor above the floor: where landmarks are sighted
 WRECK_BRAKE = 1.0  # N·m·s/rad of wheel-joint damping on a wreck (50 made contact-heavy scenes unstable)
 WRECK_CASTER_PRIORITY = -1  # below the floor's 0: a wreck's casters take the floor's friction and skid
 
@@ -279,6 +280,20 @@ class BatchedWorld:
         v = self._qvel[:, self._root_vel]
         return v[..., [0, 1, 5]]  # free joint: linear velocity in world frame, angular in body frame
 
+    def robot_contacts(self) -> np.ndarray:
+        """(B, R) int: contact points between each robot's chassis and other robots, at the last physics step.
+
+        Read from the arena's contact sensors (build with ``ArenaSpec(robot_contacts=True)``).
+
+        Raises:
+            RuntimeError: the arena was built without them.
+        """
+        adr = self.arena.contact_sensors
+        if adr is None:
+            raise RuntimeError("this arena has no contact sensors; build it with ArenaSpec(robot_contacts=True)")
+        data = self.batch.bind("sensordata")
+        return np.rint(data[:, adr[:, 0]] - data[:, adr[:, 1]]).astype(np.int64)
+
     def sensor_positions(self) -> np.ndarray:
         """(B, R, 3): each robot's sight origin in world coordinates."""
         pos = self._qpos[:, self._root_pos].copy()
@@ -298,6 +313,22 @@ class BatchedWorld:
             dist (B, K), -1 for a miss; geom id (B, K), -1 for a miss.
         """
         return self.batch.ray(origins, vectors, self._ray_groups, True, exclude_body)
+
+    def line_of_sight_to_points(self, observers: np.ndarray, points: np.ndarray) -> np.ndarray:
+        """Whether nothing opaque lies between robots' sensors and fixed points (landmarks).
+
+        Args:
+            observers: (B, K) or (K,) robot index of each ray.
+            points: (B, K, 3) world point of each ray.
+
+        Returns:
+            (B, K) bool: true where the segment from the observer's sensor to the point is clear of walls,
+            obstacles and wrecks.
+        """
+        observers = np.broadcast_to(observers, points.shape[:2])
+        origins = np.take_along_axis(self.sensor_positions(), observers[..., None], axis=1)
+        dist, _ = self.ray(origins, points - origins, self.arena.chassis_body[observers])
+        return ~((dist >= 0) & (dist < 1))
 
     def line_of_sight(self, observers: np.ndarray, targets: np.ndarray) -> np.ndarray:
         """Whether nothing opaque lies between robots' sensors.

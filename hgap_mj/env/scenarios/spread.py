@@ -1,0 +1,134 @@
+"""Spread: N learners cover N landmarks in a walled arena with obstacles (cooperative navigation, as VMAS/MPE
+`simple_spread`), with claims.
+
+Landmarks are points at sensor height, not bodies: robots drive through them, walls and obstacles hide them.
+The engage action claims a landmark: only landmark rows are valid targets, and only sensed ones. Per step the
+team reward is the sum of four named, weighted terms (weights are TaskSpec keys):
+
+* distance: minus `spread_distance_weight` × the sum over landmarks of the distance to the nearest robot (m);
+* collision: minus `spread_collision_penalty` × the robot pairs in contact (MuJoCo contact sensors);
+* claim: plus `spread_claim_bonus` × the claimers within `spread_radius` of the landmark they claim;
+* conflict: minus `spread_conflict_penalty` × the claims of a landmark beyond its first claimer.
+
+There is no win: episodes end at `episode_limit`. `info["coverage"]` is the fraction of landmarks with a robot
+within `spread_radius`.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from hgap_mj.env.opponents import steer
+from hgap_mj.env.scenarios import Scenario
+from hgap_mj.env.spawns import SCATTER_CLEARANCE, scatter_points
+
+if TYPE_CHECKING:
+    from hgap_mj.env.vec_env import VecEnv
+
+REWARD_TERMS = ("distance", "collision", "claim", "conflict")
+"""Names of the reward terms; `info["reward/<name>"]` (B,) holds each one's weighted contribution."""
+LANDMARK_CLEARANCE = SCATTER_CLEARANCE  # metres from a landmark to walls and obstacles: a robot fits on it
+CONTACT_SLACK = 0.01  # metres: two robots in contact have centres at most their radii plus this apart
+
+
+class Spread(Scenario):
+    """Cooperative navigation with landmark claims; see the module docstring for the reward."""
+
+    state_keys = ("landmarks",)
+    episode_info = ("coverage",)
+
+    def __init__(self, env: "VecEnv"):
+        self.num_landmarks = env.task.num_landmarks
+        super().__init__(env)
+        radii = np.array([u.chassis_radius for u in env.world.arena.units])
+        i, j = env._pairs[:, 0], env._pairs[:, 1]
+        self._touch = radii[i] + radii[j] + CONTACT_SLACK  # (P,) contact distance of each robot pair
+        self._claims = np.full((env.num_envs, env.num_agents), -1)
+
+    def reset(self, ids: np.ndarray, rng: np.random.Generator) -> None:
+        """Scatter each arena's landmarks, far enough apart that all of them can be covered at once."""
+        gap = 2 * self.env.task.spread_radius + 0.4  # two of the largest chassis fit on neighbouring landmarks
+        for b in ids:
+            self.landmarks[b] = scatter_points(self.env.task, self.num_landmarks, gap, LANDMARK_CLEARANCE, rng)
+
+    def place_landmarks(self, points: np.ndarray) -> dict[str, np.ndarray]:
+        """Put every arena's landmarks at `points` (B, L, 2) and return the new observation: hand-made scenes for
+        tests and demos, after `VecEnv.reset_to` (which draws landmarks of its own)."""
+        points = np.asarray(points, dtype=np.float64)
+        if points.shape != self.landmarks.shape or not np.isfinite(points).all():
+            raise ValueError(f"landmarks must be finite with shape {self.landmarks.shape}, got {points.shape}")
+        self.landmarks[...] = points
+        self.env._obs = self.env.observe()
+        return self.env._obs
+
+    def _first_landmark_column(self) -> int:
+        return self.env.num_robots  # column 0 is "none", then R - 1 robot rows, then the landmark rows
+
+    def engage_mask(self, poses: np.ndarray, alive: np.ndarray, seen: np.ndarray, clear: np.ndarray,
+                    landmark_seen: np.ndarray) -> np.ndarray:
+        """Claims only: robot columns are never valid, a landmark column is valid while that landmark is sensed."""
+        B, R = alive.shape
+        return np.concatenate([np.ones((B, R, 1), bool), np.zeros((B, R, R - 1), bool), landmark_seen], axis=-1)
+
+    def act(self, engage: np.ndarray, mask: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Record this step's claims (landmark index per learner, -1 for none); no robot is engaged."""
+        allowed = np.take_along_axis(mask, engage[..., None], axis=-1)[..., 0]
+        fired = allowed & (engage > 0)
+        self._claims = np.where(fired, engage - self._first_landmark_column(), -1)
+        return fired, ~allowed, np.full(engage.shape, -1)
+
+    def distances(self) -> np.ndarray:
+        """(B, N, L) distance (m) from each learner to each landmark."""
+        xy = self.env.robot_poses()[:, : self.env.num_agents, :2]
+        return np.linalg.norm(xy[:, :, None] - self.landmarks[:, None], axis=-1)
+
+    def collisions(self) -> np.ndarray:
+        """(B,) robot pairs in contact: both chassis report contact with another robot and they are that close."""
+        world = self.env.world
+        touching = world.robot_contacts() > 0  # (B, R)
+        i, j = self.env._pairs[:, 0], self.env._pairs[:, 1]
+        xy = world.robot_poses()[..., :2]
+        close = np.linalg.norm(xy[:, i] - xy[:, j], axis=-1) <= self._touch
+        return (touching[:, i] & touching[:, j] & close).sum(axis=1)
+
+    def outcome(self, alive_before: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
+        task, B, L = self.env.task, self.env.num_envs, self.num_landmarks
+        dist = self.distances()
+        nearest = dist.min(axis=1)  # (B, L)
+        claimed = self._claims >= 0
+        on_claim = claimed & (np.take_along_axis(dist, np.maximum(self._claims, 0)[..., None], axis=-1)[..., 0]
+                              <= task.spread_radius)
+        claimers = np.zeros((B, L), dtype=np.int64)
+        np.add.at(claimers, (np.arange(B)[:, None].repeat(self._claims.shape[1], 1)[claimed], self._claims[claimed]), 1)
+        collisions = self.collisions()
+        terms = {
+            "distance": -task.spread_distance_weight * nearest.sum(axis=1),
+            "collision": -task.spread_collision_penalty * collisions,
+            "claim": task.spread_claim_bonus * on_claim.sum(axis=1),
+            "conflict": -task.spread_conflict_penalty * np.maximum(claimers - 1, 0).sum(axis=1),
+        }
+        reward = terms["distance"] + terms["collision"] + terms["claim"] + terms["conflict"]
+        info = {
+            "coverage": (nearest <= task.spread_radius).mean(axis=1),
+            "collisions": collisions,
+            "claims": self._claims.copy(),
+            **{f"reward/{k}": v for k, v in terms.items()},
+        }
+        return reward, np.zeros(B, bool), np.zeros(B, bool), info
+
+    def scripted(self, members: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """A greedy baseline: head for the nearest sensed landmark and claim it once on it; with none in sight,
+        turn on the spot to look around."""
+        env = self.env
+        dist = self.distances()[:, members]  # (B, K, L)
+        seen = env._mask[:, members, self._first_landmark_column():]
+        target = np.where(seen, dist, np.inf).argmin(axis=-1)  # (B, K)
+        has = seen.any(axis=-1)
+        goal = np.take_along_axis(self.landmarks, target[..., None].repeat(2, -1), axis=1)  # (B, K, 2)
+        poses = env.robot_poses()[:, members]
+        move = np.where(has[..., None], steer(poses, goal, np.zeros(has.shape), np.zeros(has.shape)),
+                        np.array([-0.5, 0.5]))
+        here = np.take_along_axis(dist, target[..., None], axis=-1)[..., 0] <= env.task.spread_radius
+        return move, np.where(has & here, target + self._first_landmark_column(), 0)
