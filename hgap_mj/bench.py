@@ -1,7 +1,7 @@
 """Benchmark: raw MuJoCo batch stepping vs the project's world and env on the same model.
 
     python -m hgap_mj.bench [--envs 1 16 64] [--seconds 3] [--json bench.json] [--peer vmas]
-    python -m hgap_mj.bench --train [--train-iterations 12] [--json bench.json]
+    python -m hgap_mj.bench --train [--train-iterations 6] [--json bench.json]
     python -m hgap_mj.bench --soak [--soak-episodes 10000] | --soak-train 40
 
 All figures of one run come from the same process, model and thread count, so their ratios are
@@ -135,7 +135,7 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument("--json", metavar="PATH", help="also write the figures as JSON")
     parser.add_argument("--peer", choices=["vmas"], help="also run a peer simulator side by side")
     parser.add_argument("--train", action="store_true", help="measure the default MAPPO training loop instead")
-    parser.add_argument("--train-iterations", type=int, default=12, help="training iterations with --train")
+    parser.add_argument("--train-iterations", type=int, default=6, help="training iterations with --train")
     parser.add_argument("--soak", action="store_true", help="memory soak: many episodes, RSS growth")
     parser.add_argument("--soak-episodes", type=int, default=10_000, help="episodes with --soak")
     parser.add_argument("--soak-train", type=int, metavar="N", help="memory soak of N training iterations")

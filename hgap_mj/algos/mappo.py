@@ -22,9 +22,9 @@ Details, after the MAPPO reference implementation (``marlbenchmark/on-policy``):
   the state the next rollout continues from. An arena whose physics *faulted* is never
   bootstrapped from its (non-finite) state: its last step gets no advantage and counts in no loss
   or statistic (it is marked inactive).
-* **Rollouts carry over**: arenas are not reset between iterations, so ``rollout_length`` (T) is
-  far shorter than an episode and there are many more policy updates per env step (the MAPPO
-  reference does the same).
+* **Rollouts carry over**: arenas are not reset between iterations, so episodes and hidden states run
+  across rollouts (the MAPPO reference does the same) and ``rollout_length`` (T) is free of the episode
+  limit. The default T = 400 was measured: shorter rollouts (50, 200) learned more slowly per env step.
 * **Recurrence**: hidden states are reset to zero at every episode start, in the rollout and in
   training; training unrolls the actor over chunks of ``chunk_length`` steps starting from the
   hidden states recorded in the rollout (MAPPO's ``data_chunk_length``).
@@ -69,9 +69,10 @@ class MAPPOConfig(ExperimentConfig):
     """MAPPO's hyperparameters, after the fields every trainer shares (``ExperimentConfig``). The Hydra CLI
     sets the same names (``python -m train.mappo lr_actor=3e-4``)."""
 
-    rollout_length: int = 50
+    rollout_length: int = 400
     """T, control steps per arena per iteration (a multiple of chunk_length); episodes carry over between
-    iterations, so T is much shorter than an episode."""
+    iterations. 400 (25,600 env steps per iteration at 64 arenas) learned faster per env step on arena_5v5
+    than 200 or 50 (README, "Defaults, and why")."""
 
     gamma: float = 0.99
     """Discount."""
