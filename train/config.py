@@ -29,12 +29,13 @@ from hydra.core.config_store import ConfigStore
 from omegaconf import MISSING
 
 from hgap_mj.algos.experiment import Algorithm, EvalConfig, to_plain
+from hgap_mj.algos.maddpg import MADDPG
 from hgap_mj.algos.mappo import MAPPO
 from hgap_mj.env import TaskSpec, list_tasks, load_task
 from hgap_mj.nets import AGENTS, CRITICS
 
 GROUPS = ("task", "model", "critic")
-ALGORITHMS: tuple[type[Algorithm], ...] = (MAPPO,)
+ALGORITHMS: tuple[type[Algorithm], ...] = (MAPPO, MADDPG)
 """The trainers: each has a schema ``<name>_config``, a ``train/conf/<name>.yaml`` and ``python -m train.<name>``."""
 
 

@@ -15,7 +15,8 @@ checkpoint is untrusted input, and loading it executes no code (DESIGN §2). Key
 * ``rng``: torch's global RNG state (the trainer re-derives its other streams from the seed);
 * the algorithm's state (``Algorithm.state_keys``; for MAPPO ``critic_state``, ``actor_optim``,
   ``critic_optim``, ``value_norm`` and ``runner``: the env state, hidden states and action RNG of the
-  running rollout, for exact resume);
+  running rollout, for exact resume; for MADDPG ``critic_state``, ``target_actor``, ``target_critic``, both
+  optimisers, ``runner`` and ``pending``, the sequences being collected, but not the replay buffer);
 * ``sha256``: ``content_digest`` of everything else. A file whose content no longer matches (a bad copy,
   flipped bits) is refused on load instead of failing later with NaN actions.
 

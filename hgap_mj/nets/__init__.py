@@ -1,6 +1,6 @@
 """Agent networks (HGAP and baselines), centralised critics, and the hybrid action distribution.
 
-Public API (DESIGN §2): ``build_agent``, ``build_critic``, ``build_q_critic``, ``AgentNet``,
+Public API (DESIGN §2): ``build_agent``, ``build_critic``, ``build_q_critic``, ``build_joint_q_critic``, ``AgentNet``,
 ``AgentOut``, ``HybridActionDist``.
 
 Choices, each documented where it is made:
@@ -15,13 +15,23 @@ Choices, each documented where it is made:
 """
 
 from hgap_mj.nets.base import MOVE_DIM, AgentNet, AgentOut, ObsDims
-from hgap_mj.nets.critics import QCritic, ValueCritic
+from hgap_mj.nets.critics import JointQCritic, QCritic, ValueCritic
 from hgap_mj.nets.distributions import ActionTerms, HybridAction, HybridActionDist
-from hgap_mj.nets.factory import AGENTS, CRITICS, Q_CRITICS, build_agent, build_critic, build_q_critic
+from hgap_mj.nets.factory import (
+    AGENTS,
+    CRITICS,
+    JOINT_Q_CRITICS,
+    Q_CRITICS,
+    build_agent,
+    build_critic,
+    build_joint_q_critic,
+    build_q_critic,
+)
 
 __all__ = [
     "AGENTS",
     "CRITICS",
+    "JOINT_Q_CRITICS",
     "MOVE_DIM",
     "Q_CRITICS",
     "ActionTerms",
@@ -29,10 +39,12 @@ __all__ = [
     "AgentOut",
     "HybridAction",
     "HybridActionDist",
+    "JointQCritic",
     "ObsDims",
     "QCritic",
     "ValueCritic",
     "build_agent",
     "build_critic",
+    "build_joint_q_critic",
     "build_q_critic",
 ]

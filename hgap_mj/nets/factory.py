@@ -10,6 +10,7 @@ from hgap_mj.nets.critics import (
     Critic,
     HGAPQCritic,
     HGAPValueCritic,
+    JointQCritic,
     MLPQCritic,
     MLPValueCritic,
     QCritic,
@@ -29,6 +30,8 @@ CRITICS: Mapping[str, type[ValueCritic]] = {cls.name: cls for cls in (HGAPValueC
 """Value critics by name."""
 Q_CRITICS: Mapping[str, type[QCritic]] = {cls.name: cls for cls in (HGAPQCritic, MLPQCritic)}
 """Q critics by name."""
+JOINT_Q_CRITICS: Mapping[str, type[JointQCritic]] = {cls.name: cls for cls in (JointQCritic,)}
+"""Joint-action Q critics (MADDPG's) by name."""
 
 _Net = TypeVar("_Net", bound=AgentNet | Critic)
 
@@ -86,3 +89,17 @@ def build_q_critic(name: str, obs_space: Any, **cfg: Any) -> QCritic:
         ValueError: On an unknown name or config key, a missing ``action_dim``, or invalid values.
     """
     return _build("Q critic", Q_CRITICS, name, obs_space, cfg)
+
+
+def build_joint_q_critic(name: str, obs_space: Any, **cfg: Any) -> JointQCritic:
+    """Builds MADDPG's joint-action critic ``Q(own, entities, entity_mask, move, engage) -> (B, N)``.
+
+    Args:
+        name: ``hgap``.
+        obs_space: The agent-specific global-state space.
+        **cfg: Fields of the critic's config dataclass (the value critic's of the same name).
+
+    Raises:
+        ValueError: On an unknown name or config key, or invalid values.
+    """
+    return _build("joint Q critic", JOINT_Q_CRITICS, name, obs_space, cfg)

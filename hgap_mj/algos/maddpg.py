@@ -1,0 +1,612 @@
+"""MADDPG (Lowe et al. 2017) with recurrent entity-set actors on hgap-mj, in one file, top to bottom.
+
+``hgap_mj.algos.experiment.train(MADDPG, config)`` runs it (run directory, resume, evaluation,
+checkpoints, logging); this file is the algorithm:
+
+    MADDPG(cfg, env): actor and joint-action critic, their polyak targets, Adam for each, the replay
+                      buffer of sequences, the rollout state
+    MADDPG.iteration():
+        rollout: L steps of B arenas, continuing their episodes and hidden states, acting with
+                 tanh(move mean) + decaying, time-correlated Gaussian noise and an engagement sampled from
+                 the masked categorical
+        replay:  one sequence per arena, burn_in steps of the previous rollout + these L steps
+        updates: critic n-step TD towards the targets, actor through the critic with a straight-through
+                 Gumbel-softmax engagement, polyak targets
+
+Details:
+
+* **Actor**: any ``AgentNet``. The move is deterministic, ``tanh(move_mean)`` (the net's log-std head
+  is unused), explored with Gaussian noise whose std decays linearly (``noise_*``), clipped to
+  [-1, 1]. The noise is an AR(1) process per wheel (DDPG's Ornstein–Uhlenbeck idea): white noise at
+  20 Hz only jitters the wheels, and no random-policy episode against the static opponent, spawned
+  just beyond weapon range, ever dealt damage; with correlation 0.99 most did. The engagement is the
+  masked categorical of ``HybridActionDist``: sampled in rollouts, a straight-through Gumbel-softmax
+  in the update (one-hot forward, softmax gradient; masked options have probability 0 in both).
+  Evaluation takes ``HybridActionDist.mode``: the move mean and the likeliest engagement rule, like
+  every policy of this project (``acting.act``).
+* **Critic**: ``nets.critics.JointQCritic``, ``Q_i(s_i, a_1..a_N)`` on each learner's agent-specific
+  state with the joint action joined to the rows (who moves how, who engages which target), PI over
+  allies and enemies. The actor loss of learner ``i`` uses every learner's current-policy action,
+  with gradient only through its own (as epymarl's MADDPG).
+* **Replay of sequences with burn-in** (R2D2): a sequence holds ``burn_in + L`` steps and the
+  observation after them, and the actor hidden state recorded at its first step. Training unrolls
+  from it, resetting at every episode start inside the sequence; only the last ``L`` steps get a
+  loss. Targets are n-step (``n_step_targets``): the reward window stops at the end of the sequence
+  and of the episode; a termination ends it without bootstrap, a truncation (time limit, physics
+  fault) before its last step, which is then left out (the next entry of the sequence is another
+  episode's first observation). A step that is itself truncated has no target and is masked out
+  (~1 step in ``episode_limit``). Dead agents are masked.
+  The buffer stores the true state rows only: the observation is them times the sensing mask (checked).
+* **Resume** restores the nets, targets, optimisers, the rollout state and the RNGs, but **not the
+  replay buffer** (hundreds of MB, copied at every checkpoint): a resumed run refills it, so its
+  updates differ from an uninterrupted run's (README, "MADDPG").
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field, fields
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from torch import Tensor
+from torch.nn import functional as F
+
+from hgap_mj.algos.acting import Runner, act, obs_tensors, reset_hidden
+from hgap_mj.algos.checkpoint import CheckpointError, load_weights, observation_space
+from hgap_mj.algos.experiment import ExperimentConfig
+from hgap_mj.algos.mappo import RolloutStats
+from hgap_mj.algos.normalizers import masked_mean
+from hgap_mj.env import VecEnv
+from hgap_mj.nets import AgentNet, JointQCritic, build_agent, build_joint_q_critic
+from hgap_mj.nets.base import unroll_steps
+
+
+# ============================================================================ configuration
+@dataclass
+class MADDPGConfig(ExperimentConfig):
+    """MADDPG's hyperparameters, after the fields every trainer shares (``ExperimentConfig``). The Hydra CLI
+    sets the same names (``python -m train.maddpg tau=0.005``)."""
+
+    critic: Any = field(default_factory=lambda: {"name": "hgap"})
+    """Joint-action Q critic and its config: ``{"name": hgap, <HGAP critic key>: value}`` (the only one)."""
+    sequence_length: int = 20
+    """L, env steps per arena per iteration, and the trained steps of every replayed sequence."""
+    burn_in: int = 10
+    """Steps before the trained ones in each sequence that only rebuild the actor's hidden state."""
+    buffer_size: int = 4096
+    """Replay capacity in sequences (B per iteration; the start-up line prints its memory)."""
+    batch_size: int = 32
+    """Sequences per update."""
+    updates_per_iteration: int = 8
+    """Gradient steps (critic, actor, targets) per iteration."""
+    learning_starts: int = 64
+    """Sequences in the buffer before updates start."""
+    gamma: float = 0.99
+    """Discount."""
+    n_step: int = 5
+    """Rewards summed before the bootstrap (fewer at the end of a sequence or episode). One wheel command
+    barely changes the next state at 20 Hz, so a one-step target hardly tells one action from another."""
+    tau: float = 0.01
+    """Polyak step of the target nets after every update: ``target += tau · (online − target)``."""
+    lr_actor: float = 5e-4
+    """Actor Adam learning rate."""
+    lr_critic: float = 5e-4
+    """Critic Adam learning rate."""
+    adam_eps: float = 1e-5
+    """Adam ε of both optimisers."""
+    max_grad_norm: float = 10.0
+    """Gradient-norm clip of the actor and of the critic (separately)."""
+    huber_delta: float = 10.0
+    """Huber threshold of the TD loss."""
+    noise_start: float = 0.7
+    """Std of the Gaussian exploration noise on the wheel commands at the start."""
+    noise_end: float = 0.05
+    """Its std after ``noise_decay_steps`` (linear decay, then constant)."""
+    noise_decay_steps: int = 500_000
+    """Env steps over which the noise decays."""
+    noise_correlation: float = 0.99
+    """θ of the AR(1) noise, ``n ← θ n + sqrt(1 − θ²) ε`` per control step (0: white noise)."""
+    gumbel_tau: float = 1.0
+    """Temperature of the straight-through Gumbel-softmax (the gradient's softmax)."""
+    action_reg: float = 1e-3
+    """Weight of ``mean(move_mean²)`` in the actor loss: keeps the pre-tanh move off tanh's flat tails."""
+
+    def validate(self) -> None:
+        """Checks value ranges (types are checked by OmegaConf).
+
+        Raises:
+            ValueError: Naming the field, its value and what is allowed.
+        """
+        super().validate()
+        need = self.require
+        for name in ("n_step", "sequence_length", "buffer_size", "batch_size", "updates_per_iteration",
+                     "learning_starts", "noise_decay_steps"):
+            need(getattr(self, name) >= 1, f"{name} must be >= 1, got {getattr(self, name)}")
+        need(self.burn_in >= 0, f"burn_in must be >= 0, got {self.burn_in}")
+        need(0.0 <= self.noise_correlation < 1.0, f"noise_correlation must be in [0, 1), got {self.noise_correlation}")
+        need(self.batch_size <= self.buffer_size, f"batch_size ({self.batch_size}) must be <= buffer_size "
+             f"({self.buffer_size})")
+        need(0.0 < self.gamma <= 1.0, f"gamma must be in (0, 1], got {self.gamma}")
+        need(0.0 < self.tau <= 1.0, f"tau must be in (0, 1], got {self.tau}")
+        for name in ("lr_actor", "lr_critic", "adam_eps", "max_grad_norm", "huber_delta", "gumbel_tau"):
+            need(getattr(self, name) > 0, f"{name} must be > 0, got {getattr(self, name)}")
+        for name in ("noise_start", "noise_end", "action_reg"):
+            need(getattr(self, name) >= 0, f"{name} must be >= 0, got {getattr(self, name)}")
+        need(self.critic["name"] == "hgap", f"critic must be hgap (the joint-action Q critic), got "
+             f"{self.critic['name']!r}")
+
+
+METRICS = (
+    "train/win_rate", "train/return", "train/episode_length", "train/episodes",
+    "loss/critic", "loss/actor", "stats/q", "stats/target", "stats/grad_norm_actor", "stats/grad_norm_critic",
+    "stats/noise_std", "stats/replay_sequences", "stats/invalid_engagements", "stats/physics_faults",
+    "stats/updates", "stats/skipped_updates",
+    "perf/sps", "perf/agent_sps", "perf/env_s", "perf/inference_s", "perf/learn_s",
+)
+"""What ``MADDPG.iteration`` reports: the columns of metrics.csv before the evaluation's."""
+
+
+# ============================================================================ nets and actions
+@dataclass
+class Nets:
+    """The online nets and their polyak targets."""
+
+    actor: AgentNet
+    critic: JointQCritic
+    target_actor: AgentNet
+    target_critic: JointQCritic
+
+
+def build_nets(cfg: MADDPGConfig, env: VecEnv) -> Nets:
+    """Actor (``cfg.model``), joint-action critic (``cfg.critic``) and copies of both as targets."""
+    space = observation_space(env.own_dim, env.num_entities, env.entity_dim)
+    model = {k: v for k, v in cfg.model.items() if k != "name"}
+    crit = {k: v for k, v in cfg.critic.items() if k != "name"}
+    actor = build_agent(cfg.model["name"], space, feature_names=env.feature_names(), **model)
+    critic = build_joint_q_critic(cfg.critic["name"], space, feature_names=env.feature_names(), **crit)
+    target_actor, target_critic = copy.deepcopy(actor), copy.deepcopy(critic)
+    for net in (target_actor, target_critic):
+        net.requires_grad_(False)
+    return Nets(actor, critic, target_actor, target_critic)
+
+
+@torch.no_grad()
+def polyak_update(target: torch.nn.Module, online: torch.nn.Module, tau: float) -> None:
+    """``target ← target + tau · (online − target)`` for every parameter and floating buffer."""
+    for t, o in zip((*target.parameters(), *target.buffers()), (*online.parameters(), *online.buffers()), strict=True):
+        if t.is_floating_point():
+            t.lerp_(o, tau)
+        else:
+            t.copy_(o)
+
+
+def gumbel_softmax_st(logits: Tensor, mask: Tensor, tau: float, generator: torch.Generator | None = None) -> Tensor:
+    """A straight-through Gumbel-softmax sample over the allowed options: one-hot forward, softmax gradient.
+
+    Args:
+        logits: ``(..., K)`` unmasked engagement logits.
+        mask: ``(..., K)`` bool, allowed options (option 0, "none", always is).
+        tau: Temperature of the softmax.
+        generator: RNG of the Gumbel noise (torch's global one if None).
+
+    Returns:
+        ``(..., K)``: exactly one-hot in value, never on a masked option; ``∂/∂logits`` is that of
+        ``softmax((logits + g) / tau)`` restricted to the allowed options.
+    """
+    allowed = mask.to(torch.bool).clone()
+    allowed[..., 0] = True
+    u = torch.rand(logits.shape, generator=generator, dtype=logits.dtype, device=logits.device)
+    exponential = -torch.log(u.clamp(min=1e-20))
+    gumbel = -torch.log(exponential.clamp(min=1e-20))
+    noisy = ((logits + gumbel) / tau).masked_fill(~allowed, torch.finfo(logits.dtype).min)
+    soft = torch.softmax(noisy, dim=-1)
+    hard = F.one_hot(soft.argmax(-1), logits.shape[-1]).to(soft.dtype)
+    return hard - soft.detach() + soft
+
+
+def own_gradient_only(x: Tensor) -> Tensor:
+    """``(..., N, D) -> (..., N, N, D)``: the joint action in every learner's view, where view ``i``'s gradient
+    flows only through learner ``i``'s own action (MADDPG's per-agent policy gradient)."""
+    n = x.shape[-2]
+    eye = torch.eye(n, dtype=x.dtype, device=x.device).unsqueeze(-1)
+    return x.detach().unsqueeze(-3) + eye * (x - x.detach()).unsqueeze(-3)
+
+
+def noise_std(cfg: MADDPGConfig, env_steps: int) -> float:
+    """The exploration std after ``env_steps``: linear from ``noise_start`` to ``noise_end``."""
+    frac = min(env_steps / cfg.noise_decay_steps, 1.0)
+    return cfg.noise_start + frac * (cfg.noise_end - cfg.noise_start)
+
+
+# ============================================================================ replay of sequences
+@dataclass
+class Sequences:
+    """``C`` sequences of ``S = burn_in + L`` steps (``C = B`` while collecting, the capacity in the buffer).
+
+    Attributes:
+        own: ``(C, S+1, N, d_own)`` own features (observation and state alike); index ``S``: after the last step.
+        entities: ``(C, S+1, N, M, d_ent)`` true state rows; the observation is ``entities · entity_mask``.
+        entity_mask: ``(C, S+1, N, M)`` bool, sensed rows.
+        engage_mask: ``(C, S+1, N, M+1)`` bool, allowed engagements.
+        starts: ``(C, S+1)`` bool, the step starts an episode (the actor's hidden state is reset before it).
+        hidden: ``(C, S+1, N, H)`` actor hidden state fed into each step (training uses index 0).
+        active: ``(C, S+1, N)`` bool, alive when acting (and the step's physics did not fault).
+        move: ``(C, S, N, 2)`` executed wheel commands (noise included).
+        engage: ``(C, S, N)`` int64 executed engagement options.
+        reward: ``(C, S)`` team reward.
+        terminated: ``(C, S)`` bool, the episode ended by termination with this step (target ``r``).
+        truncated: ``(C, S)`` bool, it ended otherwise (time limit, fault): no target, masked.
+    """
+
+    own: Tensor
+    entities: Tensor
+    entity_mask: Tensor
+    engage_mask: Tensor
+    starts: Tensor
+    hidden: Tensor
+    active: Tensor
+    move: Tensor
+    engage: Tensor
+    reward: Tensor
+    terminated: Tensor
+    truncated: Tensor
+
+    @classmethod
+    def allocate(cls, C: int, S: int, N: int, M: int, own_dim: int, entity_dim: int, hidden_dim: int) -> Sequences:
+        """Zero-filled storage."""
+        f32, b = torch.float32, torch.bool
+        return cls(
+            own=torch.zeros(C, S + 1, N, own_dim, dtype=f32),
+            entities=torch.zeros(C, S + 1, N, M, entity_dim, dtype=f32),
+            entity_mask=torch.zeros(C, S + 1, N, M, dtype=b), engage_mask=torch.zeros(C, S + 1, N, M + 1, dtype=b),
+            starts=torch.zeros(C, S + 1, dtype=b), hidden=torch.zeros(C, S + 1, N, hidden_dim, dtype=f32),
+            active=torch.zeros(C, S + 1, N, dtype=b), move=torch.zeros(C, S, N, 2, dtype=f32),
+            engage=torch.zeros(C, S, N, dtype=torch.int64), reward=torch.zeros(C, S, dtype=f32),
+            terminated=torch.zeros(C, S, dtype=b), truncated=torch.zeros(C, S, dtype=b),
+        )
+
+    def tensors(self) -> dict[str, Tensor]:
+        """The fields by name."""
+        return {f.name: getattr(self, f.name) for f in fields(self)}
+
+    @property
+    def nbytes(self) -> int:
+        """Memory held."""
+        return sum(t.numel() * t.element_size() for t in self.tensors().values())
+
+    def shift(self, steps: int) -> None:
+        """Moves the last ``burn_in`` steps (and the observation after them) to the front, as the burn-in of the
+        next rollout's sequences (``steps`` = L)."""
+        for t in self.tensors().values():
+            t[:, : t.shape[1] - steps] = t[:, steps:].clone()
+
+
+class SequenceReplay:
+    """A ring buffer of ``capacity`` sequences (``Sequences`` layout), sampled uniformly.
+
+    Args:
+        capacity: Sequences held; the oldest are overwritten.
+        like: Sequences of one rollout, whose shapes (less the first dim) it takes.
+    """
+
+    def __init__(self, capacity: int, like: Sequences) -> None:
+        self.data = Sequences(**{k: v.new_zeros((capacity, *v.shape[1:])) for k, v in like.tensors().items()})
+        self.capacity, self.size, self.next = capacity, 0, 0
+
+    def add(self, seqs: Sequences) -> None:
+        """Copies ``seqs`` (all ``B``) in, overwriting the oldest."""
+        n = seqs.own.shape[0]
+        idx = (self.next + torch.arange(n)) % self.capacity
+        for k, v in seqs.tensors().items():
+            getattr(self.data, k)[idx] = v
+        self.next = (self.next + n) % self.capacity
+        self.size = min(self.size + n, self.capacity)
+
+    def sample(self, batch: int, rng: np.random.Generator) -> dict[str, Tensor]:
+        """``batch`` sequences drawn uniformly with replacement, as a dict of ``(batch, ...)`` tensors."""
+        idx = torch.from_numpy(rng.integers(0, self.size, batch))
+        return {k: v[idx] for k, v in self.data.tensors().items()}
+
+
+# ============================================================================ rollout
+@torch.inference_mode()
+def collect(runner: Runner, actor: AgentNet, seqs: Sequences, burn_in: int, std: float, noise: Tensor,
+            correlation: float, on_step: Callable[[int], None] | None = None) -> RolloutStats:
+    """Fills steps ``burn_in .. S-1`` of ``seqs`` (and the observation after them), continuing ``runner``'s
+    episodes. The move is ``tanh(move_mean) + std · noise``, clipped, where ``noise (B·N, 2)``, a unit-variance
+    AR(1) process of ``correlation``, is advanced in place. ``on_step(t)`` is called after every env step."""
+    env, N = runner.env, runner.env.num_agents
+    B, S = seqs.own.shape[:2]
+    S -= 1
+    stats = RolloutStats()
+    obs, hidden, starts = runner.obs, runner.hidden, runner.starts
+
+    def record(t: int) -> None:
+        state = env.state()
+        state_rows = torch.from_numpy(state["entities"])
+        sensed = torch.from_numpy(obs["entity_mask"])
+        if not torch.equal(torch.from_numpy(obs["entities"]), state_rows * sensed.unsqueeze(-1)):
+            raise RuntimeError("the observation's entity rows are not the state's rows times the sensing mask; "
+                               "the replay buffer relies on that to store only the state")
+        seqs.own[:, t] = torch.from_numpy(obs["own"])
+        seqs.entities[:, t] = state_rows
+        seqs.entity_mask[:, t] = sensed
+        seqs.engage_mask[:, t] = torch.from_numpy(obs["engage_mask"])
+        seqs.starts[:, t] = torch.from_numpy(starts)
+        seqs.hidden[:, t] = hidden.view(B, N, -1)
+        seqs.active[:, t] = torch.from_numpy(obs["alive"])
+
+    for t in range(burn_in, S):
+        t0 = time.perf_counter()
+        record(t)
+        step = act(actor, obs_tensors(obs), hidden, deterministic=True)
+        eps = torch.randn(noise.shape, generator=runner.gen)
+        noise.mul_(correlation).add_(math.sqrt(1.0 - correlation**2) * eps)
+        move = (step.action.move + std * noise).clamp(-1.0, 1.0)
+        engage = step.dist.sample(runner.gen).engage  # the masked categorical, which Gumbel-max also samples
+        seqs.move[:, t] = move.view(B, N, -1)
+        seqs.engage[:, t] = engage.view(B, N)
+        t1 = time.perf_counter()
+        obs, reward, terminated, _, info = env.step(seqs.move[:, t].numpy(), seqs.engage[:, t].numpy())
+        stats.env_s += time.perf_counter() - t1
+        stats.inference_s += t1 - t0
+        done, faulted = info["episode_done"], info["physics_faults"]
+        seqs.reward[:, t] = torch.from_numpy(reward[:, 0])
+        seqs.terminated[:, t] = torch.from_numpy(terminated[:, 0] & done)
+        seqs.truncated[:, t] = torch.from_numpy(done & ~terminated[:, 0])
+        seqs.active[torch.from_numpy(faulted), t] = False
+        stats.invalid_engagements += int(info["invalid_engagements"].sum())
+        stats.physics_faults += int(faulted.sum())
+        if done.any():
+            ids = np.flatnonzero(done)
+            stats.wins += info["battle_won"][ids].tolist()
+            stats.returns += info["episode_return"][ids].tolist()
+            stats.lengths += info["episode_length"][ids].tolist()
+        hidden = reset_hidden(step.out.hidden, done, N)
+        starts = done
+        if on_step is not None:
+            on_step(t)
+    record(S)
+    runner.obs, runner.hidden, runner.starts = obs, hidden, starts
+    return stats
+
+
+# ============================================================================ update
+@dataclass
+class Optimisers:
+    actor: torch.optim.Adam
+    critic: torch.optim.Adam
+
+
+def unroll_actions(actor: AgentNet, batch: dict[str, Tensor], steps: slice, tau: float
+                   ) -> tuple[Tensor, Tensor, Tensor]:
+    """Unrolls ``actor`` over a batch of sequences from their recorded hidden state; returns, for ``steps``,
+    the move ``tanh(mean) (U, l, N, 2)``, a straight-through Gumbel-softmax engagement ``(U, l, N, M+1)``, and
+    the pre-tanh mean."""
+    end = steps.stop
+    obs_entities = batch["entities"][:, :end] * batch["entity_mask"][:, :end].unsqueeze(-1)
+    mean, _, logits = unroll_steps(actor, batch["own"][:, :end], obs_entities, batch["entity_mask"][:, :end],
+                                   batch["starts"][:, :end], batch["hidden"][:, 0])
+    mean = mean[:, steps]
+    return torch.tanh(mean), gumbel_softmax_st(logits[:, steps], batch["engage_mask"][:, steps], tau), mean
+
+
+def q_values(critic: JointQCritic, batch: dict[str, Tensor], steps: slice, move: Tensor, engage: Tensor) -> Tensor:
+    """``Q (U, l, N)`` of the states at ``steps`` and joint actions ``(U, l, N, 2)``/``(U, l, N, M+1)`` (or
+    ``(U, l, N, N, ·)`` per view). Dead learners' moves are zeroed: their wheels are braked, whatever they output."""
+    own = batch["own"][:, steps]
+    U, l, N = own.shape[:3]
+    move = move * batch["active"][:, steps].unsqueeze(-1).to(move.dtype).view(U, l, *([1] * (move.ndim - 4)), N, 1)
+    entities = batch["entities"][:, steps].flatten(0, 1)
+    return critic(own.flatten(0, 1), entities, torch.ones(entities.shape[:3], dtype=torch.bool),
+                  move.flatten(0, 1), engage.flatten(0, 1)).view(U, l, N)
+
+
+def n_step_targets(reward: Tensor, terminated: Tensor, truncated: Tensor, q_next: Tensor, gamma: float, n: int
+                   ) -> tuple[Tensor, Tensor]:
+    """n-step TD targets of ``l`` consecutive steps.
+
+    Step ``t``'s window is steps ``t .. t+m−1``, ``m ≤ n``, cut at the last step and before a truncated step
+    (whose successor belongs to another episode); it ends with a terminated step, without bootstrap.
+
+    Args:
+        reward, terminated, truncated: ``(U, l)`` of the steps.
+        q_next: ``(U, l, N)``: ``Q'(s_{t+1})`` of each step's successor state.
+        gamma: Discount.
+        n: Longest window.
+
+    Returns:
+        ``targets (U, l, N)`` and ``valid (U, l)``: false where step ``t`` itself is truncated (no target).
+    """
+    U, l = reward.shape
+    steps = torch.arange(l)
+    ret = torch.zeros_like(reward)
+    discount = torch.ones_like(reward)
+    running = torch.ones_like(terminated)  # the window of t is still open at offset j
+    ended = torch.zeros_like(terminated)  # it reached a terminated step
+    last = steps.expand(U, l).clone()  # the window's last step: the bootstrap is q_next there
+    for j in range(n):
+        at = (steps + j).clamp(max=l - 1)
+        running = running & (steps + j < l) & ~(truncated[:, at] & (j > 0))
+        ret = ret + torch.where(running, discount * reward[:, at], 0.0)
+        discount = torch.where(running, discount * gamma, discount)
+        last = torch.where(running, at, last)
+        ended = ended | (running & terminated[:, at])
+        running = running & ~terminated[:, at] & ~truncated[:, at]
+    bootstrap = q_next.gather(1, last.unsqueeze(-1).expand_as(q_next))
+    return ret.unsqueeze(-1) + (discount * ~ended).unsqueeze(-1) * bootstrap, ~truncated
+
+
+def maddpg_update(nets: Nets, opt: Optimisers, batch: dict[str, Tensor], cfg: MADDPGConfig) -> dict[str, float]:
+    """One update of the critic (n-step TD on the trained steps), the actor (through the critic) and the targets.
+
+    Returns:
+        The loss terms and statistics, with ``stats/updates`` 1, or ``stats/skipped_updates`` 1 if a loss or
+        gradient was not finite (nothing is then changed).
+    """
+    K, S = cfg.burn_in, batch["move"].shape[1]
+    trained, following = slice(K, S), slice(K + 1, S + 1)
+    active = batch["active"][:, trained]
+
+    # ---- critic: Q(s_t, a_t) towards Σ γ^j r_{t+j} + γ^m Q'(s_{t+m}, μ'(o_{t+m}))
+    with torch.no_grad():
+        move_next, engage_next, _ = unroll_actions(nets.target_actor, batch, following, cfg.gumbel_tau)
+        q_next = q_values(nets.target_critic, batch, following, move_next, engage_next)
+        target, valid = n_step_targets(batch["reward"][:, trained], batch["terminated"][:, trained],
+                                       batch["truncated"][:, trained], q_next, cfg.gamma, cfg.n_step)
+    learn = active & valid.unsqueeze(-1)  # (U, L, N): steps with a target
+    engage_taken = F.one_hot(batch["engage"][:, trained], batch["engage_mask"].shape[-1]).to(q_next.dtype)
+    q = q_values(nets.critic, batch, trained, batch["move"][:, trained], engage_taken)
+    critic_loss = masked_mean(F.huber_loss(q, target, reduction="none", delta=cfg.huber_delta), learn)
+    opt.critic.zero_grad(set_to_none=True)
+    critic_loss.backward()
+    grad_critic = torch.nn.utils.clip_grad_norm_(nets.critic.parameters(), cfg.max_grad_norm)
+
+    # ---- actor: maximise Q_i(s, μ(o)) through learner i's own action (the critic is held fixed)
+    move_pi, engage_pi, mean = unroll_actions(nets.actor, batch, trained, cfg.gumbel_tau)
+    nets.critic.requires_grad_(False)
+    q_pi = q_values(nets.critic, batch, trained, own_gradient_only(move_pi), own_gradient_only(engage_pi))
+    actor_loss = -masked_mean(q_pi, active) + cfg.action_reg * masked_mean(mean.square().mean(-1), active)
+    opt.actor.zero_grad(set_to_none=True)
+    actor_loss.backward()
+    nets.critic.requires_grad_(True)
+    grad_actor = torch.nn.utils.clip_grad_norm_(nets.actor.parameters(), cfg.max_grad_norm)
+
+    if not all(math.isfinite(float(x.detach())) for x in (critic_loss, actor_loss, grad_critic, grad_actor)):
+        return {"stats/updates": 0, "stats/skipped_updates": 1}
+    opt.critic.step()
+    opt.actor.step()
+    polyak_update(nets.target_actor, nets.actor, cfg.tau)
+    polyak_update(nets.target_critic, nets.critic, cfg.tau)
+    return {"loss/critic": float(critic_loss.detach()), "loss/actor": float(actor_loss.detach()),
+            "stats/q": float(masked_mean(q.detach(), learn)), "stats/target": float(masked_mean(target, learn)),
+            "stats/grad_norm_actor": float(grad_actor), "stats/grad_norm_critic": float(grad_critic),
+            "stats/updates": 1, "stats/skipped_updates": 0}
+
+
+# ============================================================================ the algorithm
+def replay_rng(seed: int, iteration: int) -> np.random.Generator:
+    """The sequence-sampling RNG of an iteration."""
+    return np.random.default_rng(np.random.SeedSequence([seed, iteration, 2]))
+
+
+class MADDPG:
+    """MADDPG as an ``experiment.Algorithm``: what it builds, one iteration, and its checkpointed state."""
+
+    name = "maddpg"
+    config_cls = MADDPGConfig
+    metrics = METRICS
+    state_keys = ("critic_state", "target_actor", "target_critic", "actor_optim", "critic_optim", "runner", "pending",
+                  "noise")
+
+    def __init__(self, cfg: MADDPGConfig, env: VecEnv) -> None:
+        self.cfg = cfg
+        self.nets = build_nets(cfg, env)
+        self.actor, self.critic = self.nets.actor, self.nets.critic
+        self.opt = Optimisers(torch.optim.Adam(self.actor.parameters(), lr=cfg.lr_actor, eps=cfg.adam_eps),
+                              torch.optim.Adam(self.critic.parameters(), lr=cfg.lr_critic, eps=cfg.adam_eps))
+        self.runner = Runner.start(env, self.actor, cfg.seed)
+        # the sequences being collected; their burn-in is the previous rollout's last steps
+        self.pending = Sequences.allocate(env.num_envs, cfg.burn_in + cfg.sequence_length, env.num_agents,
+                                          env.num_entities, env.own_dim, env.entity_dim, self.actor.hidden_dim)
+        self.replay = SequenceReplay(cfg.buffer_size, self.pending)
+        self.noise = torch.randn(env.num_envs * env.num_agents, 2, generator=self.runner.gen)
+        self.steps_per_iteration = cfg.sequence_length * env.num_envs
+        per_seq = self.replay.data.nbytes / cfg.buffer_size
+        print(f"maddpg replay buffer: {cfg.buffer_size} sequences of {cfg.burn_in}+{cfg.sequence_length} steps × "
+              f"{env.num_agents} agents, {per_seq / 2**10:.0f} KiB each: {self.replay.data.nbytes / 2**20:.0f} MiB "
+              f"({cfg.buffer_size // env.num_envs} iterations, {cfg.buffer_size * cfg.sequence_length:,} env steps)")
+
+    def iteration(self, iteration: int, num_iterations: int, on_env_steps: Callable[[int], None]) -> dict[str, float]:
+        """Rollout into the replay buffer, then ``updates_per_iteration`` updates; returns ``METRICS``."""
+        cfg, nets, B = self.cfg, self.nets, self.runner.env.num_envs
+        N = self.runner.env.num_agents
+        it_start = time.perf_counter()
+        if iteration == 1:  # targets start as the online nets, after init_from may have loaded the actor
+            polyak_update(nets.target_actor, nets.actor, 1.0)
+            polyak_update(nets.target_critic, nets.critic, 1.0)
+
+        # ---- rollout into the replay buffer
+        std = noise_std(cfg, (iteration - 1) * self.steps_per_iteration)
+        self.actor.eval()
+        stats = collect(self.runner, self.actor, self.pending, cfg.burn_in, std, self.noise, cfg.noise_correlation,
+                        on_step=lambda _t: on_env_steps(B))
+        self.replay.add(self.pending)
+        self.pending.shift(cfg.sequence_length)
+
+        # ---- updates
+        t_learn = time.perf_counter()
+        self.actor.train()
+        sums: dict[str, float] = {}
+        rng = replay_rng(cfg.seed, iteration)
+        if self.replay.size >= cfg.learning_starts:
+            for _ in range(cfg.updates_per_iteration):
+                for k, v in maddpg_update(nets, self.opt, self.replay.sample(cfg.batch_size, rng), cfg).items():
+                    sums[k] = sums.get(k, 0.0) + v
+        updates = int(sums.pop("stats/updates", 0))
+        skipped = int(sums.pop("stats/skipped_updates", 0))
+        losses = {k: v / updates if updates else math.nan for k, v in sums.items()}
+        learn_s = time.perf_counter() - t_learn
+        dt = time.perf_counter() - it_start
+        n_ep = len(stats.wins)
+        return {
+            "train/win_rate": float(np.mean(stats.wins)) if n_ep else math.nan,
+            "train/return": float(np.mean(stats.returns)) if n_ep else math.nan,
+            "train/episode_length": float(np.mean(stats.lengths)) if n_ep else math.nan,
+            "train/episodes": n_ep, **losses,
+            "stats/noise_std": std, "stats/replay_sequences": self.replay.size,
+            "stats/invalid_engagements": stats.invalid_engagements / (self.steps_per_iteration * N),
+            "stats/physics_faults": stats.physics_faults, "stats/updates": updates, "stats/skipped_updates": skipped,
+            "perf/sps": self.steps_per_iteration / dt, "perf/agent_sps": self.steps_per_iteration * N / dt,
+            "perf/env_s": stats.env_s, "perf/inference_s": stats.inference_s, "perf/learn_s": learn_s,
+        }
+
+    def state_dict(self) -> dict[str, Any]:
+        """Critic, targets, optimisers, the rollout state, the pending sequences and the exploration noise
+        (``state_keys``); not the
+        replay buffer (see the module docstring)."""
+        return {"critic_state": self.critic.state_dict(), "target_actor": self.nets.target_actor.state_dict(),
+                "target_critic": self.nets.target_critic.state_dict(),
+                "actor_optim": self.opt.actor.state_dict(), "critic_optim": self.opt.critic.state_dict(),
+                "runner": self.runner.state_dict(), "pending": self.pending.tensors(), "noise": self.noise.clone()}
+
+    def load_state_dict(self, state: dict[str, Any], path: Path) -> None:
+        """Restores ``state_dict()`` from a checkpoint of this run; the replay buffer starts empty.
+
+        Raises:
+            CheckpointError: If a net, an optimiser or the rollout state does not fit.
+        """
+        load_weights(self.critic, state["critic_state"], path, "critic")
+        load_weights(self.nets.target_actor, state["target_actor"], path, "target actor")
+        load_weights(self.nets.target_critic, state["target_critic"], path, "target critic")
+        try:
+            self.opt.actor.load_state_dict(state["actor_optim"])
+            self.opt.critic.load_state_dict(state["critic_optim"])
+            self.runner.load_state_dict(state["runner"])
+            for k, v in self.pending.tensors().items():
+                v.copy_(state["pending"][k])
+            self.noise.copy_(state["noise"])
+        except (KeyError, ValueError, RuntimeError, TypeError) as err:
+            raise CheckpointError(f"checkpoint {str(path)!r}: its optimiser or rollout state does not fit this run "
+                                  f"({type(err).__name__}: {err}); it is damaged or from another version. Start a "
+                                  "new run (init_from=<checkpoint> keeps its weights)") from None
+
+    def transfer(self, ckpt: dict[str, Any], path: Path) -> str:
+        """``init_from`` a MADDPG checkpoint: its critic too when the critic's config matches (the critic is
+        entity-count independent); the targets start as copies of the online nets."""
+        config = {k: v for k, v in self.critic.config.items() if k != "feature_names"}
+        mine = {"name": self.critic.name, "config": config}
+        if ckpt["critic"] == mine:
+            load_weights(self.critic, ckpt["critic_state"], path, "critic")
+            return "critic loaded"
+        return "the critic starts fresh (its config differs)"
+
+    def value_critic(self) -> tuple[None, None]:
+        """MADDPG has no state-value critic: recordings plot none."""
+        return None, None
