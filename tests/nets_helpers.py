@@ -12,9 +12,9 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 import torch
-from torch import Tensor
+from torch import Tensor, nn
 
-from hgap_mj.nets import build_agent
+from hgap_mj.nets import AgentOut, build_agent
 from hgap_mj.nets.base import AgentNet
 
 ENTITY_COLUMNS = (
@@ -185,3 +185,22 @@ def pad_rows(x: Tensor, rows: Tensor, m: int, fill: Tensor | None = None) -> Ten
     out = x.new_zeros(x.shape[0], m, *x.shape[2:]) if fill is None else fill.clone()
     out[:, rows] = x
     return out
+
+
+class CounterActor(nn.Module):
+    """A stand-in AgentNet: hidden' = hidden + 1, and move_mean reports the hidden state it was fed."""
+
+    hidden_dim = 2
+
+    def __init__(self, num_entities: int) -> None:
+        super().__init__()
+        self.m = num_entities
+        self.dummy = nn.Parameter(torch.zeros(()))
+
+    def initial_state(self, batch: int) -> torch.Tensor:
+        return torch.zeros(batch, self.hidden_dim)
+
+    def forward(self, own, entities, entity_mask, hidden):
+        b = own.shape[0]
+        return AgentOut(move_mean=hidden.clone() + 0 * self.dummy, move_log_std=torch.zeros(b, 2),
+                        engage_logits=torch.zeros(b, self.m + 1), hidden=hidden + 1)

@@ -14,8 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
-from nets_helpers import ENTITY_DIM, OWN_DIM, obs_space, randomise_parameters
-from torch import nn
+from nets_helpers import ENTITY_DIM, OWN_DIM, CounterActor, obs_space, randomise_parameters
 
 import hgap_mj
 from hgap_mj.algos import experiment, maddpg
@@ -23,7 +22,7 @@ from hgap_mj.algos.acting import Runner
 from hgap_mj.algos.checkpoint import load_checkpoint
 from hgap_mj.algos.experiment import train
 from hgap_mj.algos.maddpg import MADDPG, MADDPGConfig, Sequences, SequenceReplay, gumbel_softmax_st, polyak_update
-from hgap_mj.nets import AgentOut, build_joint_q_critic
+from hgap_mj.nets import build_joint_q_critic
 from hgap_mj.nets.base import unroll_steps
 from hgap_mj.nets.critics import _target_table
 
@@ -44,25 +43,6 @@ def tiny_config(run_dir: Path | None, **kw) -> dict:
 
 
 # ------------------------------------------------------------------------------ replay of sequences
-class CounterActor(nn.Module):
-    """A stand-in AgentNet: hidden' = hidden + 1, and move_mean reports the hidden state it was fed."""
-
-    hidden_dim = 2
-
-    def __init__(self, num_entities: int) -> None:
-        super().__init__()
-        self.m = num_entities
-        self.dummy = nn.Parameter(torch.zeros(()))
-
-    def initial_state(self, batch: int) -> torch.Tensor:
-        return torch.zeros(batch, self.hidden_dim)
-
-    def forward(self, own, entities, entity_mask, hidden):
-        b = own.shape[0]
-        return AgentOut(move_mean=hidden.clone() + 0 * self.dummy, move_log_std=torch.zeros(b, 2),
-                        engage_logits=torch.zeros(b, self.m + 1), hidden=hidden + 1)
-
-
 def test_replay_sequences_continue_episodes_and_mark_every_boundary() -> None:
     """Episodes of 7 steps, sequences of 3 burn-in + 5 steps: the burn-in is the previous rollout's tail, every
     step whose next entry starts another episode is flagged (so it gets no bootstrapped target), and the training

@@ -14,11 +14,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
+from nets_helpers import CounterActor
 from torch import nn
 
 import hgap_mj
 from hgap_mj.algos import experiment, mappo
-from hgap_mj.algos.acting import Runner
+from hgap_mj.algos.acting import RolloutStats, Runner
 from hgap_mj.algos.buffers import Rollout, chunk_view, compute_gae, minibatch_units
 from hgap_mj.algos.checkpoint import (
     CheckpointError,
@@ -29,10 +30,9 @@ from hgap_mj.algos.checkpoint import (
 )
 from hgap_mj.algos.evaluation import EvalResult, evaluate_policy, t_interval, t_quantile_975, wilson_interval
 from hgap_mj.algos.experiment import train
-from hgap_mj.algos.mappo import MAPPO, MAPPOConfig, Optimisers, RolloutStats, compute_targets, ppo_update
+from hgap_mj.algos.mappo import MAPPO, MAPPOConfig, Optimisers, compute_targets, ppo_update
 from hgap_mj.nets.base import unroll_steps
 from hgap_mj.algos.normalizers import ValueNorm, masked_mean, normalize_advantages
-from hgap_mj.nets import AgentOut
 
 
 
@@ -172,25 +172,6 @@ def test_chunk_view_keeps_sequences_of_one_arena_contiguous() -> None:
         chunk_view(torch.zeros(7, 2), 3)
     parts = list(minibatch_units(10, 3, np.random.default_rng(0)))
     assert sorted(np.concatenate(parts).tolist()) == list(range(10)) and len(parts) == 3
-
-
-class CounterActor(nn.Module):
-    """A stand-in AgentNet: hidden' = hidden + 1, and move_mean reports the hidden state it was fed."""
-
-    hidden_dim = 2
-
-    def __init__(self, num_entities: int) -> None:
-        super().__init__()
-        self.m = num_entities
-        self.dummy = nn.Parameter(torch.zeros(()))
-
-    def initial_state(self, batch: int) -> torch.Tensor:
-        return torch.zeros(batch, self.hidden_dim)
-
-    def forward(self, own, entities, entity_mask, hidden):
-        b = own.shape[0]
-        return AgentOut(move_mean=hidden.clone() + 0 * self.dummy, move_log_std=torch.zeros(b, 2),
-                        engage_logits=torch.zeros(b, self.m + 1), hidden=hidden + 1)
 
 
 def _runner(env, actor, seed: int = 0) -> Runner:

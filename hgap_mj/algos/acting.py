@@ -6,7 +6,8 @@ is what a training run's acting continues from across iterations (and checkpoint
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import math
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -47,6 +48,31 @@ def act(actor: AgentNet, obs: dict[str, Tensor], hidden: Tensor, deterministic: 
 def reset_hidden(hidden: Tensor, done: np.ndarray, num_agents: int) -> Tensor:
     """Zeroes the ``(B*N, H)`` recurrent state of the arenas whose episode ended (``done (B,)``)."""
     return hidden * episode_keep(torch.from_numpy(done), num_agents, hidden.dtype)
+
+
+@dataclass
+class RolloutStats:
+    """Episode outcomes and timings of one rollout."""
+
+    wins: list[bool] = field(default_factory=list)
+    returns: list[float] = field(default_factory=list)
+    lengths: list[int] = field(default_factory=list)
+    invalid_engagements: int = 0
+    physics_faults: int = 0
+    env_s: float = 0.0
+    inference_s: float = 0.0
+    finals: list[tuple[int, np.ndarray, Tensor, Tensor]] = field(default_factory=list)
+    """``(t, arena ids, final state own, final state entities)`` of every episode truncated by the time limit
+    at step t."""
+    faults: list[tuple[int, np.ndarray]] = field(default_factory=list)
+    """``(t, arena ids)`` whose physics faulted in step t."""
+
+    def episode_metrics(self) -> dict[str, float]:
+        """The training episodes' win rate, return and length (every episode that ended in the rollout)."""
+        n = len(self.wins)
+        return {"train/win_rate": float(np.mean(self.wins)) if n else math.nan,
+                "train/return": float(np.mean(self.returns)) if n else math.nan,
+                "train/episode_length": float(np.mean(self.lengths)) if n else math.nan, "train/episodes": n}
 
 
 @dataclass

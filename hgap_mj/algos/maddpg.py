@@ -57,10 +57,9 @@ import torch
 from torch import Tensor
 from torch.nn import functional as F
 
-from hgap_mj.algos.acting import Runner, act, obs_tensors, reset_hidden
+from hgap_mj.algos.acting import RolloutStats, Runner, act, obs_tensors, reset_hidden
 from hgap_mj.algos.checkpoint import CheckpointError, load_weights, observation_space
 from hgap_mj.algos.experiment import ExperimentConfig
-from hgap_mj.algos.mappo import RolloutStats
 from hgap_mj.algos.normalizers import masked_mean
 from hgap_mj.env import VecEnv
 from hgap_mj.nets import AgentNet, JointQCritic, build_agent, build_joint_q_critic
@@ -554,12 +553,8 @@ class MADDPG:
         losses = {k: v / updates if updates else math.nan for k, v in sums.items()}
         learn_s = time.perf_counter() - t_learn
         dt = time.perf_counter() - it_start
-        n_ep = len(stats.wins)
         return {
-            "train/win_rate": float(np.mean(stats.wins)) if n_ep else math.nan,
-            "train/return": float(np.mean(stats.returns)) if n_ep else math.nan,
-            "train/episode_length": float(np.mean(stats.lengths)) if n_ep else math.nan,
-            "train/episodes": n_ep, **losses,
+            **stats.episode_metrics(), **losses,
             "stats/noise_std": std, "stats/replay_sequences": self.replay.size,
             "stats/invalid_engagements": stats.invalid_engagements / (self.steps_per_iteration * N),
             "stats/physics_faults": stats.physics_faults, "stats/updates": updates, "stats/skipped_updates": skipped,

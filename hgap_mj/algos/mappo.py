@@ -45,7 +45,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -53,7 +53,7 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from hgap_mj.algos.acting import Runner, act, obs_tensors, reset_hidden
+from hgap_mj.algos.acting import RolloutStats, Runner, act, obs_tensors, reset_hidden
 from hgap_mj.algos.buffers import Rollout, compute_gae, minibatch_units
 from hgap_mj.algos.checkpoint import CheckpointError, load_weights, observation_space
 from hgap_mj.algos.experiment import ExperimentConfig
@@ -190,24 +190,6 @@ def critic_values(critic: ValueCritic, own: Tensor, entities: Tensor, batch: int
 
 
 # ============================================================================ rollout
-@dataclass
-class RolloutStats:
-    """Episode outcomes and timings of one rollout."""
-
-    wins: list[bool] = field(default_factory=list)
-    returns: list[float] = field(default_factory=list)
-    lengths: list[int] = field(default_factory=list)
-    invalid_engagements: int = 0
-    physics_faults: int = 0
-    env_s: float = 0.0
-    inference_s: float = 0.0
-    finals: list[tuple[int, np.ndarray, Tensor, Tensor]] = field(default_factory=list)
-    """``(t, arena ids, final state own, final state entities)`` of every episode truncated by the time limit
-    at step t."""
-    faults: list[tuple[int, np.ndarray]] = field(default_factory=list)
-    """``(t, arena ids)`` whose physics faulted in step t."""
-
-
 @torch.inference_mode()
 def collect_rollout(runner: Runner, actor: AgentNet, buf: Rollout,
                     on_step: Callable[[int], None] | None = None) -> RolloutStats:
@@ -440,12 +422,8 @@ class MAPPO:
         losses = ppo_update(actor, critic, opt, value_norm, buf, cfg, shuffle_rng(cfg.seed, iteration))
         learn_s = time.perf_counter() - t_learn
         dt = time.perf_counter() - it_start
-        n_ep = len(stats.wins)
         return {
-            "train/win_rate": float(np.mean(stats.wins)) if n_ep else math.nan,
-            "train/return": float(np.mean(stats.returns)) if n_ep else math.nan,
-            "train/episode_length": float(np.mean(stats.lengths)) if n_ep else math.nan,
-            "train/episodes": n_ep, **losses,
+            **stats.episode_metrics(), **losses,
             "stats/explained_variance": ev,
             "stats/value_norm_mean": float(value_norm.mean) if value_norm is not None else 0.0,
             "stats/value_norm_std": float(value_norm.std) if value_norm is not None else 1.0,
