@@ -131,7 +131,7 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument("--task", default="arena_5v5", help="task preset to measure (default arena_5v5)")
     parser.add_argument("--envs", type=int, nargs="+", default=[1, 16, 64], help="arena counts B")
     parser.add_argument("--seconds", type=float, default=3.0, help="timing window per figure")
-    parser.add_argument("--threads", type=int, default=0, help="mujoco.batch threads (0: all cores)")
+    parser.add_argument("--threads", type=int, default=0, help="mujoco.batch threads, and torch threads with --soak-train (0: all cores)")
     parser.add_argument("--json", metavar="PATH", help="also write the figures as JSON")
     parser.add_argument("--peer", choices=["vmas"], help="also run a peer simulator side by side")
     parser.add_argument("--train", action="store_true", help="measure the default MAPPO training loop instead")
@@ -145,7 +145,7 @@ def main(argv: list[str] | None = None) -> dict:
     if args.soak:
         return _report(bench_soak(args.task, args.soak_episodes), args.json)
     if args.soak_train:
-        return _report(bench_soak_train(args.task, args.soak_train), args.json)
+        return _report(bench_soak_train(args.task, args.soak_train, args.threads), args.json)
 
     nthread = args.threads or os.cpu_count() or 1
     results: dict = {"task": args.task, "cores": os.cpu_count(), "threads": nthread,
@@ -261,8 +261,10 @@ def bench_soak(task: str, episodes: int, num_envs: int = 64) -> dict:
             "rss_growth_under_50mb": end - start < SOAK_LIMIT_MIB}
 
 
-def bench_soak_train(task: str, iterations: int) -> dict:
-    """``iterations`` iterations of the default MAPPO config, evaluating every 5; RSS after each iteration."""
+def bench_soak_train(task: str, iterations: int, threads: int = 0) -> dict:
+    """``iterations`` iterations of the default MAPPO config, evaluating every 5; RSS after each iteration.
+
+    ``threads`` sets torch's and mujoco's thread counts (0: all cores; 1 on a machine shared with other jobs)."""
     import tempfile
 
     from hgap_mj.algos.experiment import train
@@ -273,7 +275,8 @@ def bench_soak_train(task: str, iterations: int) -> dict:
     rss: list[float] = []
     with tempfile.TemporaryDirectory() as tmp:
         train(MAPPO, {"task": {"name": task}, "total_steps": iterations * per_iter, "run_dir": f"{tmp}/run",
-                      "progress": False, "eval": {"every": 5 * per_iter, "episodes": 20, "num_envs": 20}},
+                      "progress": False, "eval": {"every": 5 * per_iter, "episodes": 20, "num_envs": 20},
+                      "torch_threads": threads, "env_threads": threads},
               callback=lambda _i, _m: rss.append(rss_mib()))
     half = len(rss) // 2
     return {"task": task, "iterations": len(rss), "rss_first_iteration_mib": rss[0], "rss_mid_mib": rss[half],
