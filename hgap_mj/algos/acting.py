@@ -67,6 +67,12 @@ class RolloutStats:
     faults: list[tuple[int, np.ndarray]] = field(default_factory=list)
     """``(t, arena ids)`` whose physics faulted in step t."""
 
+    def add_ended(self, info: dict[str, Any], ids: np.ndarray) -> None:
+        """Records the outcome of the episodes of arenas ``ids`` that ended in this env step."""
+        self.wins += info["battle_won"][ids].tolist()
+        self.returns += info["episode_return"][ids].tolist()
+        self.lengths += info["episode_length"][ids].tolist()
+
     def episode_metrics(self) -> dict[str, float]:
         """The training episodes' win rate, return and length (every episode that ended in the rollout)."""
         n = len(self.wins)

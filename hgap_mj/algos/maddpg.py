@@ -363,10 +363,7 @@ def collect(runner: Runner, actor: AgentNet, seqs: Sequences, burn_in: int, std:
         stats.invalid_engagements += int(info["invalid_engagements"].sum())
         stats.physics_faults += int(faulted.sum())
         if done.any():
-            ids = np.flatnonzero(done)
-            stats.wins += info["battle_won"][ids].tolist()
-            stats.returns += info["episode_return"][ids].tolist()
-            stats.lengths += info["episode_length"][ids].tolist()
+            stats.add_ended(info, np.flatnonzero(done))
         hidden = reset_hidden(step.out.hidden, done, N)
         starts = done
         if on_step is not None:

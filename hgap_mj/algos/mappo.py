@@ -236,9 +236,7 @@ def collect_rollout(runner: Runner, actor: AgentNet, buf: Rollout,
                 final = info["final_state"]
                 stats.finals.append((t, truncated, torch.from_numpy(final["own"][truncated]),
                                      torch.from_numpy(final["entities"][truncated])))
-            stats.wins += info["battle_won"][ids].tolist()
-            stats.returns += info["episode_return"][ids].tolist()
-            stats.lengths += info["episode_length"][ids].tolist()
+            stats.add_ended(info, ids)
         hidden = reset_hidden(step.out.hidden, done, N)
         starts = done
         if on_step is not None:
