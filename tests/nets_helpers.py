@@ -204,3 +204,12 @@ class CounterActor(nn.Module):
         b = own.shape[0]
         return AgentOut(move_mean=hidden.clone() + 0 * self.dummy, move_log_std=torch.zeros(b, 2),
                         engage_logits=torch.zeros(b, self.m + 1), hidden=hidden + 1)
+
+
+def tree_equal(a: Any, b: Any) -> bool:
+    """Exact equality of nested dicts, tuples and lists of arrays (seeded-determinism tests)."""
+    if isinstance(a, dict):
+        return a.keys() == b.keys() and all(tree_equal(a[k], b[k]) for k in a)
+    if isinstance(a, (tuple, list)):
+        return len(a) == len(b) and all(tree_equal(x, y) for x, y in zip(a, b))
+    return np.array_equal(a, b)

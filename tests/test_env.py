@@ -9,6 +9,7 @@ import pytest
 from pettingzoo.test import parallel_api_test
 
 import hgap_mj
+from nets_helpers import tree_equal
 from hgap_mj.env import VecEnv, load_task
 from hgap_mj.sim import get_unit
 
@@ -45,16 +46,8 @@ def _rollout(task: str, seed: int, steps: int = 300):
     return trace
 
 
-def _equal(a, b) -> bool:
-    if isinstance(a, dict):
-        return a.keys() == b.keys() and all(_equal(a[k], b[k]) for k in a)
-    if isinstance(a, (tuple, list)):
-        return len(a) == len(b) and all(_equal(x, y) for x, y in zip(a, b))
-    return np.array_equal(a, b)
-
-
 def test_same_seed_same_300_steps():
-    assert _equal(_rollout("arena_hetero_5v5", 7), _rollout("arena_hetero_5v5", 7))
+    assert tree_equal(_rollout("arena_hetero_5v5", 7), _rollout("arena_hetero_5v5", 7))
 
 
 @pytest.mark.parametrize("task", ["arena_5v5", "arena_hetero_5v5", "spread_6"])
@@ -81,7 +74,7 @@ def test_set_state_of_get_state_continues_bit_identically(task):
     b.reset(seed=5)
     run(b, 11, 7)
     b.set_state(state)
-    assert _equal(run(b, 200, 2), ref)
+    assert tree_equal(run(b, 200, 2), ref)
     with pytest.raises(ValueError, match="expected shape"):
         hgap_mj.make_vec_env(task, 3, seed=0, episode_limit=60).set_state(state)
 

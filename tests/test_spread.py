@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 import hgap_mj
+from nets_helpers import tree_equal
 from hgap_mj.env import VecEnv, load_task
 from hgap_mj.env.scenarios.spread import REWARD_TERMS
 from hgap_mj.sim import get_unit
@@ -268,21 +269,13 @@ def _rollout(env: VecEnv, steps: int, seed: int) -> list:
     return out
 
 
-def _equal(a, b) -> bool:
-    if isinstance(a, dict):
-        return a.keys() == b.keys() and all(_equal(a[k], b[k]) for k in a)
-    if isinstance(a, (tuple, list)):
-        return len(a) == len(b) and all(_equal(x, y) for x, y in zip(a, b))
-    return np.array_equal(a, b)
-
-
 def test_same_seed_same_steps_landmarks_included():
     runs = []
     for _ in range(2):
         env = hgap_mj.make_vec_env("spread_6", 2, seed=4, episode_limit=30)
         env.reset(4)
         runs.append(_rollout(env, 70, 1))
-    assert _equal(*runs)
+    assert tree_equal(*runs)
     a, b = hgap_mj.make_vec_env("spread_6", 2, seed=4), hgap_mj.make_vec_env("spread_6", 2, seed=5)
     a.reset(4)
     b.reset(5)

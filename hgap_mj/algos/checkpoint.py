@@ -26,7 +26,9 @@ architecture sizes (``MAX_ARCH_SIZE``) before any network is built from them.
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -247,6 +249,17 @@ def policy_from_checkpoint(ckpt: dict[str, Any], path: str | Path, env: Any) -> 
     actor = build_agent(ckpt["model"]["name"], space, feature_names=env.feature_names(), **ckpt["model"]["config"])
     load_weights(actor, ckpt["actor"], path, "actor")
     return actor
+
+
+@contextlib.contextmanager
+def restoring(path: str | Path, what: str) -> Iterator[None]:
+    """Turns any mismatch while loading ``what`` (optimiser, normaliser, rollout state) into a ``CheckpointError``."""
+    try:
+        yield
+    except (KeyError, ValueError, RuntimeError, TypeError) as err:
+        raise CheckpointError(f"checkpoint {str(path)!r}: its {what} does not fit this run ({type(err).__name__}: "
+                              f"{err}); it is damaged or from another version. Start a new run "
+                              "(init_from=<checkpoint> keeps its weights)") from None
 
 
 def load_weights(module: torch.nn.Module, state: dict[str, Any], path: str | Path, what: str) -> None:

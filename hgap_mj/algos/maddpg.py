@@ -58,7 +58,7 @@ from torch import Tensor
 from torch.nn import functional as F
 
 from hgap_mj.algos.acting import RolloutStats, Runner, act, obs_tensors, reset_hidden
-from hgap_mj.algos.checkpoint import CheckpointError, load_weights, observation_space
+from hgap_mj.algos.checkpoint import load_weights, observation_space, restoring
 from hgap_mj.algos.experiment import ExperimentConfig
 from hgap_mj.algos.normalizers import masked_mean
 from hgap_mj.env import VecEnv
@@ -577,17 +577,13 @@ class MADDPG:
         load_weights(self.critic, state["critic_state"], path, "critic")
         load_weights(self.nets.target_actor, state["target_actor"], path, "target actor")
         load_weights(self.nets.target_critic, state["target_critic"], path, "target critic")
-        try:
+        with restoring(path, "optimiser or rollout state"):
             self.opt.actor.load_state_dict(state["actor_optim"])
             self.opt.critic.load_state_dict(state["critic_optim"])
             self.runner.load_state_dict(state["runner"])
             for k, v in self.pending.tensors().items():
                 v.copy_(state["pending"][k])
             self.noise.copy_(state["noise"])
-        except (KeyError, ValueError, RuntimeError, TypeError) as err:
-            raise CheckpointError(f"checkpoint {str(path)!r}: its optimiser or rollout state does not fit this run "
-                                  f"({type(err).__name__}: {err}); it is damaged or from another version. Start a "
-                                  "new run (init_from=<checkpoint> keeps its weights)") from None
 
     def transfer(self, ckpt: dict[str, Any], path: Path) -> str:
         """``init_from`` a MADDPG checkpoint: its critic too when the critic's config matches (the critic is

@@ -55,7 +55,7 @@ from torch import Tensor
 
 from hgap_mj.algos.acting import RolloutStats, Runner, act, obs_tensors, reset_hidden
 from hgap_mj.algos.buffers import Rollout, compute_gae, minibatch_units
-from hgap_mj.algos.checkpoint import CheckpointError, load_weights, observation_space
+from hgap_mj.algos.checkpoint import load_weights, observation_space, restoring
 from hgap_mj.algos.experiment import ExperimentConfig
 from hgap_mj.algos.normalizers import ValueNorm, masked_mean, normalize_advantages
 from hgap_mj.env import VecEnv
@@ -447,16 +447,12 @@ class MAPPO:
             CheckpointError: If the critic, an optimiser, the normaliser or the rollout state does not fit.
         """
         load_weights(self.critic, state["critic_state"], path, "critic")
-        try:
+        with restoring(path, "optimiser, value-normaliser or rollout state"):
             self.opt.actor.load_state_dict(state["actor_optim"])
             self.opt.critic.load_state_dict(state["critic_optim"])
             if self.value_norm is not None:
                 self.value_norm.load_state_dict(state["value_norm"])
             self.runner.load_state_dict(state["runner"])
-        except (KeyError, ValueError, RuntimeError, TypeError) as err:
-            raise CheckpointError(f"checkpoint {str(path)!r}: its optimiser, value-normaliser or rollout state does not "
-                                  f"fit this run ({type(err).__name__}: {err}); it is damaged or from another "
-                                  "version. Start a new run (init_from=<checkpoint> keeps its weights)") from None
 
     def transfer(self, ckpt: dict[str, Any], path: Path) -> str:
         """``init_from`` a MAPPO checkpoint: its critic and value normaliser when the critic's name and config match
