@@ -200,10 +200,16 @@ class CounterActor(nn.Module):
     def initial_state(self, batch: int) -> torch.Tensor:
         return torch.zeros(batch, self.hidden_dim)
 
-    def forward(self, own, entities, entity_mask, hidden):
-        b = own.shape[0]
+    def encode(self, own, entities, entity_mask):
+        return {"own": own}
+
+    def decode(self, encoded, hidden):
+        b = encoded["own"].shape[0]
         return AgentOut(move_mean=hidden.clone() + 0 * self.dummy, move_log_std=torch.zeros(b, 2),
                         engage_logits=torch.zeros(b, self.m + 1), hidden=hidden + 1)
+
+    def forward(self, own, entities, entity_mask, hidden):
+        return self.decode(self.encode(own, entities, entity_mask), hidden)
 
 
 def tree_equal(a: Any, b: Any) -> bool:

@@ -21,6 +21,7 @@ from nets_helpers import (
 )
 
 from hgap_mj.nets import AGENTS, AgentNet, AgentOut, build_agent
+from hgap_mj.nets.base import unroll_steps
 
 
 def n_params(module: torch.nn.Module) -> int:
@@ -179,3 +180,34 @@ def test_initial_policy_is_near_uniform_and_centred() -> None:
         assert out.engage_logits.abs().max() < 0.5, name
         # the log-std is a state-dependent head with a small-gain weight and bias init_log_std
         torch.testing.assert_close(out.move_log_std, torch.full((8, 2), -0.5), atol=0.01, rtol=0)
+
+
+@pytest.mark.parametrize("name", AGENT_NAMES)
+def test_unroll_encodes_once_and_equals_stepping_forward(name: str) -> None:
+    """``unroll_steps`` (``encode`` over all steps at once, ``decode`` step by step) computes what ``forward``
+    step by step computes, hidden resets included, and so do the gradients."""
+    U, L, N, layout = 3, 4, 2, Layout(2, 3, 1)
+    net = build_random(name, layout.m).double()
+    gen = torch.Generator().manual_seed(1)
+    own, entities, mask = (x.view(U, L, N, *x.shape[1:]) for x in random_obs(layout, U * L * N, gen))
+    starts = torch.tensor([[False, True, False, False], [False, False, False, True], [True, False, True, False]])
+    hidden0 = torch.randn(U, N, net.hidden_dim, generator=gen, dtype=torch.float64)
+
+    mean, log_std, logits = unroll_steps(net, own, entities, mask, starts, hidden0)
+    grads = torch.autograd.grad((mean.sum() + log_std.sum() + logits.sum()), list(net.parameters()), allow_unused=True)
+
+    h, stepped = hidden0.reshape(U * N, -1), []
+    for step in range(L):
+        h = h * (~starts[:, step]).repeat_interleave(N).unsqueeze(-1)
+        out = net(own[:, step].reshape(U * N, -1), entities[:, step].reshape(U * N, layout.m, -1),
+                  mask[:, step].reshape(U * N, -1), h)
+        h = out.hidden
+        stepped.append(tuple(x.view(U, N, -1) for x in (out.move_mean, out.move_log_std, out.engage_logits)))
+    expected = [torch.stack(xs, 1) for xs in zip(*stepped)]
+    for got, want in zip((mean, log_std, logits), expected):
+        torch.testing.assert_close(got, want, rtol=1e-12, atol=1e-12)
+    want_grads = torch.autograd.grad(sum(x.sum() for x in expected), list(net.parameters()), allow_unused=True)
+    for got, want in zip(grads, want_grads):
+        assert (got is None) == (want is None)
+        if got is not None:
+            torch.testing.assert_close(got, want, rtol=1e-10, atol=1e-12)

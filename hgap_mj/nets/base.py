@@ -13,6 +13,9 @@ from torch import Tensor, nn
 
 from hgap_mj.nets.layers import POLICY_HEAD_GAIN, orthogonal_linear
 
+Encoded = dict[str, Tensor]
+"""What ``AgentNet.encode`` hands to ``decode``: named tensors, each with the batch as leading dimension."""
+
 MOVE_DIM = 2
 """Size of the ``move`` action (left and right wheel command), fixed by the action contract."""
 
@@ -154,7 +157,8 @@ class EgoHeads(nn.Module):
 class AgentNet(nn.Module, abc.ABC):
     """Base class of the agent networks: recurrent, per-agent, shared across agents.
 
-    Subclasses set ``name`` and ``config_cls`` and implement ``forward``.
+    Subclasses set ``name`` and ``config_cls`` and implement a step as two halves: ``encode`` (everything that
+    does not depend on the recurrent state) and ``decode`` (the recurrent update and the heads).
 
     Args:
         dims: Observation sizes.
@@ -185,9 +189,7 @@ class AgentNet(nn.Module, abc.ABC):
         p = next(self.parameters())
         return torch.zeros(batch, self.hidden_dim, device=p.device, dtype=p.dtype)
 
-    def prepare_inputs(
-        self, own: Tensor, entities: Tensor, entity_mask: Tensor, hidden: Tensor
-    ) -> tuple[Tensor, Tensor]:
+    def prepare_inputs(self, own: Tensor, entities: Tensor, entity_mask: Tensor) -> tuple[Tensor, Tensor]:
         """Validates shapes, and zeroes unsensed rows so their features cannot reach any output.
 
         Returns:
@@ -197,14 +199,11 @@ class AgentNet(nn.Module, abc.ABC):
             ValueError: With expected vs got shapes.
         """
         check_entity_inputs(self.dims, own, entities, entity_mask)
-        if hidden.shape != (own.shape[0], self.hidden_dim):
-            raise ValueError(f"hidden: expected shape {(own.shape[0], self.hidden_dim)}, got {tuple(hidden.shape)}")
         mask = entity_mask.to(torch.bool)
         return entities * mask.unsqueeze(-1).to(entities.dtype), mask
 
-    @abc.abstractmethod
     def forward(self, own: Tensor, entities: Tensor, entity_mask: Tensor, hidden: Tensor) -> AgentOut:
-        """One recurrent step.
+        """One recurrent step: ``decode(encode(own, entities, entity_mask), hidden)``.
 
         Args:
             own: ``(B, d_own)`` own features.
@@ -214,15 +213,37 @@ class AgentNet(nn.Module, abc.ABC):
 
         Returns:
             The step's ``AgentOut``.
+
+        Raises:
+            ValueError: With expected vs got shapes.
         """
+        if hidden.shape != (own.shape[0], self.hidden_dim):
+            raise ValueError(f"hidden: expected shape {(own.shape[0], self.hidden_dim)}, got {tuple(hidden.shape)}")
+        return self.decode(self.encode(own, entities, entity_mask), hidden)
+
+    @abc.abstractmethod
+    def encode(self, own: Tensor, entities: Tensor, entity_mask: Tensor) -> Encoded:
+        """The part of a step that does not depend on the recurrent state (shapes as in ``forward``).
+
+        Training runs it once over every step of a sequence batch (``unroll_steps``), which costs far less
+        than ``L`` small calls; only ``decode`` runs step by step.
+
+        Returns:
+            Tensors whose leading dimension is ``B``, for ``decode``.
+        """
+
+    @abc.abstractmethod
+    def decode(self, encoded: Encoded, hidden: Tensor) -> AgentOut:
+        """The rest of the step: the recurrent update and the heads, from ``encode``'s output and ``hidden (B, H)``."""
 
 
 def unroll_steps(net: nn.Module, own: Tensor, entities: Tensor, entity_mask: Tensor, starts: Tensor,
                  hidden0: Tensor) -> tuple[Tensor, Tensor, Tensor]:
-    """Runs a recurrent net step by step over chunks, resetting the hidden state at episode starts.
+    """Runs a recurrent net over chunks, resetting the hidden state at episode starts: ``encode`` once over
+    all ``U·L·N`` observations, then ``decode`` step by step.
 
     Args:
-        net: An ``AgentNet`` (anything with its ``forward``).
+        net: An ``AgentNet`` (anything with its ``encode`` and ``decode``).
         own: ``(U, L, N, d_own)``; entities ``(U, L, N, M, d_ent)``; entity_mask ``(U, L, N, M)``.
         starts: ``(U, L)`` bool, step ``l`` of unit ``u`` starts an episode (its arena's agents reset).
         hidden0: ``(U, N, H)`` hidden state fed into step 0.
@@ -231,11 +252,17 @@ def unroll_steps(net: nn.Module, own: Tensor, entities: Tensor, entity_mask: Ten
         ``move_mean (U, L, N, 2)``, ``move_log_std (U, L, N, 2)``, ``engage_logits (U, L, N, M+1)``.
     """
     U, L, N = own.shape[:3]
-    h = hidden0.reshape(U * N, -1)
+    width = U * N
+
+    def steps_first(x: Tensor) -> Tensor:  # (U, L, N, ...) -> (L·U·N, ...): step l is rows [l·U·N, (l+1)·U·N)
+        return x.transpose(0, 1).reshape(L * width, *x.shape[3:])
+
+    encoded = net.encode(steps_first(own), steps_first(entities), steps_first(entity_mask))
+    per_step = {k: v.split(width) for k, v in encoded.items()}  # one backward for all L pieces (slicing: L)
+    h = hidden0.reshape(width, -1)
     means, log_stds, logits = [], [], []
     for step in range(L):
-        out = net(own[:, step].reshape(U * N, -1), entities[:, step].reshape(U * N, *entities.shape[-2:]),
-                  entity_mask[:, step].reshape(U * N, -1), h * episode_keep(starts[:, step], N, h.dtype))
+        out = net.decode({k: v[step] for k, v in per_step.items()}, h * episode_keep(starts[:, step], N, h.dtype))
         h = out.hidden
         means.append(out.move_mean.view(U, N, -1))
         log_stds.append(out.move_log_std.view(U, N, -1))

@@ -7,7 +7,7 @@ from dataclasses import dataclass
 import torch
 from torch import Tensor
 
-from hgap_mj.nets.base import AgentConfig, AgentNet, AgentOut, EgoHeads, ObsDims, with_none_logit
+from hgap_mj.nets.base import AgentConfig, AgentNet, AgentOut, EgoHeads, Encoded, ObsDims, with_none_logit
 from hgap_mj.nets.layers import POLICY_HEAD_GAIN, mlp, orthogonal_gru_cell, orthogonal_linear
 
 
@@ -47,13 +47,17 @@ class DeepSetAgent(AgentNet):
         self.psi_hidden = orthogonal_linear(cfg.hidden_dim, e, bias=False)
         self.psi_out = orthogonal_linear(e, 1, gain=POLICY_HEAD_GAIN)
 
-    def forward(self, own: Tensor, entities: Tensor, entity_mask: Tensor, hidden: Tensor) -> AgentOut:
-        """See ``AgentNet.forward``; ``attention`` is None."""
-        entities, mask = self.prepare_inputs(own, entities, entity_mask, hidden)
+    def encode(self, own: Tensor, entities: Tensor, entity_mask: Tensor) -> Encoded:
+        """``z`` and the entity half of ψ's first layer, ``psi_entity``."""
+        entities, mask = self.prepare_inputs(own, entities, entity_mask)
         phi = self.phi(entities) * mask.unsqueeze(-1).to(entities.dtype)  # φ(0) ≠ 0, so mask after φ
         z = self.rho(torch.cat([self.own_embed(own), phi.sum(1)], dim=-1))
-        h = self.rnn(z, hidden)
+        return {"z": z, "psi_entity": self.psi_entity(phi)}
+
+    def decode(self, encoded: Encoded, hidden: Tensor) -> AgentOut:
+        """GRU and heads; ``attention`` is None."""
+        h = self.rnn(encoded["z"], hidden)
         move_mean, move_log_std, none_logit = self.ego(h)
-        psi = torch.relu(self.psi_entity(phi) + self.psi_hidden(h).unsqueeze(1))
+        psi = torch.relu(encoded["psi_entity"] + self.psi_hidden(h).unsqueeze(1))
         engage = self.psi_out(psi).squeeze(-1)
         return AgentOut(move_mean, move_log_std, with_none_logit(none_logit, engage), h)

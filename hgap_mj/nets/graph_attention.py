@@ -62,8 +62,9 @@ def softmax_last(x: Tensor) -> Tensor:
 class NodeScatter:
     """Assembles ``(B, N, D)`` node tensors from node 0's values and the sensed rows' values.
 
-    Node ``j+1`` holds entity row ``j``; unsensed nodes are zero. Writes into a fresh buffer
-    instead of concatenating, since memory traffic dominates these small tensors on CPU.
+    Node ``j+1`` holds entity row ``j``; unsensed nodes are zero. One ``index_put`` into a fresh zero
+    buffer: its backward is a single gather, where concatenating or writing node 0 separately would
+    add full-size copies (memory traffic dominates these small tensors on CPU).
 
     Args:
         entity_index: ``(batch_idx, row_idx)`` of the sensed rows in ``(B, M)``.
@@ -73,15 +74,14 @@ class NodeScatter:
 
     def __init__(self, entity_index: tuple[Tensor, ...], batch: int, num_nodes: int) -> None:
         batch_idx, row_idx = entity_index
-        self.index = (batch_idx, row_idx + 1)
+        agents = torch.arange(batch, device=batch_idx.device)
+        self.index = (torch.cat([agents, batch_idx]), torch.cat([torch.zeros_like(agents), row_idx + 1]))
         self.shape = (batch, num_nodes)
 
     def __call__(self, own_values: Tensor, row_values: Tensor) -> Tensor:
         """``own_values (B, D)`` and ``row_values (n, D)`` -> ``(B, N, D)``."""
-        out = row_values.new_zeros(*self.shape, row_values.shape[-1])
-        out[:, 0] = own_values
-        out[self.index] = row_values
-        return out
+        values = torch.cat([own_values, row_values])
+        return values.new_zeros(*self.shape, values.shape[-1]).index_put_(self.index, values)
 
 
 class HyperGATv2Layer(nn.Module):
@@ -122,9 +122,10 @@ class HyperGATv2Layer(nn.Module):
         batch, n, e = tau.shape
         # Γ[·, j] of every node j, laid out as (query/neighbour half, head, e).
         gamma = nodes(self.own_gamma(own), self.entity_gamma(entity_rows)).view(batch, n, 2, self.num_heads, e)
+        gamma_q, gamma_n = gamma.unbind(2)  # one backward for both halves (indexing each: two zero-filled copies)
         act = F.leaky_relu(tau, LEAKY_SLOPE)  # LeakyReLU([τk ‖ τj]) is elementwise, so it splits by half
-        query_term = act.unsqueeze(1) @ gamma[:, :, 0].permute(0, 2, 3, 1)  # [b,h,k,j] = γ_q(o_j)·LReLU(τ[k])
-        neighbour_term = (gamma[:, :, 1] * act.unsqueeze(2)).sum(-1).transpose(1, 2)  # [b,h,j] = γ_n(o_j)·LReLU(τ[j])
+        query_term = act.unsqueeze(1) @ gamma_q.permute(0, 2, 3, 1)  # [b,h,k,j] = γ_q(o_j)·LReLU(τ[k])
+        neighbour_term = (gamma_n * act.unsqueeze(2)).sum(-1).transpose(1, 2)  # [b,h,j] = γ_n(o_j)·LReLU(τ[j])
         scores = query_term + (neighbour_term + key_bias).unsqueeze(2)  # (B, heads, N, N)
         omega = softmax_last(scores).mean(dim=1)  # heads share τ, so averaging Ω is exact
         omega = omega * node_mask.unsqueeze(-1).to(omega.dtype)

@@ -7,7 +7,7 @@ from dataclasses import dataclass
 import torch
 from torch import Tensor
 
-from hgap_mj.nets.base import AgentConfig, AgentNet, AgentOut, EgoHeads, ObsDims, with_none_logit
+from hgap_mj.nets.base import AgentConfig, AgentNet, AgentOut, EgoHeads, Encoded, ObsDims, with_none_logit
 from hgap_mj.nets.layers import POLICY_HEAD_GAIN, mlp, orthogonal_gru_cell, orthogonal_linear
 
 
@@ -45,19 +45,22 @@ class GRUAgent(AgentNet):
         self.ego = EgoHeads(cfg.hidden_dim, cfg.init_log_std)
         self.engage = orthogonal_linear(cfg.hidden_dim, dims.num_entities, gain=POLICY_HEAD_GAIN)
 
-    def forward(self, own: Tensor, entities: Tensor, entity_mask: Tensor, hidden: Tensor) -> AgentOut:
-        """See ``AgentNet.forward``; ``attention`` is None.
+    def encode(self, own: Tensor, entities: Tensor, entity_mask: Tensor) -> Encoded:
+        """The MLP's output ``x``.
 
         Raises:
             ValueError: If ``M`` differs from the one the net was built for.
         """
-        entities, mask = self.prepare_inputs(own, entities, entity_mask, hidden)
+        entities, mask = self.prepare_inputs(own, entities, entity_mask)
         if entities.shape[1] != self.dims.num_entities:
             raise ValueError(
                 f"gru was built for M={self.dims.num_entities} entity rows, got {entities.shape[1]}; "
                 "use an entity-set net (hgap, hpn, updet, deepset) to change team sizes"
             )
-        x = torch.cat([own, entities.flatten(1), mask.to(own.dtype)], dim=-1)
-        h = self.rnn(self.encoder(x), hidden)
+        return {"x": self.encoder(torch.cat([own, entities.flatten(1), mask.to(own.dtype)], dim=-1))}
+
+    def decode(self, encoded: Encoded, hidden: Tensor) -> AgentOut:
+        """GRU and heads; ``attention`` is None."""
+        h = self.rnn(encoded["x"], hidden)
         move_mean, move_log_std, none_logit = self.ego(h)
         return AgentOut(move_mean, move_log_std, with_none_logit(none_logit, self.engage(h)), h)

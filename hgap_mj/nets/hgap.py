@@ -6,7 +6,7 @@ from dataclasses import dataclass
 
 from torch import Tensor
 
-from hgap_mj.nets.base import AgentConfig, AgentNet, AgentOut, EgoHeads, ObsDims, with_none_logit
+from hgap_mj.nets.base import AgentConfig, AgentNet, AgentOut, EgoHeads, Encoded, ObsDims, with_none_logit
 from hgap_mj.nets.graph_attention import EntityGraphEncoder
 from hgap_mj.nets.layers import POLICY_HEAD_GAIN, orthogonal_gru_cell, orthogonal_linear
 
@@ -60,17 +60,21 @@ class HGAPAgent(AgentNet):
         self.ego = EgoHeads(cfg.hidden_dim, cfg.init_log_std)
         self.engage_query = orthogonal_linear(cfg.hidden_dim, cfg.embed_dim, gain=POLICY_HEAD_GAIN, bias=False)
 
-    def forward(self, own: Tensor, entities: Tensor, entity_mask: Tensor, hidden: Tensor) -> AgentOut:
-        """See ``AgentNet.forward``; ``attention`` is ``(B, M+1, M+1)``."""
-        entities, mask = self.prepare_inputs(own, entities, entity_mask, hidden)
+    def encode(self, own: Tensor, entities: Tensor, entity_mask: Tensor) -> Encoded:
+        """The entity graph: ``pooled`` ``z``, the entity ``nodes`` ``τ'[1:]`` and the ``attention``."""
+        entities, mask = self.prepare_inputs(own, entities, entity_mask)
         graph = self.encoder(own, entities, mask)
-        h = self.rnn(graph.pooled, hidden)
+        return {"pooled": graph.pooled, "nodes": graph.nodes[:, 1:], "attention": graph.attention}
+
+    def decode(self, encoded: Encoded, hidden: Tensor) -> AgentOut:
+        """GRU and heads; ``attention`` is ``(B, M+1, M+1)``."""
+        h = self.rnn(encoded["pooled"], hidden)
         move_mean, move_log_std, none_logit = self.ego(h)
-        engage = (graph.nodes[:, 1:] * self.engage_query(h).unsqueeze(1)).sum(-1)  # (B, M); cheaper than a bmm
+        engage = (encoded["nodes"] * self.engage_query(h).unsqueeze(1)).sum(-1)  # (B, M); cheaper than a bmm
         return AgentOut(
             move_mean=move_mean,
             move_log_std=move_log_std,
             engage_logits=with_none_logit(none_logit, engage),
             hidden=h,
-            attention=graph.attention,
+            attention=encoded["attention"],
         )

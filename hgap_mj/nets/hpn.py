@@ -17,7 +17,7 @@ from dataclasses import dataclass
 import torch
 from torch import Tensor, nn
 
-from hgap_mj.nets.base import AgentConfig, AgentNet, AgentOut, EgoHeads, ObsDims, with_none_logit
+from hgap_mj.nets.base import AgentConfig, AgentNet, AgentOut, EgoHeads, Encoded, ObsDims, with_none_logit
 from hgap_mj.nets.layers import POLICY_HEAD_GAIN, HyperLinear, Hypernet, orthogonal_gru_cell, orthogonal_linear
 
 TEAM_COLUMNS = ("team_ally", "team_enemy", "team_landmark")
@@ -122,20 +122,22 @@ class HPNAgent(AgentNet):
         )
         self.output_merger = HeadMerger(heads, 1)
 
-    def forward(self, own: Tensor, entities: Tensor, entity_mask: Tensor, hidden: Tensor) -> AgentOut:
-        """See ``AgentNet.forward``; ``attention`` is None."""
-        entities, mask = self.prepare_inputs(own, entities, entity_mask, hidden)
+    def encode(self, own: Tensor, entities: Tensor, entity_mask: Tensor) -> Encoded:
+        """The aggregated input ``x`` and each entity's generated output-head ``params``."""
+        entities, mask = self.prepare_inputs(own, entities, entity_mask)
         batch, m, _ = entities.shape
         heads, dim = self.num_heads, self.hidden_dim
         team = entities[..., self.team_columns].argmax(-1)  # (B, M)
         type_masks = [mask & (team == t) for t in range(len(TEAM_COLUMNS))]
-
         embedded = rows_by_type(self.input_hyper, entities, type_masks, heads * dim).view(batch, m, heads, dim)
-        x = torch.relu(self.own_embed(own) + self.input_merger(embedded.sum(1)))
-        h = self.rnn(x, hidden)
-        move_mean, move_log_std, none_logit = self.ego(h)
-
         params = rows_by_type(self.output_hyper, entities, type_masks, heads * (dim + 1)).view(batch, m, heads, dim + 1)
+        return {"x": torch.relu(self.own_embed(own) + self.input_merger(embedded.sum(1))), "params": params}
+
+    def decode(self, encoded: Encoded, hidden: Tensor) -> AgentOut:
+        """GRU and the per-entity hyper output head; ``attention`` is None."""
+        h = self.rnn(encoded["x"], hidden)
+        move_mean, move_log_std, none_logit = self.ego(h)
+        params, dim = encoded["params"], self.hidden_dim
         per_head = torch.einsum("bmkd,bd->bmk", params[..., :dim], h) + params[..., dim]  # (B, M, heads)
         engage = self.output_merger(per_head.unsqueeze(-1)).squeeze(-1)
         return AgentOut(move_mean, move_log_std, with_none_logit(none_logit, engage), h)

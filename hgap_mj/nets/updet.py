@@ -16,7 +16,7 @@ from dataclasses import dataclass
 import torch
 from torch import Tensor, nn
 
-from hgap_mj.nets.base import AgentConfig, AgentNet, AgentOut, EgoHeads, ObsDims, with_none_logit
+from hgap_mj.nets.base import AgentConfig, AgentNet, AgentOut, EgoHeads, Encoded, ObsDims, with_none_logit
 from hgap_mj.nets.layers import POLICY_HEAD_GAIN, mlp, orthogonal_gru_cell, orthogonal_linear
 
 
@@ -112,9 +112,15 @@ class UPDeTAgent(AgentNet):
         self.ego = EgoHeads(cfg.hidden_dim, cfg.init_log_std)
         self.engage = orthogonal_linear(e, 1, gain=POLICY_HEAD_GAIN)
 
-    def forward(self, own: Tensor, entities: Tensor, entity_mask: Tensor, hidden: Tensor) -> AgentOut:
-        """See ``AgentNet.forward``; ``attention`` is ``(B, M+1, M+1)`` from the last block."""
-        entities, mask = self.prepare_inputs(own, entities, entity_mask, hidden)
+    def encode(self, own: Tensor, entities: Tensor, entity_mask: Tensor) -> Encoded:
+        """The validated inputs: UPDeT's transformer reads the hidden state, so all of it is in ``decode``."""
+        entities, mask = self.prepare_inputs(own, entities, entity_mask)
+        return {"own": own, "entities": entities, "mask": mask}
+
+    def decode(self, encoded: Encoded, hidden: Tensor) -> AgentOut:
+        """The transformer (its first token carries the hidden state, so it runs here), GRU and heads;
+        ``attention`` is ``(B, M+1, M+1)`` from the last block."""
+        own, entities, mask = encoded["own"], encoded["entities"], encoded["mask"]
         node_mask = torch.cat([mask.new_ones(mask.shape[0], 1), mask], dim=1)
         first = self.own_token(own) + self.memory_token(hidden)
         x = torch.cat([first.unsqueeze(1), self.entity_token(entities)], dim=1)
