@@ -326,3 +326,50 @@ def test_the_built_in_greedy_controller_drives_onto_a_seen_landmark_and_claims_i
         claimed.append(info["reward/claim"][0])
     assert np.linalg.norm(env.robot_poses()[0, 0, :2] - [-0.3, -0.6]) <= env.task.spread_radius
     assert claimed[-1] == 1.0 and info["claims"][0, 0] == 0
+
+
+# ------------------------------------------------------------------ coverage in training and evaluation
+def test_evaluation_reports_the_mean_coverage_at_the_counted_episodes_last_steps():
+    """3 arenas × 2 episodes of 6 steps: the result's coverage is the mean over exactly those 6 last steps."""
+    from hgap_mj.algos.evaluation import evaluate_policy
+    from viz.policies import untrained
+
+    env = hgap_mj.make_vec_env("spread_3", 3, nthread=1, episode_limit=6)
+    actor = untrained("hgap", env, seed=0).actor
+    ends: list[float] = []
+
+    class Observer:
+        def on_reset(self, obs, seed=None):
+            pass
+
+        def on_step(self, obs, reward, info, actor_out=None):
+            ends.extend(info["coverage"][info["episode_done"]].tolist())
+
+    result = evaluate_policy(actor, env, episodes=6, seed=3, observer=Observer())
+    assert len(ends) == 6 and set(result.scenario_info) == {"coverage"}
+    assert result.scenario_info["coverage"] == pytest.approx(np.mean(ends))
+    assert "coverage" in result.summary()
+    arena = hgap_mj.make_vec_env("arena_3v3", 1, nthread=1, episode_limit=3)
+    battle = evaluate_policy(untrained("hgap", arena, seed=0).actor, arena, episodes=1, seed=0)
+    assert battle.scenario_info == {}
+
+
+@pytest.mark.parametrize("algo", ["mappo", "maddpg"])
+def test_training_logs_train_and_eval_coverage_columns(tmp_path, algo):
+    import csv
+
+    from hgap_mj.algos.experiment import train
+    from hgap_mj.algos.maddpg import MADDPG
+    from test_maddpg import tiny_config as maddpg_config
+    from test_mappo import tiny_config as mappo_config
+    from hgap_mj.algos.mappo import MAPPO
+
+    algorithm, config = (MAPPO, mappo_config) if algo == "mappo" else (MADDPG, maddpg_config)
+    out = train(algorithm, config(tmp_path / algo, task={"name": "spread_3", "episode_limit": 10}))
+    with open(tmp_path / algo / "metrics.csv") as f:
+        rows = list(csv.DictReader(f))
+    train_cov = [float(r["train/coverage"]) for r in rows if r["train/coverage"]]
+    eval_cov = [float(r["eval/coverage"]) for r in rows if r["eval/coverage"]]
+    assert train_cov and eval_cov and all(0.0 <= c <= 1.0 for c in train_cov + eval_cov)
+    assert out["eval"]["scenario_info"]["coverage"] == eval_cov[-1]
+    assert (tmp_path / algo / "curves.png").stat().st_size > 0

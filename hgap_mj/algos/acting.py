@@ -66,19 +66,30 @@ class RolloutStats:
     at step t."""
     faults: list[tuple[int, np.ndarray]] = field(default_factory=list)
     """``(t, arena ids)`` whose physics faulted in step t."""
+    scenario_info: dict[str, list[float]] = field(default_factory=dict)
+    """The scenario's ``episode_info`` numbers (spread: ``coverage``) at the last step of every ended episode."""
+
+    @classmethod
+    def for_env(cls, env: VecEnv) -> RolloutStats:
+        """Empty statistics that also collect ``env``'s scenario ``episode_info``."""
+        return cls(scenario_info={k: [] for k in env.scenario.episode_info})
 
     def add_ended(self, info: dict[str, Any], ids: np.ndarray) -> None:
         """Records the outcome of the episodes of arenas ``ids`` that ended in this env step."""
         self.wins += info["battle_won"][ids].tolist()
         self.returns += info["episode_return"][ids].tolist()
         self.lengths += info["episode_length"][ids].tolist()
+        for key, values in self.scenario_info.items():
+            values += info[key][ids].tolist()
 
     def episode_metrics(self) -> dict[str, float]:
-        """The training episodes' win rate, return and length (every episode that ended in the rollout)."""
+        """The training episodes' win rate, return, length and scenario numbers (``train/coverage``), over every
+        episode that ended in the rollout."""
         n = len(self.wins)
         return {"train/win_rate": float(np.mean(self.wins)) if n else math.nan,
                 "train/return": float(np.mean(self.returns)) if n else math.nan,
-                "train/episode_length": float(np.mean(self.lengths)) if n else math.nan, "train/episodes": n}
+                "train/episode_length": float(np.mean(self.lengths)) if n else math.nan, "train/episodes": n,
+                **{f"train/{k}": float(np.mean(v)) if n else math.nan for k, v in self.scenario_info.items()}}
 
 
 @dataclass

@@ -14,7 +14,7 @@ An ``EvalObserver`` (a recording) is called after the reset and after every step
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 from typing import Any, Protocol
 
 import numpy as np
@@ -77,6 +77,8 @@ class EvalResult:
         mean_return: mean episode return.
         return_ci_low / return_ci_high: 95% t-interval of the mean return.
         mean_length: mean episode length (control steps).
+        scenario_info: mean of each of the scenario's ``episode_info`` numbers at the episodes' last step
+            (spread: ``coverage``, the fraction of landmarks covered); empty for battles.
     """
 
     episodes: int
@@ -87,23 +89,27 @@ class EvalResult:
     return_ci_low: float
     return_ci_high: float
     mean_length: float
+    scenario_info: dict[str, float] = field(default_factory=dict)
 
     @classmethod
-    def from_episodes(cls, wins: np.ndarray, returns: np.ndarray, lengths: np.ndarray) -> EvalResult:
+    def from_episodes(cls, wins: np.ndarray, returns: np.ndarray, lengths: np.ndarray,
+                      scenario_info: dict[str, np.ndarray] | None = None) -> EvalResult:
         n = int(len(wins))
         lo, hi = wilson_interval(int(np.sum(wins)), n)
         rlo, rhi = t_interval(returns)
+        extra = {k: float(np.mean(v)) if n else math.nan for k, v in (scenario_info or {}).items()}
         return cls(n, float(np.mean(wins)) if n else math.nan, lo, hi, float(np.mean(returns)) if n else math.nan,
-                   rlo, rhi, float(np.mean(lengths)) if n else math.nan)
+                   rlo, rhi, float(np.mean(lengths)) if n else math.nan, extra)
 
-    def as_dict(self) -> dict[str, float]:
+    def as_dict(self) -> dict[str, Any]:
         return asdict(self)
 
     def summary(self) -> str:
-        """One line: win rate with CI, return with CI."""
+        """One line: win rate with CI, return with CI, length, the scenario's numbers."""
         return (f"win rate {100 * self.win_rate:.1f}% (95% Wilson CI {100 * self.win_ci_low:.1f}–{100 * self.win_ci_high:.1f}%), "
                 f"return {self.mean_return:.2f} (95% t-CI {self.return_ci_low:.2f}–{self.return_ci_high:.2f}), "
-                f"length {self.mean_length:.0f}, {self.episodes} episodes")
+                f"length {self.mean_length:.0f}, " + "".join(f"{k} {v:.3f}, " for k, v in self.scenario_info.items())
+                + f"{self.episodes} episodes")
 
 
 class EvalObserver(Protocol):
@@ -143,7 +149,8 @@ def evaluate_policy(actor: AgentNet, env: VecEnv, episodes: int, seed: int, dete
         observer.on_reset(obs, seed=seed)
     hidden = actor.initial_state(B * N)
     finished = np.zeros(B, dtype=np.int64)
-    results: list[list[tuple[bool, float, int]]] = [[] for _ in range(B)]
+    keys = env.scenario.episode_info
+    results: list[list[tuple[Any, ...]]] = [[] for _ in range(B)]
     was_training = actor.training
     actor.eval()
     try:
@@ -157,11 +164,11 @@ def evaluate_policy(actor: AgentNet, env: VecEnv, episodes: int, seed: int, dete
             for b in np.flatnonzero(done):
                 if finished[b] < per_env:
                     results[b].append((bool(info["battle_won"][b]), float(info["episode_return"][b]),
-                                       int(info["episode_length"][b])))
+                                       int(info["episode_length"][b]), *(float(info[k][b]) for k in keys)))
                 finished[b] += 1
             hidden = reset_hidden(step.out.hidden, done, N)
     finally:
         actor.train(was_training)
     ordered = [results[b][k] for k in range(per_env) for b in range(B)][:episodes]
-    wins, rets, lens = (np.array(v) for v in zip(*ordered))
-    return EvalResult.from_episodes(wins, rets, lens)
+    wins, rets, lens, *extra = (np.array(v) for v in zip(*ordered))
+    return EvalResult.from_episodes(wins, rets, lens, dict(zip(keys, extra)))

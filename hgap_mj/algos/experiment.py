@@ -477,7 +477,9 @@ def train(algorithm: type[Algorithm], config: Any, callback: Callable[[int, dict
     yaml_text = OmegaConf.to_yaml(OmegaConf.create(resolved))
     print(f"run directory: {run_dir}\n--- config ---\n{yaml_text}--------------")
     atomic_write_text(run_dir / "config.yaml", yaml_text)  # on resume: the same config, with resume=true and the new budget
-    logger = RunLogger(run_dir, (*algo.metrics, *EVAL_METRICS),
+    scenario_keys = env.scenario.episode_info  # spread: train/coverage and eval/coverage
+    logger = RunLogger(run_dir, (*algo.metrics, *(f"train/{k}" for k in scenario_keys), *EVAL_METRICS,
+                                 *(f"eval/{k}" for k in scenario_keys)),
                        resume_iteration=progress["iteration"] if cfg.resume else None, tensorboard=cfg.tensorboard)
     eval_env = VecEnv(task, min(cfg.eval.num_envs, cfg.eval.episodes), cfg.env_threads)
     eval_seed = cfg.eval.seed if cfg.eval.seed is not None else cfg.seed + 1_000_000
@@ -504,7 +506,7 @@ def train(algorithm: type[Algorithm], config: Any, callback: Callable[[int, dict
         row.update({"eval/win_rate": res.win_rate, "eval/win_ci_low": res.win_ci_low, "eval/win_ci_high": res.win_ci_high,
                     "eval/return": res.mean_return, "eval/return_ci_low": res.return_ci_low,
                     "eval/return_ci_high": res.return_ci_high, "eval/episode_length": res.mean_length,
-                    "perf/eval_s": time.perf_counter() - t0})
+                    "perf/eval_s": time.perf_counter() - t0, **{f"eval/{k}": v for k, v in res.scenario_info.items()}})
         last_eval = res
         progress["last_eval_env_steps"] = progress["env_steps"]
         if (res.win_rate, res.mean_return) > (progress["best_win_rate"], progress["best_return"]):

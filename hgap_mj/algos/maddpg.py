@@ -323,7 +323,7 @@ def collect(runner: Runner, actor: AgentNet, seqs: Sequences, burn_in: int, std:
     env, N = runner.env, runner.env.num_agents
     B, S = seqs.own.shape[:2]
     S -= 1
-    stats = RolloutStats()
+    stats = RolloutStats.for_env(env)
     obs, hidden, starts = runner.obs, runner.hidden, runner.starts
 
     def record(t: int) -> None:

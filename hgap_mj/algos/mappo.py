@@ -198,7 +198,7 @@ def collect_rollout(runner: Runner, actor: AgentNet, buf: Rollout,
     ``on_step(t)`` is called after every env step (the progress bar; tests inject faults with it).
     """
     env, T, B, N = runner.env, buf.length, runner.env.num_envs, runner.env.num_agents
-    stats = RolloutStats()
+    stats = RolloutStats.for_env(env)
     obs, hidden, starts = runner.obs, runner.hidden, runner.starts
     state = env.state()
     for t in range(T):

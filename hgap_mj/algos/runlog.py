@@ -67,7 +67,8 @@ class RunLogger:
                     self.tb.add_scalar(k, v, step)
 
     def plot(self) -> Path:
-        """Draws win rate and return vs env steps (training episodes and evaluations) to ``curves.png``."""
+        """Draws win rate (landmark coverage for tasks that log it, which have no wins) and return vs env steps,
+        training episodes and evaluations, to ``curves.png``."""
         import matplotlib
 
         matplotlib.use("Agg")
@@ -75,7 +76,8 @@ class RunLogger:
 
         path = self.run_dir / "curves.png"
         fig, axes = plt.subplots(1, 2, figsize=(10, 3.8))
-        for ax, key, label in ((axes[0], "win_rate", "win rate"), (axes[1], "return", "episode return")):
+        rate = ("coverage", "landmark coverage at episode end") if "eval/coverage" in self.columns else ("win_rate", "win rate")
+        for ax, key, label in ((axes[0], *rate), (axes[1], "return", "episode return")):
             for prefix, style, name in (("train", "-", "sampled policy (training episodes)"),
                                         ("eval", "o-", "evaluation")):
                 pts = [(r["env_steps"], r.get(f"{prefix}/{key}")) for r in self.rows]
@@ -89,6 +91,7 @@ class RunLogger:
                 if lo:
                     xs, a, b = zip(*lo)
                     ax.fill_between(xs, a, b, alpha=0.2, label="eval 95% CI")
+            if key in ("win_rate", "coverage"):
                 ax.set_ylim(-0.02, 1.02)
             ax.set_xlabel("env steps")
             ax.set_ylabel(label)
