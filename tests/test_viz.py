@@ -13,10 +13,10 @@ import hgap_mj
 from hgap_mj.algos.checkpoint import FORMAT, VERSION, observation_space, save_checkpoint
 from hgap_mj.nets import build_agent, build_critic
 from viz import record as record_cli
-from viz.episode import EpisodeRecorder
+from viz.episode import EpisodeRecorder, sensed_nodes
 from viz.policies import Policy, untrained
 from viz.readback import Readback, tensor_values
-from viz.scene import SceneInfo
+from viz.scene import LANDMARK_COLORS, SceneInfo
 from viz.writer import write_recording
 
 TASK = "arena_3v3"
@@ -472,3 +472,37 @@ def test_play_cli(tmp_path, capsys, monkeypatch, round_trip):
         play.main(["--help"])
     assert "web viewer" in capsys.readouterr().out
     assert record_cli.main(["--help"]) == 0 and "checkpoint=" in capsys.readouterr().out
+
+
+def test_spread_recording_draws_landmarks_covered_and_attends_to_them(tmp_path):
+    """A spread_3 episode from an untrained HGAP: landmark discs at the episode's landmarks, green exactly on
+    the states where a robot is within the cover radius, and landmark nodes in the attention graphs."""
+    torch.set_num_threads(1)
+    env = hgap_mj.make_vec_env("spread_3", 1, nthread=1, seed=0, episode_limit=12)
+    policy = untrained("hgap", env, seed=0)
+    with EpisodeRecorder(env, episodes=1, actor=policy.actor) as rec:
+        drive(env, policy, rec, seed=5)
+    (ep,) = rec.episodes
+    scene = SceneInfo.from_env(env)
+    write_recording(tmp_path / "spread.rrd", scene, rec.episodes)
+    rb = Readback(tmp_path / "spread.rrd")
+    R, L, S = scene.num_robots, scene.num_landmarks, ep.length + 1
+    assert ep.landmarks.shape == (L, 2) and ep.seen.shape == (S, R, R + L)
+
+    steps, centers = rb.rows("/world/landmarks", "Cylinders3D:centers")
+    _, colors = rb.rows("/world/landmarks", "Cylinders3D:colors")
+    assert steps.tolist() == list(range(S))
+    np.testing.assert_allclose(np.array(centers)[..., :2], np.broadcast_to(ep.landmarks, (S, L, 2)), atol=1e-6)
+    dist = np.linalg.norm(ep.poses[:, :, None, :2] - ep.landmarks[None, None], axis=-1).min(1)  # (S, L)
+    green = int.from_bytes(bytes(LANDMARK_COLORS[1]), "big")
+    assert ((np.array(colors) == green) == (dist <= env.task.spread_radius)).all()
+
+    seen_landmark = False
+    for learner in range(env.num_agents):
+        _, nodes = rb.rows(f"/attention/L{learner}/graph", "GraphNodes:node_ids")
+        for t, ids in enumerate(nodes):
+            want = [scene.node_names[n] for n, s in zip(scene.node_robots(learner), sensed_nodes(ep, scene.entity_nodes,
+                                                                                                  learner)[t]) if s]
+            assert sorted(ids) == sorted(want)
+            seen_landmark |= any(i.startswith("LM") for i in ids)
+    assert seen_landmark

@@ -47,6 +47,7 @@ from typing import Any
 import numpy as np
 
 from hgap_mj.sim import UNIT_NAMES
+from viz.scene import SceneInfo
 
 
 @dataclasses.dataclass
@@ -61,13 +62,14 @@ class Episode:
         heights: ``(S, R)`` chassis body origin height (m).
         health: ``(S, R)`` hit points.
         alive: ``(S, R)`` bool.
-        seen: ``(S, R, R)`` bool, ``seen[t, i, j]``: learner i senses robot j (its ``obs["entity_mask"]``);
-            the opponents' rows are False (the env does not report their sensing).
+        seen: ``(S, R, R+L)`` bool, ``seen[t, i, j]``: learner i senses node j, robot j or landmark ``j - R`` (its
+            ``obs["entity_mask"]``); the opponents' rows are False (the env does not report their sensing).
         target: ``(S, R)`` int, robot engaged (shot or healed) by each robot in step t, -1 for none
             (``info["engage_target"]``).
         reward: ``(S,)`` team reward of step t (row 0: 0).
         attention: ``(S, N, M+1, M+1)`` float32 node-to-node attention of each learner, or None.
         value: ``(S,)`` critic value of the state (mean over alive learners), or None.
+        landmarks: ``(L, 2)`` x, y of the episode's landmarks (spread tasks; ``(0, 2)`` otherwise).
         units: ``(R,)`` unit type names.
         max_health, sight, fov, weapon_range: ``(R,)`` unit stats.
         heals: ``(R,)`` bool, the unit's engagement heals.
@@ -87,6 +89,7 @@ class Episode:
     reward: np.ndarray
     attention: np.ndarray | None
     value: np.ndarray | None
+    landmarks: np.ndarray
     units: tuple[str, ...]
     max_health: np.ndarray
     sight: np.ndarray
@@ -153,9 +156,10 @@ class EpisodeRecorder:
         self.episodes: list[Episode] = []
         N, R = env.num_agents, env.num_robots
         self._agent_rows = slice(arena * N, (arena + 1) * N)
-        # learner i's entity row m is robot slots[i, m]: where obs["entity_mask"] lands in seen (R, R)
-        self._sense_index = (np.repeat(np.arange(N), env.num_entities), np.asarray(env.slots)[:N].reshape(-1))
-        self._sense_shape = (R, R)
+        # learner i's entity row m is node entity_nodes[i, m]: where obs["entity_mask"] lands in seen (R, R+L)
+        nodes = SceneInfo.from_env(env).entity_nodes
+        self._sense_index = (np.repeat(np.arange(N), env.num_entities), nodes[:N].reshape(-1))
+        self._sense_shape = (R, R + env.scenario.num_landmarks)
         self._no_target = np.full(R, -1, dtype=np.int64)
         self._cur: _Building | None = None
         self._last_hidden: Any = None
@@ -269,6 +273,7 @@ class EpisodeRecorder:
     def _begin(self, obs: dict[str, np.ndarray], seed: int | None) -> None:
         env, a = self.env, self.arena
         static = {
+            "landmarks": env.scenario.landmarks[a].copy(),  # drawn at the reset, fixed for the episode
             "units": tuple(UNIT_NAMES[u] for u in env.units[a]),
             "max_health": env.stats.max_health[a].copy(),
             "sight": env.stats.sight[a].copy(),
@@ -342,11 +347,19 @@ class EpisodeRecorder:
         return mean
 
 
-def sensed_nodes(episode: Episode, slots: np.ndarray, learner: int) -> np.ndarray:
-    """``(S, M+1)`` bool: the attention nodes learner ``learner`` senses (node 0, itself, when alive)."""
+def sensed_nodes(episode: Episode, entity_nodes: np.ndarray, learner: int) -> np.ndarray:
+    """``(S, M+1)`` bool: the attention nodes learner ``learner`` senses (node 0, itself, when alive);
+    ``entity_nodes`` is ``SceneInfo.entity_nodes``."""
     own = episode.alive[:, learner : learner + 1]
-    ents = episode.seen[:, learner][:, slots[learner]]
+    ents = episode.seen[:, learner][:, entity_nodes[learner]]
     return np.concatenate([own, ents & own], axis=1)
+
+
+def node_positions(episode: Episode) -> np.ndarray:
+    """``(S, R+L, 2)`` x, y of every node: the robots' poses, then the (fixed) landmarks."""
+    S = episode.poses.shape[0]
+    landmarks = np.broadcast_to(episode.landmarks, (S, *episode.landmarks.shape))
+    return np.concatenate([episode.poses[..., :2], landmarks], axis=1)
 
 
 def team_health_fraction(episode: Episode, team: np.ndarray, which: int) -> np.ndarray:

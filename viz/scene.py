@@ -21,6 +21,8 @@ KILL_COLOR = np.array([250, 220, 40, 255], dtype=np.uint8)
 FLOOR_COLOR = np.array([205, 205, 200, 255], dtype=np.uint8)
 WALL_COLOR = np.array([140, 140, 153, 255], dtype=np.uint8)
 OBSTACLE_COLOR = np.array([115, 102, 89, 255], dtype=np.uint8)
+LANDMARK_COLORS = np.array([[251, 188, 5, 255], [52, 168, 83, 255]], dtype=np.uint8)
+"""Landmarks (spread tasks): amber, green while a robot covers them."""
 
 CHASSIS_Z = 0.03
 """Chassis geom centre above the chassis body origin (assets/robot.xml)."""
@@ -43,7 +45,11 @@ class SceneInfo:
         num_agents: N.
         control_dt: seconds per env step.
         opponent_full_info: the opponents see every robot (their FOV wedges are not drawn).
+        num_landmarks: L, landmark entity rows after the robots' (spread tasks).
+        cover_radius: a landmark is covered by a robot within this distance (``spread_radius``).
         names: ``(R,)`` short robot names, ``L0..`` learners and ``O0..`` opponents.
+
+    Nodes are what a learner's attention runs over: robots ``0..R-1``, then landmarks ``R..R+L-1``.
     """
 
     task: str
@@ -55,13 +61,16 @@ class SceneInfo:
     num_agents: int
     control_dt: float
     opponent_full_info: bool = False
+    num_landmarks: int = 0
+    cover_radius: float = 0.0
 
     @classmethod
     def from_env(cls, env: Any) -> SceneInfo:
         spec = env.world.arena.spec
         return cls(task=env.task.name, width=float(spec.width), height=float(spec.height), obstacles=tuple(spec.obstacles),
                    team=np.asarray(env.team).copy(), slots=np.asarray(env.slots).copy(), num_agents=int(env.num_agents),
-                   control_dt=float(env.task.sim.control_dt), opponent_full_info=bool(env.task.opponent_full_info))
+                   control_dt=float(env.task.sim.control_dt), opponent_full_info=bool(env.task.opponent_full_info),
+                   num_landmarks=int(env.scenario.num_landmarks), cover_radius=float(env.task.spread_radius))
 
     @property
     def num_robots(self) -> int:
@@ -72,9 +81,20 @@ class SceneInfo:
         N = self.num_agents
         return [f"L{i}" if i < N else f"O{i - N}" for i in range(self.num_robots)]
 
+    @property
+    def node_names(self) -> list[str]:
+        """``(R+L,)`` the robots' names, then ``LM0..`` for the landmarks."""
+        return self.names + [f"LM{k}" for k in range(self.num_landmarks)]
+
+    @property
+    def entity_nodes(self) -> np.ndarray:
+        """``(R, M)`` the node each robot's entity row is: ``slots``, then the landmarks ``R..R+L-1``."""
+        landmarks = np.broadcast_to(self.num_robots + np.arange(self.num_landmarks), (self.num_robots, self.num_landmarks))
+        return np.concatenate([self.slots, landmarks], axis=1)
+
     def node_robots(self, learner: int) -> np.ndarray:
-        """``(M+1,)`` robot index of each attention node of ``learner`` (node 0 is the learner)."""
-        return np.concatenate([[learner], self.slots[learner]])
+        """``(M+1,)`` node of each attention node of ``learner`` (node 0 is the learner; landmarks are ``R + l``)."""
+        return np.concatenate([[learner], self.entity_nodes[learner]])
 
 
 def chassis_radius(unit: str) -> float:

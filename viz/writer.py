@@ -10,13 +10,14 @@ Entity layout (``{name}`` is ``L0..`` for learners, ``O0..`` for opponents):
 ``world/trails``                   the path each robot drove this episode (a strip per robot, a point every ``trail_stride``)
 ``world/sensing/fov/{name}``       field-of-view wedge and sight circle in the robot's frame
                                    (`CoordinateFrame`); toggle all sensing with ``world/sensing``
-``world/sensing/lines/learners``   learner → each robot it senses (its ``entity_mask``), per state
+``world/landmarks``                spread tasks: landmark discs of the cover radius (``LM0..``), green while covered
+``world/sensing/lines/learners``   learner → each robot and landmark it senses (its ``entity_mask``), per state
 ``world/engagements/shots/{team}`` an arrow shooter → target on the step a shot or heal happens
 ``world/engagements/kills``        a marker where a robot was destroyed, on that step
 ``world/attention/L{i}``           learner i → each sensed entity; width and colour = weight
 ``attention/L{i}/graph``           `GraphNodes` (at arena positions, y up, in cm) + `GraphEdges`
 ``attention/L{i}/matrix``          the full (M+1)×(M+1) attention matrix (`Tensor`, from × to)
-``attention/legend``               which robot each attention node is
+``attention/legend``               which robot or landmark each attention node is
 ``plots/health/*``                 team health fraction; ``plots/return/*`` reward, return, value
 ``events``                         text log: episode starts and ends, kills
 ``info``                           what was recorded (task, policy, episodes)
@@ -39,9 +40,10 @@ import rerun as rr
 from hgap_mj.atomic import atomic_path
 from viz.blueprint import default_blueprint
 from viz.columns import bulk_columns, rgba, segments3d, strips3d, take_strings, tensors, utf8_pairs
-from viz.episode import Episode, sensed_nodes, team_health_fraction
+from viz.episode import Episode, node_positions, sensed_nodes, team_health_fraction
 from viz.scene import (
-    CHASSIS_HALF_HEIGHT, CHASSIS_Z, FLOOR_COLOR, HEAL_COLOR, KILL_COLOR, OBSTACLE_COLOR, SENSOR_Z, SHOT_COLORS,
+    CHASSIS_HALF_HEIGHT, CHASSIS_Z, FLOOR_COLOR, HEAL_COLOR, KILL_COLOR, LANDMARK_COLORS, OBSTACLE_COLOR, SENSOR_Z,
+    SHOT_COLORS,
     TEAM_COLORS, WALL_COLOR, WRECK_COLOR, SceneInfo, chassis_radius, circle, colormap, wall_boxes, wedge,
 )
 
@@ -163,9 +165,10 @@ def _log_static(rec: rr.RecordingStream, scene: SceneInfo, attention: bool) -> N
     rec.log("plots/return/value", rr.SeriesLines(colors=[156, 39, 176], names="critic value"), static=True)
     if attention:
         lines = ["Attention nodes of each learner: node 0 is the learner itself, node j+1 its entity slot j "
-                 "(allies, then enemies).", ""]
+                 "(allies, then enemies, then landmarks).", ""]
+        node_names = scene.node_names
         for i in range(scene.num_agents):
-            nodes = ", ".join(f"{k}={names[r]}" for k, r in enumerate(scene.node_robots(i)))
+            nodes = ", ".join(f"{k}={node_names[r]}" for k, r in enumerate(scene.node_robots(i)))
             lines.append(f"* **L{i}**: {nodes}")
         rec.log("attention/legend", rr.TextDocument("\n".join(lines), media_type="text/markdown"), static=True)
         for i in range(scene.num_agents):
@@ -263,6 +266,18 @@ def _log_episode(rec: rr.RecordingStream, scene: SceneInfo, ep: Episode, start: 
             rr.LineStrips3D, strips=strips3d(pts, np.repeat(counts, R))).partition(np.full(S, R)))
 
     eye = np.concatenate([xy, (z + SENSOR_Z)[..., None]], axis=-1)  # (S, R, 3) sight origins
+    landmark_xy = node_positions(ep)[:, R:]  # (S, L, 2)
+    eye = np.concatenate([eye, np.concatenate([landmark_xy, np.full((*landmark_xy.shape[:2], 1), SENSOR_Z)], -1)], 1)
+
+    # ---- landmarks (spread tasks): discs of the cover radius, green while a robot covers them
+    if scene.num_landmarks:
+        covered = np.linalg.norm(xy[:, :, None] - landmark_xy[:, None], axis=-1).min(1) <= scene.cover_radius  # (S, L)
+        L = scene.num_landmarks
+        rec.send_columns("world/landmarks", indexes=times, columns=rr.Cylinders3D.columns(
+            centers=np.concatenate([landmark_xy, np.full((S, L, 1), 0.002)], -1).reshape(-1, 3).astype(np.float32),
+            radii=np.full(S * L, scene.cover_radius, dtype=np.float32), lengths=np.full(S * L, 0.004, dtype=np.float32),
+            colors=rgba(LANDMARK_COLORS[covered.reshape(-1).astype(int)]),
+            labels=np.tile(scene.node_names[R:], S).tolist()).partition(np.full(S, L)))
 
     # ---- sensing lines of the learners (the env does not report the opponents' sensing)
     seen = ep.seen & ep.alive[:, :, None] & (team == 0)[None, :, None]
@@ -340,8 +355,8 @@ def _log_attention(rec: rr.RecordingStream, scene: SceneInfo, ep: Episode, learn
     st = steps[valid]
     times = _times(st, dt)
     node_robot = scene.node_robots(learner)
-    sensed = sensed_nodes(ep, scene.slots, learner)[valid]  # (S', M+1)
-    xy = ep.poses[valid][..., :2]
+    sensed = sensed_nodes(ep, scene.entity_nodes, learner)[valid]  # (S', M+1)
+    xy = node_positions(ep)[valid]
     S1 = len(st)
 
     # graph nodes: the sensed nodes at their arena positions; radius and label show the learner's weight
@@ -350,12 +365,11 @@ def _log_attention(rec: rr.RecordingStream, scene: SceneInfo, ep: Episode, learn
     w0 = A[t, 0, k]
     pos = np.stack([xy[t, r, 0], xy[t, r, 1]], axis=1) * GRAPH_SCALE
     pos[:, 1] *= -1  # the graph view's y axis points down; flip so it matches the arena seen from above
-    colors = TEAM_COLORS[scene.team[r]].copy()
+    colors = np.concatenate([TEAM_COLORS[scene.team], np.repeat(LANDMARK_COLORS[:1], scene.num_landmarks, 0)])[r]
     colors[k == 0] = [255, 193, 7, 255]  # the learner itself in amber
     node_radii = np.where(k == 0, 14.0, 6.0 + 30.0 * w0)
-    R = scene.num_robots
     q = np.rint(np.clip(w0, 0.0, 1.0) * 100).astype(np.int64)
-    labels = take_strings(_weight_labels(scene), np.where(k == 0, R * 101, 0) + r * 101 + q)
+    labels = take_strings(_weight_labels(scene), np.where(k == 0, len(scene.node_names) * 101, 0) + r * 101 + q)
     rec.send_columns(f"attention/L{learner}/graph", indexes=times, columns=rr.GraphNodes.columns(
         node_ids=take_strings(_names(scene), r), positions=pos.astype(np.float32), colors=rgba(colors), labels=labels,
         radii=node_radii.astype(np.float32)).partition(np.bincount(t, minlength=S1)))
@@ -394,12 +408,12 @@ def _names(scene: SceneInfo) -> np.ndarray:
 
 
 def _weight_labels(scene: SceneInfo) -> np.ndarray:
-    """``"{name} {w:.2f}"`` for every robot and w in 0.00..1.00, then the same with ``(self)``: indexed in C."""
+    """``"{name} {w:.2f}"`` for every node and w in 0.00..1.00, then the same with ``(self)``: indexed in C."""
     return _tables(scene)[1]
 
 
 def _tables(scene: SceneInfo) -> tuple[np.ndarray, np.ndarray]:
-    key = tuple(scene.names)
+    key = tuple(scene.node_names)
     if key not in _LABELS:
         labels = [f"{n} {q / 100:.2f}" for n in key for q in range(101)]
         labels += [f"{n} (self) {q / 100:.2f}" for n in key for q in range(101)]
