@@ -37,9 +37,14 @@ layouts = st.builds(Layout, allies=st.integers(0, 4), enemies=st.integers(1, 5),
 seeds = st.integers(0, 2**31 - 1)
 
 
+COMPLETE = "hgap/complete"
+"""HGAP on the paper's complete entity graph (``graph=complete``): PI/PE like the others, but masked rows stay nodes."""
+PERMUTED_NETS = (*SET_NETS, COMPLETE)
+
+
 @functools.cache
 def net(name: str):  # one net per name: set nets run on any M, so hypothesis varies M freely
-    return build_random(name)
+    return build_random("hgap", graph="complete") if name == COMPLETE else build_random(name)
 
 
 def run(name: str, own, entities, mask, hidden) -> AgentOut:
@@ -70,7 +75,7 @@ def check_permutation(name: str, layout: Layout, seed: int, any_order: bool) -> 
     assert_permuted(base, permuted, perm)
 
 
-@pytest.mark.parametrize("name", SET_NETS)
+@pytest.mark.parametrize("name", PERMUTED_NETS)
 @settings(max_examples=25, deadline=None)
 @given(layout=layouts, seed=seeds)
 def test_within_team_permutation(name: str, layout: Layout, seed: int) -> None:
@@ -78,7 +83,7 @@ def test_within_team_permutation(name: str, layout: Layout, seed: int) -> None:
     check_permutation(name, layout, seed, any_order=False)
 
 
-@pytest.mark.parametrize("name", SET_NETS)
+@pytest.mark.parametrize("name", PERMUTED_NETS)
 @settings(max_examples=25, deadline=None)
 @given(layout=layouts, seed=seeds)
 def test_any_permutation(name: str, layout: Layout, seed: int) -> None:
@@ -103,7 +108,7 @@ def test_gru_is_not_permutation_invariant() -> None:
     assert not torch.allclose(base.hidden, permuted.hidden, atol=1e-6)
 
 
-@pytest.mark.parametrize("name", AGENT_NAMES)
+@pytest.mark.parametrize("name", (*AGENT_NAMES, COMPLETE))
 @settings(max_examples=20, deadline=None)
 @given(layout=layouts, seed=seeds)
 def test_masked_rows_cannot_leak(name: str, layout: Layout, seed: int) -> None:
@@ -243,3 +248,28 @@ def test_masked_rows_anywhere_are_as_if_absent(name: str, layout: Layout, extra:
     base = run(name, own, entities, mask, hidden)
     padded = run(name, own, padded_entities, padded_mask, hidden)
     assert_same_on_real_rows(base, padded, rows)
+
+
+def test_complete_graph_keeps_masked_rows_as_nodes_and_sensed_graph_does_not() -> None:
+    """With ``graph=complete`` every slot is a node: unsensed nodes get attention weight, and adding masked rows
+    changes the output; the default ``sensed`` graph gives them none and is unchanged by them."""
+    gen = torch.Generator().manual_seed(4)
+    layout = Layout(2, 3, 0)
+    own, entities, mask = random_obs(layout, 6, gen, sensed=0.5)
+    mask[:, 0], mask[:, 1] = True, False  # every agent senses row 0 and misses row 1
+    hidden = torch.randn(6, net(COMPLETE).hidden_dim, generator=gen, dtype=torch.float64)
+    complete, sensed = run(COMPLETE, own, entities, mask, hidden), run("hgap", own, entities, mask, hidden)
+    unsensed_nodes = torch.cat([torch.zeros(6, 1, dtype=torch.bool), ~mask], dim=1)
+    assert (complete.attention[:, 0][unsensed_nodes] > 0).all()
+    assert (sensed.attention[:, 0][unsensed_nodes] == 0).all()
+    torch.testing.assert_close(complete.attention.sum(-1), torch.ones(6, layout.m + 1, dtype=torch.float64))
+
+    rows = padded_rows(layout, Layout(3, 4, 0))  # the same rows laid out with two more (masked) slots
+    for name, base, differs in ((COMPLETE, complete, True), ("hgap", sensed, False)):
+        padded = run(name, own, pad_rows(entities, rows, 7), pad_rows(mask, rows, 7), hidden)
+        assert torch.allclose(padded.move_mean, base.move_mean, atol=1e-9) is not differs, name
+
+
+def test_unknown_graph_is_refused() -> None:
+    with pytest.raises(ValueError, match="graph must be one of"):
+        build_agent("hgap", obs_space(4), graph="full")
