@@ -1,0 +1,299 @@
+"""``python -m train.compare``: the smoke suite end to end, the statistics on known data, resume, shards and merge."""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import math
+import os
+import shlex
+import shutil
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+from hydra import compose, initialize_config_dir
+from omegaconf import OmegaConf
+
+from hgap_mj.algos.experiment import TIMING_COLUMNS, to_plain, train
+from train import compare, results
+from train.results import RunCurve
+from train.suite import GridConfig, SuiteConfig, cell_dir, parse_shard, plan, shard_cells
+
+REPO = Path(__file__).resolve().parents[1]
+CONF = REPO / "train" / "conf"
+SMOKE_CELLS = ["arena_3v3-mappo-hgap-s0", "arena_3v3-mappo-hgap-s1", "arena_3v3-mappo-gru-s0",
+               "arena_3v3-mappo-gru-s1", "arena_3v3-maddpg-hgap-s0"]
+
+
+def _cli(args: list[str], cwd: Path) -> subprocess.Popen:
+    env = {**os.environ, "PYTHONPATH": str(REPO), "OMP_NUM_THREADS": "1"}
+    return subprocess.Popen([sys.executable, "-m", *args], cwd=cwd, env=env, stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, text=True)
+
+
+def _finish(p: subprocess.Popen, timeout: float = 300) -> str:
+    out, _ = p.communicate(timeout=timeout)
+    assert p.returncode == 0, out[-4000:]
+    return out
+
+
+def _compose_compare(overrides: list[str]):
+    with initialize_config_dir(version_base=None, config_dir=str(CONF)):
+        return compose("compare", overrides=overrides)
+
+
+def _smoke_suite() -> SuiteConfig:
+    return OmegaConf.to_object(_compose_compare(["suite=smoke"]).suite)
+
+
+def _read_csv(path: Path, drop: tuple[str, ...] = results.TIMING_COLUMNS) -> list[dict[str, str]]:
+    with path.open(newline="") as f:
+        return [{k: v for k, v in row.items() if k not in drop} for row in csv.DictReader(f)]
+
+
+def _section(md: str, title: str) -> str:
+    return md.split(f"## {title}\n", 1)[1].split("\n## ", 1)[0]
+
+
+def _tables(out: Path) -> tuple:
+    """What two runs of one suite must agree on: every number but the machine's timings."""
+    md = (out / "results.md").read_text()
+    return (_read_csv(out / "results.csv"), _read_csv(out / "cells.csv"), _section(md, "Results"),
+            md.split("\n", 1)[0])
+
+
+def _metrics(run_dir: Path) -> list[dict[str, str]]:
+    return _read_csv(run_dir / "metrics.csv", drop=TIMING_COLUMNS)
+
+
+@pytest.fixture(scope="module")
+def smoke(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """``python -m train.compare suite=smoke jobs=2`` as a user runs it: the suite file's own budget."""
+    cwd = tmp_path_factory.mktemp("smoke")
+    t0 = time.perf_counter()
+    out = _finish(_cli(["train.compare", "suite=smoke", "jobs=2"], cwd))
+    print(f"\nsuite=smoke jobs=2: {time.perf_counter() - t0:.1f} s wall\n{out[-1500:]}")
+    return cwd / "results" / "smoke"
+
+
+# ------------------------------------------------------------------------------------------- statistics
+def _curve(rate: list[float], ret: list[float] | None = None, steps: list[int] | None = None) -> RunCurve:
+    steps = steps or [100 * i for i in range(len(rate))]
+    return RunCurve("win_rate", tuple(steps), tuple(rate), tuple(ret or [0.0] * len(rate)), agent_steps=3000,
+                    wall_s=10.0)
+
+
+def test_t_interval_matches_known_values() -> None:
+    """t_0.975 with 4 and 2 degrees of freedom is 2.776445 and 4.302653 (tables)."""
+    lo, hi = results.t_interval([1.0, 2.0, 3.0, 4.0, 5.0])  # mean 3, s = sqrt(2.5)
+    half = 2.776445 * math.sqrt(2.5) / math.sqrt(5)
+    assert lo == pytest.approx(3 - half, abs=1e-5) and hi == pytest.approx(3 + half, abs=1e-5)
+    steps, mean, low, high = results.mean_curve([_curve([0.0, 0.6]), _curve([0.0, 0.7]), _curve([0.0, 0.8])])
+    half = 4.302653 * 0.1 / math.sqrt(3)
+    assert steps == [0, 100] and mean[1] == pytest.approx(0.7)
+    assert (low[1], high[1]) == pytest.approx((0.7 - half, 0.7 + half), abs=1e-6)
+    assert (low[0], high[0]) == (0.0, 0.0)
+
+
+def test_steps_to_threshold_is_the_first_evaluation_at_or_above() -> None:
+    steps, values = [0, 100, 200, 300, 400], [0.0, 0.4, 0.5, 0.9, 0.7]
+    assert results.steps_to(steps, values, 0.5) == 200  # at, not only above
+    assert results.steps_to(steps, values, 0.8) == 300  # the first, though it falls back later
+    assert results.steps_to(steps, values, 0.95) is None
+    assert results.steps_to([0, 1], [0.0, (0.7 + 0.9 + 0.8) / 3], 0.8) == 1  # 0.7999...: float noise is not a miss
+
+
+def test_rows_summarise_seeds_and_transfer_savings() -> None:
+    """Rows from synthetic curves: final mean and t-interval over seeds, thresholds on the mean curve (and seeds
+    that reach them alone), and the env steps fine-tuning saved against scratch."""
+    suite = SuiteConfig(name="t", total_steps=400, grids=[
+        GridConfig(label="pre", tasks=["arena_3v3"], models=["hgap"], seeds=[0, 1, 2]),
+        GridConfig(label="scratch", tasks=["arena_5v5"], models=["hgap"], seeds=[0, 1, 2]),
+        GridConfig(label="ft", init_from="pre", tasks=["arena_5v5"], models=["hgap"], seeds=[0, 1, 2])])
+    cells = plan(suite)
+    scratch = [[0.0, 0.2, 0.5, 0.8, 0.9], [0.0, 0.1, 0.4, 0.7, 0.75], [0.0, 0.3, 0.6, 0.9, 0.9]]
+    ft = [[0.3, 0.8, 0.9, 0.9, 0.95], [0.2, 0.9, 0.9, 0.9, 1.0], [0.4, 0.7, 0.9, 0.9, 0.95]]
+    curves = {c.id: _curve(s) for c, s in zip(cells[3:6], scratch)} | {c.id: _curve(s) for c, s in zip(cells[6:], ft)}
+    curves |= {c.id: _curve([0.0, 1.0]) for c in cells[:2]}  # pre-training: seed 2 unfinished
+    rows = results.summarise(cells, curves)
+    assert [(r.label, r.task, r.seeds) for r in rows] == [("pre", "arena_3v3", 2), ("scratch", "arena_5v5", 3),
+                                                          ("ft", "arena_5v5", 3)]
+    s, f = rows[1], rows[2]
+    half = 4.302653 * math.sqrt(0.0075) / math.sqrt(3)  # finals 0.9, 0.75, 0.9: s^2 = 0.0075
+    assert s.final == pytest.approx((0.85, 0.85 - half, 0.85 + half)) and f.init_from == "arena_3v3 (pre)"
+    # scratch mean curve 0, .2, .5, .8, .85: 50% at 200, 80% at 300 (one seed never reaches 80% alone)
+    assert s.reach == ((200, 3), (300, 2)) and f.reach == ((100, 3), (100, 3))
+    assert results.transfer_pairs(rows) == [(f, s)]
+    csv_row = results.csv_rows(rows)[2]
+    assert (csv_row["saved_pct_50"], csv_row["saved_pct_80"]) == ("50", "66.6667")
+    assert results.saved(None, 300) is None and results.saved(100, None) is None
+    md = results.markdown("t", "", rows, cells, curves, [])
+    assert "| ft | arena_5v5 | mappo | hgap | 3 | 96.7% ± " in md and "67%" in _section(md, "Transfer")
+    assert "not reached (" not in md
+    assert "not reached (0/3 seeds)" in results.markdown("t", "", results.summarise(
+        cells[3:6], {c.id: _curve([0.0, 0.1]) for c in cells[3:6]}), cells, curves, [])
+
+
+# ------------------------------------------------------------------------------------------- bad input
+@pytest.mark.parametrize("shard", ["3/2", "0/2", "1/0", "2", "a/b"])
+def test_a_bad_shard_is_refused_naming_the_form(shard: str) -> None:
+    with pytest.raises(ValueError, match=f"shard={shard}: .*shard=1/"):
+        parse_shard(shard)
+
+
+@pytest.mark.parametrize("change, match", [
+    ({"overrides": ["seed=3"]}, "the grid sets task, model, seed, total_steps"),
+    ({"overrides": ["num_envs"]}, "not a 'key=value' override"),
+    ({"model_overrides": {"transformer": ["model.embed_dim=8"]}}, "unknown model 'transformer'; choose from hgap"),
+    ({"grids": [GridConfig(tasks=["arena_99"], models=["hgap"])]}, "unknown task 'arena_99'; choose from arena_3v3"),
+    ({"grids": [GridConfig(tasks=["arena_3v3"], models=["hgap"], algos=["qmix"])]}, "unknown algorithm 'qmix'"),
+    ({"grids": [GridConfig(tasks=["arena_5v5"], models=["hgap"], init_from="pre")]}, "init_from='pre' must be"),
+    ({"grids": [GridConfig(tasks=["arena_3v3"], models=["hgap"])] * 2}, "appears twice; give the grids distinct"),
+])
+def test_a_bad_suite_is_refused_naming_the_problem(change: dict, match: str) -> None:
+    with pytest.raises(ValueError, match=match):
+        plan(dataclasses.replace(_smoke_suite(), **change))
+
+
+def test_bad_keys_fail_before_any_cell_runs(tmp_path: Path) -> None:
+    with pytest.raises(Exception, match="Could not find 'suite/nope'(.|\n)*smoke"):
+        _compose_compare(["suite=nope"])
+    with pytest.raises(Exception, match="Could not override 'suite.budget'"):
+        _compose_compare(["suite=smoke", "suite.budget=3"])
+    with pytest.raises(ValueError, match="unknown suite key\\(s\\) suite.grids.1.size, suite.budget"):
+        compare.run(_compose_compare(["suite=smoke", "+suite.budget=3", "+suite.grids.1.size=2"]))
+    with pytest.raises(ValueError, match="pass suite=<name> \\(one of agents, algos, fullinfo, graph, population, smoke"):
+        compare.run(_compose_compare([]))
+    bad = dataclasses.replace(_smoke_suite(), overrides=["lr_actorr=1e-3"])  # composes for no cell
+    with pytest.raises(ValueError, match="cell arena_3v3-mappo-hgap-s0 .*lr_actorr"):
+        compare.run_suite(bad, tmp_path / "out", jobs=1, shard="1/1")
+    assert not (tmp_path / "out").exists()
+
+
+def test_a_results_folder_refuses_another_suite_config(tmp_path: Path) -> None:
+    suite = _smoke_suite()
+    compare.pin_suite(tmp_path, suite)
+    compare.pin_suite(tmp_path, suite)  # the same: fine
+    with pytest.raises(ValueError, match="total_steps: 640 \\(folder\\) vs 480 \\(now\\)"):
+        compare.pin_suite(tmp_path, dataclasses.replace(suite, total_steps=480))
+
+
+def test_cli_bad_input_is_one_error_line(tmp_path: Path) -> None:
+    p = _cli(["train.compare", "suite=smoke", "shard=3/2"], tmp_path)
+    out, _ = p.communicate(timeout=120)
+    assert p.returncode == 2 and "error: shard=3/2: i must lie in 1..n" in out and "Traceback" not in out
+    assert not (tmp_path / "results").exists()
+
+
+def test_shards_partition_the_grid_and_keep_fine_tuning_with_its_source() -> None:
+    suite = OmegaConf.to_object(_compose_compare(["suite=transfer"]).suite)
+    cells = plan(suite)
+    shards = [shard_cells(cells, i, 3) for i in (1, 2, 3)]
+    assert sorted(c.id for s in shards for c in s) == sorted(c.id for c in cells)
+    for s in shards:
+        assert all(c.source is None or c.source in {x.id for x in s} for c in s)
+
+
+# ------------------------------------------------------------------------------------------- end to end
+def test_smoke_suite_writes_tables_curves_configs_and_commands(smoke: Path) -> None:
+    rows = _read_csv(smoke / "results.csv", drop=())
+    assert [(r["task"], r["algo"], r["model"], r["seeds"], r["metric"]) for r in rows] == [
+        ("arena_3v3", "mappo", "hgap", "2", "win_rate"), ("arena_3v3", "mappo", "gru", "2", "win_rate"),
+        ("arena_3v3", "maddpg", "hgap", "1", "win_rate")]
+    for r in rows:
+        assert 0 <= float(r["final_ci_low"]) <= float(r["final_mean"]) <= float(r["final_ci_high"]) <= 1
+        assert (float(r["return_ci_low"]) < float(r["return_mean"]) < float(r["return_ci_high"])) == (r["seeds"] == "2")
+        assert float(r["wall_s"]) > 0 and float(r["agent_steps_per_s"]) > 0
+    md = (smoke / "results.md").read_text()
+    assert "5 of 5 cells finished; budget 640 env steps per cell" in md and "Student-t interval over seeds" in md
+    assert "| arena_3v3 | maddpg | hgap | 1 |" in _section(md, "Results") and "![arena_3v3](curves_arena_3v3.png)" in md
+    assert (smoke / "curves_arena_3v3.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    cells = _read_csv(smoke / "cells.csv", drop=())
+    assert [c["cell"] for c in cells] == SMOKE_CELLS
+    commands = [line for line in (smoke / "commands.sh").read_text().splitlines() if line.startswith("python")]
+    assert commands == [c["command"] for c in cells]
+    for cell, command in zip(cells, commands):
+        run = cell_dir(smoke, cell["cell"])
+        assert (run / "checkpoints" / "last.pt").is_file() and (run / compare.DONE).is_file()
+        assert int(_read_csv(run / "metrics.csv")[-1]["env_steps"]) == 640
+        saved = OmegaConf.to_container(OmegaConf.load(smoke / cell["config"]))
+        args = shlex.split(command)
+        assert args[:3] == ["python", "-m", f"train.{cell['algo']}"] and f"seed={cell['seed']}" in args
+        with initialize_config_dir(version_base=None, config_dir=str(CONF)):  # the command composes the same run
+            again = compare.ALGOS[cell["algo"]].config_cls.from_any(compose(cell["algo"], overrides=args[3:]))
+        for key in ("total_steps", "seed", "num_envs", "eval", "torch_threads", "tensorboard"):
+            assert saved[key] == to_plain(dataclasses.asdict(again))[key], key
+        assert saved["task"]["episode_limit"] == again.task["episode_limit"] == 50
+        assert {k: saved["model"][k] for k in again.model} == again.model
+    multirun = OmegaConf.load(smoke / "logs" / "multirun.yaml").hydra.launcher  # cells ran through joblib
+    assert multirun._target_.endswith("JoblibLauncher") and multirun.n_jobs == 2
+
+
+def test_two_shards_merged_give_the_tables_of_one_unsharded_run(smoke: Path, tmp_path: Path) -> None:
+    shards = [tmp_path / "s1", tmp_path / "s2"]
+    first = _cli(["train.compare", "suite=smoke", "shard=1/2", f"out={shards[0]}"], tmp_path)  # as on two machines
+    assert compare.run_suite(_smoke_suite(), shards[1], jobs=1, shard="2/2") == []
+    _finish(first)
+    held = [{p.name for p in (d / "cells").iterdir()} for d in shards]
+    assert not held[0] & held[1] and sorted(held[0] | held[1]) == sorted(SMOKE_CELLS)
+    merged = tmp_path / "merged"
+    compare.run(_compose_compare([f"merge=[{shards[0]},{shards[1]}]", f"out={merged}"]))
+    assert _tables(merged) == _tables(smoke)
+    assert _tables(shards[0]) != _tables(smoke)  # a shard alone holds only its cells
+    with pytest.raises(ValueError, match="cell arena_3v3-mappo-hgap-s0 finished in .*s1 and .*merged; keep one"):
+        compare.merge([shards[0], merged], tmp_path / "again")
+
+
+def test_resuming_a_half_finished_suite_reruns_only_unfinished_cells(smoke: Path, tmp_path: Path,
+                                                                     capfd: pytest.CaptureFixture) -> None:
+    """Three cells finished, a MAPPO cell interrupted after its first iteration (it resumes, bit-exactly), and a
+    MADDPG cell that never wrote done.json (it starts again): the re-run trains those two only."""
+    out = tmp_path / "r"
+    shutil.copytree(smoke, out)
+    suite = compare.load_suite(out)
+    cells = {c.id: c for c in plan(suite)}
+    interrupted, restarted = "arena_3v3-mappo-hgap-s1", "arena_3v3-maddpg-hgap-s0"
+    shutil.rmtree(cell_dir(out, interrupted))
+
+    def stop(iteration: int, metrics: dict) -> None:
+        if iteration == 1:
+            raise KeyboardInterrupt
+
+    cell = cells[interrupted]
+    cfg = compare.compose_cell(cell, [*cell.train_overrides(out), f"run_dir={cell_dir(out, interrupted)}",
+                                      "progress=false"])
+    with pytest.raises(KeyboardInterrupt):
+        train(compare.ALGOS["mappo"], cfg, callback=stop)
+    (cell_dir(out, restarted) / compare.DONE).unlink()
+    kept = [c for c in SMOKE_CELLS if c not in (interrupted, restarted)]
+    files = (compare.DONE, "metrics.csv", "checkpoints/last.pt")
+    stamps = {c: [(cell_dir(out, c) / f).stat().st_mtime_ns for f in files] for c in kept}
+    capfd.readouterr()
+
+    assert compare.run_suite(suite, out, jobs=1, shard="1/1") == []
+    log = capfd.readouterr().out
+    assert "5 cells; 3 finished, 2 to run" in log
+    assert f"cell {interrupted}: resuming from its last.pt" in log
+    assert f"cell {restarted}: restarting from scratch" in log
+    for c in kept:  # not re-run: untouched, and their logs hold one run each
+        assert [(cell_dir(out, c) / f).stat().st_mtime_ns for f in files] == stamps[c]
+        assert (out / "logs" / f"{c}.log").read_text().count("=== ") == 1
+    for c in (interrupted, restarted):  # the same numbers as the uninterrupted run
+        assert _metrics(cell_dir(out, c)) == _metrics(cell_dir(smoke, c)), c
+    assert _tables(out) == _tables(smoke)
+    assert compare.run_suite(suite, out, jobs=1, shard="1/1") == []
+    assert "5 finished, 0 to run" in capfd.readouterr().out
+
+
+@pytest.mark.parametrize("name", ["smoke", "agents", "algos", "transfer", "fullinfo", "population", "graph"])
+def test_every_suite_file_plans_and_names_only_existing_tasks_and_models(name: str) -> None:
+    suite = OmegaConf.to_object(_compose_compare([f"suite={name}"]).suite)
+    cells = plan(suite)
+    assert cells and len({c.id for c in cells}) == len(cells)
+    if name == "graph":  # the grid's own override reaches its cells only
+        complete = [c for c in cells if c.label == "complete"]
+        assert len(complete) == 6 and all("model.graph=complete" in c.overrides for c in complete)
+        assert not any("model.graph=complete" in c.overrides for c in cells if c.label == "sensed")

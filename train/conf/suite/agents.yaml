@@ -1,0 +1,14 @@
+# Claim 1 (paper Table A3, Figs. 5 and 9): HGAP learns faster and wins more than the non-PI/PE agents, and at
+# least matches HPN. MAPPO with its defaults against the normal scripted AI; 30 cells.
+# Budget: 512,000 env steps per cell (20 iterations of 64 arenas x 400 steps), evaluated every 51,200 on 50
+# episodes. Expected wall time on 2 cores with jobs=2: about 2-2.5 h (estimated, not measured: ~1k env steps/s per
+# arena_5v5 cell with one torch thread, ~10 min per arena_5v5 cell and ~6 min per arena_3v3 cell).
+name: agents
+total_steps: 512000
+overrides:
+  - eval.every=51200
+  - eval.episodes=50
+  - torch_threads=1       # one core per cell: run with jobs=2 on 2 cores
+  - env_threads=1
+grids:
+  - {tasks: [arena_3v3, arena_5v5], algos: [mappo], models: [hgap, hpn, updet, deepset, gru], seeds: [0, 1, 2]}

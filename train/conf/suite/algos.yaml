@@ -1,0 +1,18 @@
+# Claim 2 (paper Figs. 6 and 8): HGAP helps inside both MAPPO and MADDPG. HGAP against GRU, each algorithm with
+# its defaults, on a battle and a navigation task; 24 cells.
+# Budget: 102,400 env steps per cell (4 MAPPO iterations of 64 x 400; 80 MADDPG iterations of 64 x 20), evaluated
+# every 25,600 on 50 episodes. MADDPG's exploration noise decays over half the budget (its default, 500k, would
+# barely decay). MADDPG costs ~25 s per iteration on arena_5v5 (README), so the suite is bounded by it.
+# Expected wall time on 2 cores with jobs=2: about 3.5-4 h (estimated, not measured: ~33 min per MADDPG cell,
+# ~3 min per MAPPO cell).
+name: algos
+total_steps: 102400
+overrides:
+  - eval.every=25600
+  - eval.episodes=50
+  - torch_threads=1
+  - env_threads=1
+algo_overrides:
+  maddpg: [noise_decay_steps=51200]
+grids:
+  - {tasks: [arena_5v5, spread_6], algos: [mappo, maddpg], models: [hgap, gru], seeds: [0, 1, 2]}

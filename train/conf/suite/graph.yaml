@@ -1,0 +1,16 @@
+# Claim 4 (paper Fig. 11) credits HGAP's robustness to fully informed opponents to its *complete* entity graph,
+# where out-of-sight slots stay nodes. HGAP-MAPPO with the sensed-only graph (the default, model.graph=sensed)
+# against the paper's complete graph (model.graph=complete), on arena_5v5 and arena_5v5_fullinfo; 12 cells.
+# Budget: 512,000 env steps per cell, evaluated every 51,200 on 50 episodes. Expected wall time on 2 cores with
+# jobs=2: about 1 h (estimated, not measured: ~10 min per arena_5v5 cell with one torch thread).
+name: graph
+total_steps: 512000
+overrides:
+  - eval.every=51200
+  - eval.episodes=50
+  - torch_threads=1
+  - env_threads=1
+grids:
+  - {label: sensed, tasks: [arena_5v5, arena_5v5_fullinfo], algos: [mappo], models: [hgap], seeds: [0, 1, 2]}
+  - {label: complete, tasks: [arena_5v5, arena_5v5_fullinfo], algos: [mappo], models: [hgap], seeds: [0, 1, 2],
+     overrides: [model.graph=complete]}
