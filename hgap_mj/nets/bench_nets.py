@@ -1,6 +1,6 @@
 """Forward and forward+backward timings and parameter counts of the agent networks and critics.
 
-Run ``python -m hgap_mj.nets.bench_nets [--json PATH]``. Inputs are synthetic, in the env's
+Run ``python -m hgap_mj.nets.bench_nets [--json PATH]`` (``--batch 4100 --unroll 10``: as in one PPO minibatch). Inputs are synthetic, in the env's
 observation layout: ``B`` = 64 arenas × 5 agents, ``M`` entity rows of which a fraction
 ``--sensed`` is sensed (unsensed rows zero, as the env gives them). Times are per call, on
 ``--threads`` torch threads: the best of ``--rounds`` interleaved blocks of ``--reps`` calls.
@@ -20,6 +20,7 @@ import numpy as np
 import torch
 from torch import Tensor, nn
 
+from hgap_mj.nets.base import unroll_steps
 from hgap_mj.nets.factory import AGENTS, CRITICS, build_agent, build_critic
 
 OWN_DIM = 24
@@ -102,8 +103,9 @@ def make_case(label: str, net: nn.Module, step: Callable[[], Tensor], num_entiti
     return Case(label, num_entities, sum(p.numel() for p in net.parameters()), forward, forward_backward)
 
 
-def build_cases(batch: int, entity_counts: list[int], sensed: float) -> list[Case]:
-    """Every agent network (plus ``VARIANTS``) and value critic at each entity count."""
+def build_cases(batch: int, entity_counts: list[int], sensed: float, unroll: int = 1) -> list[Case]:
+    """Every agent network (plus ``VARIANTS``) and value critic at each entity count; with ``unroll`` L > 1 the
+    agents run as PPO trains them, ``unroll_steps`` over ``batch // L`` sequences of L steps."""
     feature_names = {"own": [f"own_{i}" for i in range(OWN_DIM)], "entities": list(ENTITY_COLUMNS)}
     cases = []
     for m in entity_counts:
@@ -117,6 +119,11 @@ def build_cases(batch: int, entity_counts: list[int], sensed: float) -> list[Cas
             def agent_step(
                 agent: nn.Module = agent, inputs: tuple[Tensor, ...] = inputs, hidden: Tensor = hidden
             ) -> Tensor:
+                if unroll > 1:  # (U, L, 1, ...) sequences, no episode starts inside them
+                    seqs = [x[: batch // unroll * unroll].view(batch // unroll, unroll, 1, *x.shape[1:]) for x in inputs]
+                    starts = torch.zeros(batch // unroll, unroll, dtype=torch.bool)
+                    mean, _, logits = unroll_steps(agent, *seqs, starts, hidden[: batch // unroll].unsqueeze(1))
+                    return mean.sum() + logits.sum()
                 out = agent(*inputs, hidden)
                 return out.move_mean.sum() + out.engage_logits.sum() + out.hidden.sum()
 
@@ -132,14 +139,14 @@ def build_cases(batch: int, entity_counts: list[int], sensed: float) -> list[Cas
     return cases
 
 
-def run(batch: int, entity_counts: list[int], sensed: float, reps: int, rounds: int) -> list[BenchRow]:
+def run(batch: int, entity_counts: list[int], sensed: float, reps: int, rounds: int, unroll: int = 1) -> list[BenchRow]:
     """Times every case; each time is the best over ``rounds`` of a block of ``reps`` calls.
 
     Rounds interleave all cases, and the best round is kept (as ``timeit`` recommends): on a
     shared 2-core machine, other processes slow whole stretches of calls, and a descheduled
     OpenMP thread stalls its partner, so means and medians mostly measure the neighbours.
     """
-    cases = build_cases(batch, entity_counts, sensed)
+    cases = build_cases(batch, entity_counts, sensed, unroll)
     for case in cases:  # warm-up (allocator, oneDNN primitive caches)
         block_ms(case.forward, 3)
         block_ms(case.forward_backward, 3)
@@ -176,15 +183,18 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--reps", type=int, default=5, help="calls per timed block")
     parser.add_argument("--rounds", type=int, default=6, help="interleaved rounds; the best block counts")
     parser.add_argument("--threads", type=int, default=2, help="torch threads")
+    parser.add_argument("--unroll", type=int, default=1,
+                        help="L > 1: agents run as in PPO's update, unroll_steps over batch/L sequences of L steps "
+                             "(--batch 4100 --unroll 10: one default minibatch)")
     parser.add_argument("--json", type=str, default=None, help="also write the rows as JSON to this path")
     args = parser.parse_args(argv)
 
     torch.set_num_threads(args.threads)
     torch.manual_seed(0)
     load = os.getloadavg()[0]
-    rows = run(args.batch, args.entities, args.sensed, args.reps, args.rounds)
+    rows = run(args.batch, args.entities, args.sensed, args.reps, args.rounds, args.unroll)
     print(
-        f"batch {args.batch}, sensed {args.sensed:.0%}, {args.threads} torch threads, torch {torch.__version__}, "
+        f"batch {args.batch}" + (f" as sequences of {args.unroll} steps" if args.unroll > 1 else "") + f", sensed {args.sensed:.0%}, {args.threads} torch threads, torch {torch.__version__}, "
         f"load average at start {load:.2f}" + (" (other processes running: expect noise)" if load > 0.5 else "")
     )
     print(format_table(rows))
@@ -193,6 +203,7 @@ def main(argv: list[str] | None = None) -> None:
             "batch": args.batch,
             "sensed": args.sensed,
             "threads": args.threads,
+            "unroll": args.unroll,
             "torch": torch.__version__,
             "load_average": load,
         }
