@@ -19,6 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from hgap_mj.algos.evaluation import t_interval
+from hgap_mj.algos.runlog import rate_metric
 from hgap_mj.atomic import atomic_path, atomic_write_text
 from train.suite import Cell
 
@@ -63,7 +64,7 @@ def read_run(run_dir: Path) -> RunCurve:
     with (run_dir / "metrics.csv").open(newline="") as f:
         reader = csv.DictReader(f)
         rows = list(reader)
-        metric = "coverage" if "eval/coverage" in (reader.fieldnames or ()) else "win_rate"
+        metric = rate_metric(reader.fieldnames or ())
     evals = [r for r in rows if r.get(f"eval/{metric}", "") != ""]
     if not evals:
         raise ValueError(f"{run_dir / 'metrics.csv'} holds no evaluation")

@@ -76,7 +76,7 @@ class RunLogger:
 
         path = self.run_dir / "curves.png"
         fig, axes = plt.subplots(1, 2, figsize=(10, 3.8))
-        rate = ("coverage", "landmark coverage at episode end") if "eval/coverage" in self.columns else ("win_rate", "win rate")
+        rate = ("coverage", "landmark coverage at episode end") if rate_metric(self.columns) == "coverage" else ("win_rate", "win rate")
         for ax, key, label in ((axes[0], *rate), (axes[1], "return", "episode return")):
             for prefix, style, name in (("train", "-", "sampled policy (training episodes)"),
                                         ("eval", "o-", "evaluation")):
@@ -107,6 +107,12 @@ class RunLogger:
         self._file.close()
         if self.tb is not None:
             self.tb.close()
+
+
+def rate_metric(columns: Sequence[str]) -> str:
+    """The success measure of a run's ``metrics.csv`` columns: ``coverage`` for tasks that log ``eval/coverage``
+    (they have no wins), else ``win_rate``."""
+    return "coverage" if "eval/coverage" in columns else "win_rate"
 
 
 def _fmt(v: Any) -> Any:
