@@ -14,7 +14,11 @@ meaningful; absolute rates depend on the machine. Per arena count B it reports:
 - sim_seconds_per_wall_second: simulated time advanced per second, summed over arenas;
 - contacts_per_robot and us_per_physics_step (single arena, single thread);
 - env_steps_per_s, env_over_physics (env step time / physics time, target <= 1.25) once the env exists;
-- with --peer vmas, VMAS navigation (10 agents, 64 envs, CPU, random actions) and ours_over_vmas.
+- with --peer vmas, at the largest B: VMAS navigation (10 agents, CPU, random actions) timed in windows
+  interleaved with our env's, ours_over_vmas (env-steps/s) and ours_over_vmas_sim_time (simulated seconds per
+  wall second: a VMAS step is 0.1 s, ours `control_dt`).
+
+It prints the core count and the load average first: figures taken beside other jobs are not measurements.
 
 With --train it instead runs the default MAPPO config (``python -m train.mappo`` with no
 overrides but the budget) for a fixed number of iterations and reports, first iteration left out
@@ -148,7 +152,10 @@ def main(argv: list[str] | None = None) -> dict:
         return _report(bench_soak_train(args.task, args.soak_train, args.threads), args.json)
 
     nthread = args.threads or os.cpu_count() or 1
-    results: dict = {"task": args.task, "cores": os.cpu_count(), "threads": nthread,
+    load = os.getloadavg()
+    print(f"{os.cpu_count()} cores, load average {load[0]:.2f} {load[1]:.2f} {load[2]:.2f} (1, 5, 15 min): "
+          "figures taken beside other jobs are not measurements")
+    results: dict = {"task": args.task, "cores": os.cpu_count(), "threads": nthread, "load_average": list(load),
                      "mujoco": mujoco.__version__, "model": bench_model(args.task)}
     for b in args.envs:
         results[f"B={b}"] = bench_world(args.task, b, args.seconds, nthread)
@@ -284,15 +291,20 @@ def bench_soak_train(task: str, iterations: int, threads: int = 0) -> dict:
             "rss_growth_second_half_mib": rss[-1] - rss[half], "rss_per_iteration_mib": [round(r, 1) for r in rss]}
 
 
-def bench_env(task: str, num_envs: int, seconds: float, nthread: int) -> dict[str, float]:
-    """VecEnv.step (sensing, engagement, opponents, rewards) against the physics it contains."""
+def _env_stepper(task: str, num_envs: int, nthread: int):
+    """(step(i), env): VecEnv.step with random wheel commands and no engagements."""
     import hgap_mj
 
     env = hgap_mj.make_vec_env(task, num_envs, nthread=nthread, seed=0)
     env.reset(0)
-    rng = np.random.default_rng(0)
-    moves = rng.uniform(-1, 1, (64, num_envs, env.num_agents, 2))
+    moves = np.random.default_rng(0).uniform(-1, 1, (64, num_envs, env.num_agents, 2))
     engage = np.zeros((num_envs, env.num_agents), dtype=np.int64)
+    return (lambda i: env.step(moves[i % 64], engage)), env
+
+
+def bench_env(task: str, num_envs: int, seconds: float, nthread: int) -> dict[str, float]:
+    """VecEnv.step (sensing, engagement, opponents, rewards) against the physics it contains."""
+    step_env, env = _env_stepper(task, num_envs, nthread)
     physics = 0.0
     step = env.world.step
 
@@ -305,10 +317,10 @@ def bench_env(task: str, num_envs: int, seconds: float, nthread: int) -> dict[st
 
     env.world.step = timed_step
     for i in range(5):  # warm-up
-        env.step(moves[i], engage)
+        step_env(i)
     physics, n, start = 0.0, 0, time.perf_counter()
     while time.perf_counter() - start < seconds:
-        env.step(moves[n % 64], engage)
+        step_env(n)
         n += 1
     total = time.perf_counter() - start
     env.world.step = step
@@ -319,19 +331,33 @@ def bench_env(task: str, num_envs: int, seconds: float, nthread: int) -> dict[st
     }
 
 
-def bench_vmas(num_envs: int, seconds: float) -> float:
-    """VMAS navigation, 10 agents (collisions and lidar on, as by default), CPU, random actions: env-steps/s."""
+def _vmas_stepper(num_envs: int):
+    """(step(i), seconds of simulated time per step): VMAS navigation, 10 agents (collisions and lidar on, as by
+    default), CPU, random actions."""
     import torch
     import vmas
 
     torch.set_num_threads(os.cpu_count() or 1)
     env = vmas.make_env("navigation", num_envs=num_envs, device="cpu", continuous_actions=True, n_agents=10, seed=0)
     env.reset()
+    return (lambda i: env.step([env.get_random_action(a) for a in env.agents])), float(env.world.dt)
 
-    def step(i: int) -> None:
-        env.step([env.get_random_action(a) for a in env.agents])
 
-    return _rate(step, seconds) * num_envs
+def bench_peer(task: str, num_envs: int, seconds: float, nthread: int) -> dict[str, float]:
+    """Our env and VMAS at the same B, in interleaved timing windows (best of 3 each), so that a load change on
+    the machine hits both alike. Rates in env-steps/s, and simulated seconds per wall second (summed over arenas)."""
+    ours, env = _env_stepper(task, num_envs, nthread)
+    vmas_step, vmas_dt = _vmas_stepper(num_envs)
+    rates = _best_rates({"ours": ours, "vmas": vmas_step}, 2 * seconds)
+    ours_rate, vmas_rate = rates["ours"] * num_envs, rates["vmas"] * num_envs
+    ours_sim, vmas_sim = ours_rate * env.task.sim.control_dt, vmas_rate * vmas_dt
+    return {
+        "peer_num_envs": num_envs,
+        "ours_env_steps_per_s": ours_rate, "vmas_env_steps_per_s": vmas_rate, "ours_over_vmas": ours_rate / vmas_rate,
+        "ours_sim_seconds_per_wall_second": ours_sim, "vmas_sim_seconds_per_wall_second": vmas_sim,
+        "ours_over_vmas_sim_time": ours_sim / vmas_sim,
+        "ours_control_dt_s": env.task.sim.control_dt, "vmas_dt_s": vmas_dt,
+    }
 
 
 def _extend(results: dict, args: argparse.Namespace, nthread: int) -> None:
@@ -339,11 +365,7 @@ def _extend(results: dict, args: argparse.Namespace, nthread: int) -> None:
     for b in args.envs:
         results[f"B={b}"].update(bench_env(args.task, b, args.seconds, nthread))
     if args.peer == "vmas":
-        b = max(args.envs)
-        vmas_rate = bench_vmas(b, args.seconds)
-        ours = results[f"B={b}"]["env_steps_per_s"]
-        results["peer"] = {"vmas_env_steps_per_s": vmas_rate, "ours_env_steps_per_s": ours,
-                           "ours_over_vmas": ours / vmas_rate, "peer_num_envs": b}
+        results["peer"] = bench_peer(args.task, max(args.envs), args.seconds, nthread)
 
 
 if __name__ == "__main__":

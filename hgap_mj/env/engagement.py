@@ -28,6 +28,10 @@ class UnitStats:
     fov: np.ndarray
     heals: np.ndarray
 
+    def take(self, arenas: np.ndarray | slice) -> "UnitStats":
+        """The stats of some arenas (an index array or a slice)."""
+        return UnitStats(*(getattr(self, f.name)[arenas] for f in dataclasses.fields(self)))
+
 
 def engage_mask(
     poses: np.ndarray,
@@ -44,7 +48,8 @@ def engage_mask(
 
     Args:
         poses: (B, R, 3); alive: (B, R) bool; health, cooldown_left: (B, R).
-        seen, clear: (B, R, R) bool sensed and line-of-sight.
+        seen, clear: (B, R, R) bool sensed and line of sight (full-information opponents know robots they do not
+            see, so a clear shot is checked on its own).
         stats: unit stats; team: (R,); slots: (R, M) robot index of each entity slot.
     """
     B, R = alive.shape

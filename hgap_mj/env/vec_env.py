@@ -257,88 +257,123 @@ class VecEnv:
         return self._obs
 
     # ----------------------------------------------------------- observation
-    def _line_of_sight(self) -> np.ndarray:
-        """(B, R, R) symmetric clear-line matrix from one batched ray query."""
+    def _ray_ids(self, arenas: np.ndarray | slice) -> np.ndarray | None:
+        return None if isinstance(arenas, slice) else arenas
+
+    def _line_of_sight(self, arenas: np.ndarray | slice, poses: np.ndarray, alive: np.ndarray,
+                       stats: UnitStats) -> np.ndarray:
+        """(n, R, R) bool symmetric clear-line matrix from one batched ray query.
+
+        Rays are cast only for the pairs where one robot has the other within its reach: the larger of its sight
+        radius and weapon range, and of its FOV and firing arc (padded to the arena with most such pairs). No
+        rule reads the other pairs, which stay True."""
+        reach = visibility(poses, alive, np.maximum(stats.sight, stats.weapon_range),
+                           np.maximum(stats.fov, stats.firing_arc))
         i, j = self._pairs[:, 0], self._pairs[:, 1]
-        clear = np.ones((self.num_envs, self.num_robots, self.num_robots), dtype=bool)
-        ok = self.world.line_of_sight(i, j)
-        clear[:, i, j] = ok
-        clear[:, j, i] = ok
+        candidate = reach[:, i, j] | reach[:, j, i]  # (n, P)
+        clear = np.ones_like(reach)
+        K = int(candidate.sum(axis=1).max(initial=0))
+        if K == 0:
+            return clear
+        pick = np.argsort(~candidate, axis=1, kind="stable")[:, :K]  # (n, K) candidate pairs first
+        ok = self.world.line_of_sight(i[pick], j[pick], self._ray_ids(arenas))
+        rows = np.arange(len(clear))[:, None]
+        clear[rows, i[pick], j[pick]] = ok
+        clear[rows, j[pick], i[pick]] = ok
         return clear
 
-    def _lidar(self, poses: np.ndarray) -> np.ndarray:
-        """(B, N, rays) normalised range readings (1 = nothing within lidar_range)."""
-        N, K = self.num_agents, self.task.lidar_rays
-        angles = poses[:, :N, 2:3] + self._lidar_dirs  # (B, N, K)
+    def _lidar(self, arenas: np.ndarray | slice, poses: np.ndarray) -> np.ndarray:
+        """(n, N, rays) normalised range readings (1 = nothing within lidar_range)."""
+        n, N, K = len(poses), self.num_agents, self.task.lidar_rays
+        angles = poses[:, :N, 2:3] + self._lidar_dirs  # (n, N, K)
         vec = np.stack([np.cos(angles), np.sin(angles), np.zeros_like(angles)], axis=-1) * self.task.lidar_range
-        origin = self.world.sensor_positions()[:, :N, None, :].repeat(K, axis=2)
-        exclude = np.broadcast_to(self.world.arena.chassis_body[:N, None], (self.num_envs, N, K))
-        dist, _ = self.world.ray(origin.reshape(self.num_envs, -1, 3), vec.reshape(self.num_envs, -1, 3),
-                                 exclude.reshape(self.num_envs, -1))
+        origin = self.world.sensor_positions()[arenas, :N, None, :].repeat(K, axis=2)
+        exclude = np.broadcast_to(self.world.arena.chassis_body[:N, None], (n, N, K))
+        dist, _ = self.world.ray(origin.reshape(n, -1, 3), vec.reshape(n, -1, 3), exclude.reshape(n, -1),
+                                 self._ray_ids(arenas))
         dist = np.where(dist < 0, 1.0, np.minimum(dist, 1.0))
-        return dist.reshape(self.num_envs, N, K)
+        return dist.reshape(n, N, K)
 
-    def _sense_landmarks(self, poses: np.ndarray, alive: np.ndarray) -> np.ndarray:
-        """(B, N, L) bool: learner k senses landmark l (sight radius and FOV, then one batched ray query for
+    def _sense_landmarks(self, arenas: np.ndarray | slice, poses: np.ndarray, alive: np.ndarray,
+                         stats: UnitStats) -> np.ndarray:
+        """(n, N, L) bool: learner k senses landmark l (sight radius and FOV, then one batched ray query for
         occlusion, cast only for the pairs within sight and FOV: most landmarks are out of sight in big arenas)."""
-        B, N, L = self.num_envs, self.num_agents, self.num_landmarks
-        landmarks = self.scenario.landmarks
-        near = point_visibility(poses[:, :N], alive[:, :N], self.stats.sight[:, :N], self.stats.fov[:, :N],
-                                landmarks, np.ones((B, N, L), dtype=bool)).reshape(B, N * L)
+        n, N, L = len(poses), self.num_agents, self.num_landmarks
+        landmarks = self.scenario.landmarks[arenas]
+        near = point_visibility(poses[:, :N], alive[:, :N], stats.sight[:, :N], stats.fov[:, :N],
+                                landmarks, np.ones((n, N, L), dtype=bool)).reshape(n, N * L)
         K = int(near.sum(axis=1).max(initial=0))
         if K == 0:
-            return near.reshape(B, N, L)
-        pick = np.argsort(~near, axis=1, kind="stable")[:, :K]  # (B, K) candidate pairs first; the rest is padding
+            return near.reshape(n, N, L)
+        pick = np.argsort(~near, axis=1, kind="stable")[:, :K]  # (n, K) candidate pairs first; the rest is padding
         points = np.concatenate([np.take_along_axis(landmarks, (pick % L)[..., None], axis=1),
-                                 np.full((B, K, 1), SIGHT_HEIGHT)], axis=-1)
-        clear = np.ones((B, N * L), dtype=bool)
-        np.put_along_axis(clear, pick, self.world.line_of_sight_to_points(pick // L, points), axis=1)
-        return (near & clear).reshape(B, N, L)
+                                 np.full((n, K, 1), SIGHT_HEIGHT)], axis=-1)
+        clear = np.ones((n, N * L), dtype=bool)
+        np.put_along_axis(clear, pick, self.world.line_of_sight_to_points(pick // L, points, self._ray_ids(arenas)),
+                          axis=1)
+        return (near & clear).reshape(n, N, L)
 
-    def observe(self) -> Obs:
-        """Sense, and build every learner's observation and the engage masks of all robots, from the current state."""
-        task, N = self.task, self.num_agents
-        poses = self.world.robot_poses()
-        vel = self.world.robot_velocities()
-        alive = self.alive
-        clear = self._line_of_sight()
-        seen = visibility(poses, alive, self.stats.sight, self.stats.fov, clear)
+    def observe(self, arenas: np.ndarray | None = None) -> Obs:
+        """Sense, and build every learner's observation and the engage masks of all robots, from the current state.
+
+        With `arenas` (indices), only those are observed again (after their reset) and written into the last
+        observation, which is returned; the other arenas keep theirs."""
+        if arenas is None:
+            obs, self._seen, self._mask, self._health_frac, self._state_rows = self._observe(slice(None))
+            return obs
+        assert self._obs is not None, "observe(arenas) updates the last observation: call observe() first"
+        obs, seen, mask, health_frac, state_rows = self._observe(arenas)
+        for k, v in obs.items():
+            self._obs[k][arenas] = v
+        self._seen[arenas], self._mask[arenas], self._health_frac[arenas] = seen, mask, health_frac
+        self._state_rows[arenas] = state_rows
+        return self._obs
+
+    def _observe(self, arenas: np.ndarray | slice) -> tuple[Obs, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """The observation of some arenas, and the robots' sensing, engage masks, health fractions and true entity
+        rows that the built-in controllers and `state()` read."""
+        task, N, R = self.task, self.num_agents, self.num_robots
+        poses = self.world.robot_poses()[arenas]
+        vel = self.world.robot_velocities()[arenas]
+        alive = self.alive[arenas]
+        stats, units = self.stats.take(arenas), self.units[arenas]
+        clear = self._line_of_sight(arenas, poses, alive, stats)
+        seen = visibility(poses, alive, stats.sight, stats.fov, clear)
         if task.opponent_full_info:
             seen[:, N:] = alive[:, N:, None]
-            seen[:, np.arange(N, self.num_robots), np.arange(N, self.num_robots)] = False
-        health_frac = self.health / self.stats.max_health
-        cool_frac = np.clip(self.cooldown_left / self.stats.cooldown, 0.0, 1.0)
+            seen[:, np.arange(N, R), np.arange(N, R)] = False
+        health_frac = self.health[arenas] / stats.max_health
+        cool_frac = np.clip(self.cooldown_left[arenas] / stats.cooldown, 0.0, 1.0)
         learners = np.arange(N)
-        rows = entity_rows(poses, vel, health_frac, cool_frac, self.team, self.units, alive, self.stats.sight,
+        rows = entity_rows(poses, vel, health_frac, cool_frac, self.team, units, alive, stats.sight,
                            learners, self.slots[:N])
-        sensed = seen[:, learners[:, None], self.slots[:N]]  # (B, N, R - 1)
-        landmark_seen = np.zeros((self.num_envs, N, self.num_landmarks), dtype=bool)
+        sensed = seen[:, learners[:, None], self.slots[:N]]  # (n, N, R - 1)
+        landmark_seen = np.zeros((len(poses), N, self.num_landmarks), dtype=bool)
         if self.num_landmarks:
-            landmark_seen = self._sense_landmarks(poses, alive)
-            rows = np.concatenate([rows, point_rows(poses[:, :N], vel[:, :N], self.scenario.landmarks,
-                                                    self.stats.sight[:, :N])], axis=2)
-            sensed = np.concatenate([sensed, landmark_seen], axis=2)  # (B, N, M)
-        mask = self.scenario.engage_mask(poses, alive, seen, clear, landmark_seen)
+            landmark_seen = self._sense_landmarks(arenas, poses, alive, stats)
+            rows = np.concatenate([rows, point_rows(poses[:, :N], vel[:, :N], self.scenario.landmarks[arenas],
+                                                    stats.sight[:, :N])], axis=2)
+            sensed = np.concatenate([sensed, landmark_seen], axis=2)  # (n, N, M)
+        mask = self.scenario.engage_mask(arenas, poses, alive, seen, clear, landmark_seen)
         own_v = body_frame(poses[:, :N], vel[:, :N, None, :2])[:, :, 0] / SPEED_SCALE
         own = np.concatenate([
             health_frac[:, :N, None], cool_frac[:, :N, None], own_v, vel[:, :N, 2:3] / YAW_RATE_SCALE,
             np.sin(poses[:, :N, 2:3]), np.cos(poses[:, :N, 2:3]),
             poses[:, :N, 0:1] / (task.arena_width / 2), poses[:, :N, 1:2] / (task.arena_height / 2),
-            np.eye(len(UNIT_NAMES))[self.units[:, :N]],
-            self.stats.weapon_range[:, :N, None] / 3.0, self.stats.sight[:, :N, None] / 5.0,
+            np.eye(len(UNIT_NAMES))[units[:, :N]],
+            stats.weapon_range[:, :N, None] / 3.0, stats.sight[:, :N, None] / 5.0,
         ], axis=-1)
         if task.lidar_rays:
-            own = np.concatenate([own, self._lidar(poses)], axis=-1)
+            own = np.concatenate([own, self._lidar(arenas, poses)], axis=-1)
         own = own * alive[:, :N, None]
-        self._seen, self._mask, self._health_frac = seen, mask, health_frac
-        self._state_rows = rows.astype(np.float32)
-        return {
+        obs = {
             "own": own.astype(np.float32),
             "entities": (rows * sensed[..., None]).astype(np.float32),
             "entity_mask": sensed,
             "engage_mask": mask[:, :N],
             "alive": alive[:, :N].copy(),
         }
+        return obs, seen, mask, health_frac, rows.astype(np.float32)
 
     def state(self) -> dict[str, np.ndarray]:
         """Agent-specific global state for a centralised critic: each agent's own features and the true,
@@ -447,7 +482,6 @@ class VecEnv:
             info["final_health"] = self.health.copy()
             info["final_alive"] = alive.copy()
             self._reset_arenas(ids)
-            obs = self.observe()
-        self._obs = obs
+            obs = self.observe(ids)
         team_reward = np.repeat(reward[:, None], N, axis=1).astype(np.float32)
         return (obs, team_reward, np.repeat(terminated[:, None], N, axis=1), np.repeat(truncated[:, None], N, axis=1), info)

@@ -301,51 +301,58 @@ class BatchedWorld:
         return pos
 
     # ------------------------------------------------------------------- rays
-    def ray(self, origins: np.ndarray, vectors: np.ndarray, exclude_body: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Cast rays against sight-blocking geoms (walls, obstacles, wrecks) in every arena.
+    def ray(self, origins: np.ndarray, vectors: np.ndarray, exclude_body: np.ndarray,
+            ids: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """Cast rays against sight-blocking geoms (walls, obstacles, wrecks) in every arena, or in arenas `ids`.
 
         Args:
-            origins: (B, K, 3) ray origins.
-            vectors: (B, K, 3) ray vectors; distances are returned in units of |vector|.
-            exclude_body: (B, K) body id each ray ignores, or -1.
+            origins: (n, K, 3) ray origins, n = B or len(ids).
+            vectors: (n, K, 3) ray vectors; distances are returned in units of |vector|.
+            exclude_body: (n, K) body id each ray ignores, or -1.
+            ids: the arenas, or None for all.
 
         Returns:
-            dist (B, K), -1 for a miss; geom id (B, K), -1 for a miss.
+            dist (n, K), -1 for a miss; geom id (n, K), -1 for a miss.
         """
-        return self.batch.ray(origins, vectors, self._ray_groups, True, exclude_body)
+        return self.batch.ray(origins, vectors, self._ray_groups, True, exclude_body, ids=ids)
 
-    def line_of_sight_to_points(self, observers: np.ndarray, points: np.ndarray) -> np.ndarray:
+    def line_of_sight_to_points(self, observers: np.ndarray, points: np.ndarray,
+                                ids: np.ndarray | None = None) -> np.ndarray:
         """Whether nothing opaque lies between robots' sensors and fixed points (landmarks).
 
         Args:
-            observers: (B, K) or (K,) robot index of each ray.
-            points: (B, K, 3) world point of each ray.
+            observers: (n, K) or (K,) robot index of each ray.
+            points: (n, K, 3) world point of each ray.
+            ids: the n arenas, or None for all B.
 
         Returns:
-            (B, K) bool: true where the segment from the observer's sensor to the point is clear of walls,
+            (n, K) bool: true where the segment from the observer's sensor to the point is clear of walls,
             obstacles and wrecks.
         """
         observers = np.broadcast_to(observers, points.shape[:2])
-        origins = np.take_along_axis(self.sensor_positions(), observers[..., None], axis=1)
-        dist, _ = self.ray(origins, points - origins, self.arena.chassis_body[observers])
+        sensors = self.sensor_positions() if ids is None else self.sensor_positions()[ids]
+        origins = np.take_along_axis(sensors, observers[..., None], axis=1)
+        dist, _ = self.ray(origins, points - origins, self.arena.chassis_body[observers], ids)
         return ~((dist >= 0) & (dist < 1))
 
-    def line_of_sight(self, observers: np.ndarray, targets: np.ndarray) -> np.ndarray:
+    def line_of_sight(self, observers: np.ndarray, targets: np.ndarray, ids: np.ndarray | None = None) -> np.ndarray:
         """Whether nothing opaque lies between robots' sensors.
 
         Args:
-            observers: (K,) robot indices.
-            targets: (K,) robot indices.
+            observers: (K,) or (n, K) robot indices (per arena in the second form).
+            targets: the same shape, robot indices.
+            ids: the n arenas, or None for all B.
 
         Returns:
-            (B, K) bool: true where the segment from observer k's sensor to target k's sensor is clear
+            (n, K) bool: true where the segment from observer k's sensor to target k's sensor is clear
             of walls, obstacles and wrecks other than the target itself.
         """
-        sensors = self.sensor_positions()
-        origins = sensors[:, observers]
-        vectors = sensors[:, targets] - origins
-        exclude = np.broadcast_to(self.arena.chassis_body[observers], (self.num_envs, len(observers)))
-        dist, geom = self.ray(origins, vectors, exclude)
+        sensors = self.sensor_positions() if ids is None else self.sensor_positions()[ids]
+        shape = (len(sensors), np.shape(observers)[-1])
+        observers, targets = np.broadcast_to(observers, shape), np.broadcast_to(targets, shape)
+        origins = np.take_along_axis(sensors, observers[..., None], axis=1)
+        vectors = np.take_along_axis(sensors, targets[..., None], axis=1) - origins
+        dist, geom = self.ray(origins, vectors, self.arena.chassis_body[observers], ids)
         hit_body = self.arena.model.geom_bodyid[geom]
         blocked = (dist >= 0) & (dist < 1) & (hit_body != self.arena.chassis_body[targets])
         return ~blocked

@@ -36,13 +36,16 @@ class Scenario:
     def reset(self, ids: np.ndarray, rng: np.random.Generator) -> None:
         """Draw the per-arena state of arenas `ids` (n,) for a new episode (after the robots are placed)."""
 
-    def engage_mask(self, poses: np.ndarray, alive: np.ndarray, seen: np.ndarray, clear: np.ndarray,
-                    landmark_seen: np.ndarray) -> np.ndarray:
-        """(B, R, M+1) bool engage mask; column 0 ("none") is always allowed.
+    def engage_mask(self, arenas: np.ndarray | slice, poses: np.ndarray, alive: np.ndarray, seen: np.ndarray,
+                    clear: np.ndarray, landmark_seen: np.ndarray) -> np.ndarray:
+        """(n, R, M+1) bool engage mask of n arenas; column 0 ("none") is always allowed.
 
         Args:
-            poses: (B, R, 3); alive: (B, R) bool; seen, clear: (B, R, R) robot sensing and line of sight.
-            landmark_seen: (B, N, L) bool, learner k senses landmark l.
+            arenas: which arenas (an index array, or a slice for all): the others are given for them only.
+            poses: (n, R, 3); alive: (n, R) bool; seen: (n, R, R) robot sensing.
+            clear: (n, R, R) line of sight, cast only for pairs within one robot's sight or weapon reach (radius
+                and angle); True elsewhere, where no rule needs it.
+            landmark_seen: (n, N, L) bool, learner k senses landmark l.
         """
         raise NotImplementedError
 

@@ -14,10 +14,11 @@ class Battle(Scenario):
     """Damage dealt, plus a kill bonus, plus a win bonus, normalised so that a perfect episode sums to
     `reward_scale`; an episode ends when a team is wiped out. Engagement columns target robots."""
 
-    def engage_mask(self, poses: np.ndarray, alive: np.ndarray, seen: np.ndarray, clear: np.ndarray,
-                    landmark_seen: np.ndarray) -> np.ndarray:
+    def engage_mask(self, arenas: np.ndarray | slice, poses: np.ndarray, alive: np.ndarray, seen: np.ndarray,
+                    clear: np.ndarray, landmark_seen: np.ndarray) -> np.ndarray:
         env = self.env
-        return engage_mask(poses, alive, env.health, env.cooldown_left, seen, clear, env.stats, env.team, env.slots)
+        return engage_mask(poses, alive, env.health[arenas], env.cooldown_left[arenas], seen, clear,
+                           env.stats.take(arenas), env.team, env.slots)
 
     def act(self, engage: np.ndarray, mask: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         env, N = self.env, self.env.num_agents

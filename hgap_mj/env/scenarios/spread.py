@@ -66,8 +66,8 @@ class Spread(Scenario):
     def _first_landmark_column(self) -> int:
         return self.env.num_robots  # column 0 is "none", then R - 1 robot rows, then the landmark rows
 
-    def engage_mask(self, poses: np.ndarray, alive: np.ndarray, seen: np.ndarray, clear: np.ndarray,
-                    landmark_seen: np.ndarray) -> np.ndarray:
+    def engage_mask(self, arenas: np.ndarray | slice, poses: np.ndarray, alive: np.ndarray, seen: np.ndarray,
+                    clear: np.ndarray, landmark_seen: np.ndarray) -> np.ndarray:
         """Claims only: robot columns are never valid, a landmark column is valid while that landmark is sensed."""
         B, R = alive.shape
         return np.concatenate([np.ones((B, R, 1), bool), np.zeros((B, R, R - 1), bool), landmark_seen], axis=-1)

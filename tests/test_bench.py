@@ -1,0 +1,30 @@
+"""The benchmark runs and reports the figures under the names the README and the issues use (not a timing test)."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from hgap_mj import bench
+
+
+def test_bench_reports_physics_env_and_load_figures(tmp_path, capsys):
+    out = tmp_path / "bench.json"
+    results = bench.main(["--envs", "2", "--seconds", "0.05", "--json", str(out)])
+    assert json.loads(out.read_text()) == results
+    assert results["cores"] >= 1 and len(results["load_average"]) == 3
+    assert "load average" in capsys.readouterr().out
+    fig = results["B=2"]
+    for key in ("raw_physics_steps_per_s", "world_physics_steps_per_s", "env_steps_per_s", "env_over_physics"):
+        assert fig[key] > 0
+    assert fig["env_over_physics"] >= 1.0  # the env step contains the physics step
+
+
+def test_bench_peer_reports_both_rates_and_sim_time():
+    pytest.importorskip("vmas")
+    peer = bench.bench_peer("arena_3v3", 2, 0.05, 1)
+    assert peer["vmas_dt_s"] == pytest.approx(0.1)
+    assert peer["ours_over_vmas"] == pytest.approx(peer["ours_env_steps_per_s"] / peer["vmas_env_steps_per_s"])
+    assert peer["ours_over_vmas_sim_time"] == pytest.approx(
+        peer["ours_over_vmas"] * peer["ours_control_dt_s"] / peer["vmas_dt_s"])
