@@ -329,49 +329,6 @@ def test_final_state_matches_final_obs():
     assert not np.array_equal(info["final_obs"]["own"], env.observe()["own"])  # the arenas were reset
 
 
-@pytest.mark.parametrize("task, overrides", [
-    ("arena_hetero_5v5", {}), ("arena_5v5_obstacles", {}), ("arena_5v5_fullinfo", {}),
-    ("arena_5v5_obstacles", {"opponent_full_info": True, "sight_radius": 1.2, "fov_deg": 40.0}),  # weapons reach further
-])
-def test_robot_sight_casts_rays_only_within_reach_yet_equals_casting_them_all(task, overrides):
-    """Line-of-sight rays are cast only for pairs within one robot's sight or weapon reach; sensing and every
-    robot's engage mask equal the brute-force ones from a ray per pair, along fights with wrecks. One arena per
-    env, so that no other arena's pairs pad the query."""
-    from hgap_mj.env.engagement import engage_mask
-    from hgap_mj.env.sensing import visibility
-
-    skipped_hidden = one_sided_hidden = wrecks = 0
-    for seed in range(3):
-        env = hgap_mj.make_vec_env(task, 1, seed=seed, **overrides)
-        env.reset(seed)
-        R, N = env.num_robots, env.num_agents
-        i, j = env._pairs[:, 0], env._pairs[:, 1]
-        for step in range(150):
-            env.step(*env.team_actions(0, "scripted"))
-            if step % 5:
-                continue
-            ok = env.world.line_of_sight(i, j)
-            clear = np.ones((1, R, R), dtype=bool)
-            clear[:, i, j], clear[:, j, i] = ok, ok
-            poses, alive, stats = env.robot_poses(), env.alive, env.stats
-            seen = visibility(poses, alive, stats.sight, stats.fov, clear)
-            if env.task.opponent_full_info:
-                seen[:, N:] = alive[:, N:, None]
-                seen[:, np.arange(N, R), np.arange(N, R)] = False
-            mask = engage_mask(poses, alive, env.health, env.cooldown_left, seen, clear, stats, env.team, env.slots)
-            obs = env.observe()
-            np.testing.assert_array_equal(obs["entity_mask"], seen[:, np.arange(N)[:, None], env.slots[:N]])
-            np.testing.assert_array_equal(env._mask, mask)  # the opponents' masks too
-            reach = visibility(poses, alive, np.maximum(stats.sight, stats.weapon_range),
-                               np.maximum(stats.fov, stats.firing_arc))
-            skipped_hidden += (~ok & ~reach[:, i, j] & ~reach[:, j, i]).sum()
-            one_sided_hidden += (~ok & (reach[:, i, j] != reach[:, j, i])).sum()
-            wrecks += (~alive).sum()
-    assert skipped_hidden and wrecks  # rays were saved on hidden pairs, and wrecks were in play
-    if task != "arena_hetero_5v5":  # the open arena has no obstacles: wrecks alone rarely hide a robot
-        assert one_sided_hidden  # hidden pairs where only one robot has the other within reach
-
-
 def test_auto_reset_observes_only_the_reset_arenas_and_equals_observing_all():
     """On a step where arenas end, only those are observed again after their reset: the returned observation,
     the state and the controllers' inputs equal a full observation of every arena. Episodes that reach the limit

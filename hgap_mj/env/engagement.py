@@ -48,8 +48,7 @@ def engage_mask(
 
     Args:
         poses: (B, R, 3); alive: (B, R) bool; health, cooldown_left: (B, R).
-        seen, clear: (B, R, R) bool sensed and line of sight (full-information opponents know robots they do not
-            see, so a clear shot is checked on its own).
+        seen, clear: (B, R, R) bool sensed and line-of-sight.
         stats: unit stats; team: (R,); slots: (R, M) robot index of each entity slot.
     """
     B, R = alive.shape

@@ -35,7 +35,7 @@ def body_frame(poses: np.ndarray, vectors: np.ndarray) -> np.ndarray:
 
 
 def visibility(
-    poses: np.ndarray, alive: np.ndarray, sight: np.ndarray, fov: np.ndarray, clear: np.ndarray | None = None
+    poses: np.ndarray, alive: np.ndarray, sight: np.ndarray, fov: np.ndarray, clear: np.ndarray
 ) -> np.ndarray:
     """(B, R, R) bool: observer i senses robot j.
 
@@ -44,15 +44,12 @@ def visibility(
         alive: (B, R) bool; dead observers sense nothing (wrecks are still seen by others).
         sight: (B, R) sight radius per observer.
         fov: (B, R) full field of view per observer (radians).
-        clear: (B, R, R) bool line of sight, from the world's ray query; None for sight radius and FOV alone
-            (which pairs need a ray).
+        clear: (B, R, R) bool line of sight (symmetric), from the world's ray query.
     """
     delta = poses[:, None, :, :2] - poses[:, :, None, :2]  # (B, i, j, 2)
     dist = np.linalg.norm(delta, axis=-1)
     bearing = wrap_angle(np.arctan2(delta[..., 1], delta[..., 0]) - poses[:, :, None, 2])
-    seen = (dist <= sight[..., None]) & (np.abs(bearing) <= fov[..., None] / 2) & alive[..., None]
-    if clear is not None:
-        seen &= clear
+    seen = (dist <= sight[..., None]) & (np.abs(bearing) <= fov[..., None] / 2) & clear & alive[..., None]
     n = poses.shape[1]
     seen[:, np.arange(n), np.arange(n)] = False
     return seen

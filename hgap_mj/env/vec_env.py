@@ -260,26 +260,14 @@ class VecEnv:
     def _ray_ids(self, arenas: np.ndarray | slice) -> np.ndarray | None:
         return None if isinstance(arenas, slice) else arenas
 
-    def _line_of_sight(self, arenas: np.ndarray | slice, poses: np.ndarray, alive: np.ndarray,
-                       stats: UnitStats) -> np.ndarray:
-        """(n, R, R) bool symmetric clear-line matrix from one batched ray query.
-
-        Rays are cast only for the pairs where one robot has the other within its reach: the larger of its sight
-        radius and weapon range, and of its FOV and firing arc (padded to the arena with most such pairs). No
-        rule reads the other pairs, which stay True."""
-        reach = visibility(poses, alive, np.maximum(stats.sight, stats.weapon_range),
-                           np.maximum(stats.fov, stats.firing_arc))
+    def _line_of_sight(self, arenas: np.ndarray | slice) -> np.ndarray:
+        """(n, R, R) symmetric clear-line matrix from one batched ray query (every pair: rays are cheap next to the
+        bookkeeping it would take to skip the pairs out of sight)."""
         i, j = self._pairs[:, 0], self._pairs[:, 1]
-        candidate = reach[:, i, j] | reach[:, j, i]  # (n, P)
-        clear = np.ones_like(reach)
-        K = int(candidate.sum(axis=1).max(initial=0))
-        if K == 0:
-            return clear
-        pick = np.argsort(~candidate, axis=1, kind="stable")[:, :K]  # (n, K) candidate pairs first
-        ok = self.world.line_of_sight(i[pick], j[pick], self._ray_ids(arenas))
-        rows = np.arange(len(clear))[:, None]
-        clear[rows, i[pick], j[pick]] = ok
-        clear[rows, j[pick], i[pick]] = ok
+        ok = self.world.line_of_sight(i, j, self._ray_ids(arenas))
+        clear = np.ones((len(ok), self.num_robots, self.num_robots), dtype=bool)
+        clear[:, i, j] = ok
+        clear[:, j, i] = ok
         return clear
 
     def _lidar(self, arenas: np.ndarray | slice, poses: np.ndarray) -> np.ndarray:
@@ -337,7 +325,7 @@ class VecEnv:
         vel = self.world.robot_velocities()[arenas]
         alive = self.alive[arenas]
         stats, units = self.stats.take(arenas), self.units[arenas]
-        clear = self._line_of_sight(arenas, poses, alive, stats)
+        clear = self._line_of_sight(arenas)
         seen = visibility(poses, alive, stats.sight, stats.fov, clear)
         if task.opponent_full_info:
             seen[:, N:] = alive[:, N:, None]

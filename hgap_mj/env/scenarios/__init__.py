@@ -42,9 +42,7 @@ class Scenario:
 
         Args:
             arenas: which arenas (an index array, or a slice for all): the others are given for them only.
-            poses: (n, R, 3); alive: (n, R) bool; seen: (n, R, R) robot sensing.
-            clear: (n, R, R) line of sight, cast only for pairs within one robot's sight or weapon reach (radius
-                and angle); True elsewhere, where no rule needs it.
+            poses: (n, R, 3); alive: (n, R) bool; seen, clear: (n, R, R) robot sensing and line of sight.
             landmark_seen: (n, N, L) bool, learner k senses landmark l.
         """
         raise NotImplementedError
