@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import json
 import os
 import subprocess
 import sys
@@ -142,6 +143,21 @@ def test_cli_evaluate_on_another_team_size_and_incompatible_task(tmp_path: Path)
     assert "win rate" in p.stdout and "Wilson" in p.stdout and (tmp_path / "e.json").is_file()
     p = _cli(["train.evaluate", f"checkpoint={ckpt}", "task=arena_3v3", "task.lidar_rays=3"], tmp_path)
     assert p.returncode == 2 and "incompatible" in p.stderr
+
+
+def test_cli_evaluate_applies_task_overrides_to_the_checkpoints_own_task(tmp_path: Path) -> None:
+    """Without task=, +task.<key>= overrides change the checkpoint's own task (arena_3v3, static opponent, 20 steps)."""
+    ckpt = _tiny_checkpoint(tmp_path)
+    p = _cli(["train.evaluate", f"checkpoint={ckpt}", "eval.episodes=2", "eval.num_envs=2",
+              "+task.opponent_difficulty=hard", "+task.episode_limit=7", f"output={tmp_path / 'e.json'}"], tmp_path)
+    assert p.returncode == 0, p.stderr
+    result = json.loads((tmp_path / "e.json").read_text())
+    task = result["task_config"]
+    assert (task["name"], task["opponent"], task["opponent_difficulty"], task["episode_limit"]) == (
+        "arena_3v3", "static", "hard", 7)
+    assert result["mean_length"] <= 7
+    p = _cli(["train.evaluate", f"checkpoint={ckpt}", "+task.opponent_difficulty=nightmare"], tmp_path)
+    assert p.returncode == 2 and "nightmare" in p.stderr and "hard" in p.stderr
 
 
 def test_cli_multirun_sweep(tmp_path: Path) -> None:

@@ -95,8 +95,9 @@ class EvaluateConfig:
 
     checkpoint: str = MISSING
     """Path of the checkpoint (.pt) to evaluate."""
-    task: Any = None
-    """Task preset and overrides (``task=arena_5v5 task.opponent=static``); None: the checkpoint's own task."""
+    task: dict[str, Any] = dataclasses.field(default_factory=dict)
+    """Task preset and overrides (``task=arena_5v5 task.opponent=static``). Without a preset, the checkpoint's own
+    task, with any ``+task.<key>=`` overrides applied to it (``+task.opponent_difficulty=hard``)."""
     eval: EvalConfig = dataclasses.field(default_factory=EvalConfig)
     """Episodes, arenas, determinism and seed (``every`` and ``at_start`` are unused here)."""
     seed: int = 0

@@ -3,9 +3,11 @@
     python -m train.evaluate checkpoint=runs/arena_5v5/mappo/hgap/<run>/checkpoints/best.pt
     python -m train.evaluate checkpoint=<3v3 ckpt> task=arena_5v5 eval.episodes=200
     python -m train.evaluate checkpoint=<ckpt> task=arena_3v3 task.opponent=static output=eval.json
+    python -m train.evaluate checkpoint=<ckpt> +task.opponent_difficulty=hard
 
 Prints the win rate with its 95% Wilson interval and the mean return with its 95% t-interval.
-Without ``task=`` the checkpoint's own task is used.
+Without ``task=`` the checkpoint's own task is used, with any ``+task.<key>=`` overrides applied to it (the ``+``:
+there is no preset to override).
 """
 
 from __future__ import annotations
@@ -35,7 +37,8 @@ def run(config: Any) -> EvalResult:
         raise ValueError("no checkpoint given: pass checkpoint=<path of a .pt file>, "
                          "e.g. checkpoint=runs/arena_5v5/mappo/hgap/<run>/checkpoints/best.pt")
     ckpt = load_checkpoint(cfg.checkpoint)
-    task_cfg = OmegaConf.to_container(cfg.task) if cfg.task is not None else dict(ckpt["task"])
+    overrides = OmegaConf.to_container(cfg.task) if cfg.task is not None else {}
+    task_cfg = overrides if "name" in overrides else {**ckpt["task"], **overrides}
     task = load_task(task_cfg["name"], **{k: v for k, v in task_cfg.items() if k != "name"})
     if cfg.torch_threads:
         torch.set_num_threads(cfg.torch_threads)
@@ -50,8 +53,9 @@ def run(config: Any) -> EvalResult:
     result = evaluate_policy(actor, env, cfg.eval.episodes, seed, cfg.eval.deterministic)
     print(result.summary())
     if cfg.output:
-        out = {"checkpoint": str(cfg.checkpoint), "task": task.name, "model": ckpt["model"]["name"], "seed": seed,
-               "deterministic": cfg.eval.deterministic, **result.as_dict()}
+        out = {"checkpoint": str(cfg.checkpoint), "task": task.name, "task_config": task_cfg,
+               "model": ckpt["model"]["name"], "seed": seed, "deterministic": cfg.eval.deterministic,
+               **result.as_dict()}
         Path(cfg.output).parent.mkdir(parents=True, exist_ok=True)
         atomic_write_text(cfg.output, json.dumps(out, indent=2))
     return result

@@ -1,5 +1,5 @@
 # python -m train.evaluate checkpoint=<path.pt> [task=<tasks/*.yaml> task.<key>=...] [eval.episodes=...]
-# Fields: train.config.EvaluateConfig. Without task=, the checkpoint's own task is used.
+# Fields: train.config.EvaluateConfig. Without task=, the checkpoint's own task is used (+task.<key>= overrides apply to it).
 defaults:
   - evaluate_config
   - task: null
