@@ -364,3 +364,40 @@ def test_auto_reset_gives_the_opponents_the_new_episodes_engage_masks():
     env.observe()
     np.testing.assert_array_equal(fresh, env._mask)
     assert not fresh[0, 1, 1]  # the new layout puts the teams out of each other's reach
+
+
+@pytest.mark.parametrize("task, overrides", [
+    ("arena_hetero_5v5", {}), ("arena_5v5_fullinfo", {}), ("arena_3v3", {"lidar_rays": 8}), ("spread_6", {}),
+])
+def test_observing_some_arenas_writes_what_observing_all_gives(task, overrides):
+    """observe(arenas) (the path after an auto-reset) recomputes those arenas alone, rays and landmarks included,
+    and writes into the last observation exactly what a full observe() gives; the other arenas are untouched."""
+    env = hgap_mj.make_vec_env(task, 4, seed=2, **overrides)
+    env.reset(2)
+    for _ in range(30):
+        env.step(*env.team_actions(0, "random"))
+    full = {k: v.copy() for k, v in env.observe().items()}
+    inner = {"seen": env._seen.copy(), "mask": env._mask.copy(), "rows": env._state_rows.copy()}
+    some = np.array([1, 3])
+    for v in (*env._obs.values(), env._seen, env._mask, env._state_rows):
+        v[some] = 0 if v.dtype == bool else -7.0  # what a stale observation would leave
+    obs = env.observe(some)
+    assert tree_equal(obs, full)
+    assert tree_equal({"seen": env._seen, "mask": env._mask, "rows": env._state_rows}, inner)
+
+
+def test_set_state_into_a_fresh_env_restores_the_unit_mix():
+    """A fresh env (never reset: its world has the preset's units) given another env's state continues that env's
+    episode, with that state's unit types (masses, speeds), bit for bit."""
+    a = hgap_mj.make_vec_env("arena_hetero_5v5", 2, seed=4)
+    a.reset(4)
+    for _ in range(20):
+        a.step(*a.team_actions(0, "random"))
+    b = hgap_mj.make_vec_env("arena_hetero_5v5", 2, seed=99)
+    assert not np.array_equal(a.world.units, b.world.units)
+    b.set_state(a.get_state())
+    rng = np.random.default_rng(0)
+    for _ in range(40):
+        move = rng.uniform(-1, 1, (2, a.num_agents, 2))
+        engage = np.zeros((2, a.num_agents), dtype=np.int64)
+        assert tree_equal(a.step(move, engage)[:4], b.step(move, engage)[:4])

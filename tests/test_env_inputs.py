@@ -97,6 +97,8 @@ def test_parallel_env_takes_integral_floats_numpy_scalars_and_float32_moves():
     (np.full((1, 3, 2), "0.5"), np.zeros((1, 3), int), "move must hold real numbers in [-1, 1]"),
     (np.ones((1, 3, 2), bool), np.zeros((1, 3), int), "move must hold real numbers in [-1, 1]"),
     (np.full((1, 3, 2), 0.5 + 0j), np.zeros((1, 3), int), "move must hold real numbers in [-1, 1]"),
+    (np.full((1, 3, 2), 0.5, dtype=object), np.zeros((1, 3), int), "move must hold real numbers in [-1, 1], got "
+                                                                     "dtype object"),
     (np.zeros((1, 3, 2)), np.ones((1, 3), bool), "engage must hold integers in [0, 5]"),
     (np.zeros((1, 3, 2)), np.array([[0.0, 1.5, 0.0]]), "engage must hold integers in [0, 5] (0 = none, j+1 = entity "
                                                       "row j), got 1.5 (dtype float64)"),
