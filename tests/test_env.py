@@ -401,3 +401,16 @@ def test_set_state_into_a_fresh_env_restores_the_unit_mix():
         move = rng.uniform(-1, 1, (2, a.num_agents, 2))
         engage = np.zeros((2, a.num_agents), dtype=np.int64)
         assert tree_equal(a.step(move, engage)[:4], b.step(move, engage)[:4])
+
+
+def test_parallel_env_reset_infos_are_a_fresh_episodes_figures_with_the_keys_of_step_infos():
+    """Before any step the episode has no result, no deaths, no return and no length; the keys and types are those
+    every step returns (TorchRL builds its info spec from the reset's infos)."""
+    env = hgap_mj.make_env("arena_3v3")
+    _, infos = env.reset(seed=0)
+    fresh = {"invalid_engagements": 0, "battle_won": False, "dead_allies": 0, "dead_enemies": 0,
+             "episode_return": 0.0, "episode_length": 0}
+    assert all(infos[a] == fresh for a in env.agents)
+    _, _, _, _, step_infos = env.step({a: {"move": np.zeros(2), "engage": 0} for a in env.agents})
+    for a in env.agents:
+        assert {k: type(v) for k, v in step_infos[a].items()} == {k: type(v) for k, v in infos[a].items()}

@@ -228,3 +228,15 @@ def test_set_units_matches_a_model_built_with_those_units():
     np.testing.assert_allclose(swapped.robot_poses()[1], built.robot_poses()[0], atol=1e-6)
     assert not np.allclose(swapped.robot_poses()[0], built.robot_poses()[0], atol=1e-3)
 
+
+
+@pytest.mark.parametrize("units", [[[0, 1, 2]], [[0, 1, 2, 5]], [[0, -1, 2, 3]], [[0, 1], [2, 3]]])
+def test_set_units_refuses_unknown_unit_types_and_wrong_shapes(units):
+    """Four robots in one arena: a row of 3, unit index 5 (there are 5 types), -1, or two rows for one arena."""
+    from hgap_mj.sim import UNIT_NAMES
+
+    w = world([RobotSpec(0, "trooper", -2.0 + 1.2 * i, 0.0, 0.0) for i in range(4)])
+    assert len(UNIT_NAMES) == 5
+    with pytest.raises(ValueError, match=r"units must be indices into \('trooper'.*with shape \(1, 4\)"):
+        w.set_units(np.array([0]), np.array(units))
+    w.set_units(np.array([0]), np.array([[0, 1, 2, 4]]))  # the edges are fine

@@ -373,3 +373,53 @@ def test_training_logs_train_and_eval_coverage_columns(tmp_path, algo):
     assert train_cov and eval_cov and all(0.0 <= c <= 1.0 for c in train_cov + eval_cov)
     assert out["eval"]["scenario_info"]["coverage"] == eval_cov[-1]
     assert (tmp_path / algo / "curves.png").stat().st_size > 0
+
+
+def test_landmark_sensing_includes_exactly_the_sight_radius_and_the_fov_edge():
+    """Observer at (-1.5, 0) facing +x (3 m sight, 180° FOV): A exactly 3 m ahead, B exactly abeam on its left,
+    C 1 mm behind abeam on its right. The other robots face the wall near the corners."""
+    poses = [(-1.5, 0.0, 0.0), (1.7, 1.2, 0.0), (1.7, -1.2, 0.0)]
+    env = _scene(poses, [(1.5, 0.0), (-1.5, 1.0), (-1.501, -1.0)])
+    assert get_unit("trooper").sight_radius == 3.0
+    assert env.observe()["entity_mask"][0, 0, 2:].tolist() == [True, True, False]
+
+
+@pytest.mark.parametrize("pillar, expected", [(True, [False, False, False]), (False, [True, False, False])])
+def test_the_only_landmark_within_sight_is_still_checked_for_occlusion(pillar, expected):
+    """Of all robot-landmark pairs only observer 0 -> A (2 m ahead) is within sight and FOV; a pillar between them
+    hides A. B and C lie behind observer 0, and the other robots face the wall near the corners."""
+    poses = [(-1.5, 0.0, 0.0), (1.7, 1.2, 0.0), (1.7, -1.2, 0.0)]
+    obstacles = ({"kind": "cylinder", "x": -0.5, "y": 0.0, "size": [0.15]},) if pillar else ()
+    env = _scene(poses, [(0.5, 0.0), (-1.9, 0.8), (-1.9, -0.8)], obstacles=obstacles)
+    mask = env.observe()["entity_mask"]
+    assert mask[0, 0, 2:].tolist() == expected
+    assert not mask[0, 1:, 2:].any()
+
+
+def test_no_landmark_within_anyones_sight_leaves_every_landmark_row_unsensed():
+    poses = [(-1.5, 0.0, 0.0), (1.7, 1.2, 0.0), (1.7, -1.2, 0.0)]
+    env = _scene(poses, [(-1.9, 0.0), (-1.9, 0.8), (-1.9, -0.8)])
+    obs = env.observe()
+    assert not obs["entity_mask"][..., 2:].any() and not obs["entities"][:, :, 2:].any()
+
+
+def test_a_landmarks_row_holds_its_body_frame_offset_distance_and_closing_velocity():
+    """Observer at (-1, -1) heading +y, landmark A 1.2 m ahead and 0.6 m to its left: rows are in the observer's
+    frame, scaled by its 3 m sight. Driving straight ahead, A closes at the observer's speed."""
+    poses = [(-1.0, -1.0, math.pi / 2), (1.7, 1.2, 0.0), (1.7, -1.2, 0.0)]
+    env = _scene(poses, [(-1.6, 0.2), (1.9, 0.0), (1.9, -0.5)])
+    row = env.observe()["entities"][0, 0, 2]
+    cols = [_col(env, c) for c in ("rel_x", "rel_y", "dist", "rel_vx", "rel_vy", "team_landmark", "alive")]
+    np.testing.assert_allclose(row[cols], [0.4, 0.2, math.hypot(0.4, 0.2), 0.0, 0.0, 1.0, 1.0], atol=1e-6)
+    for _ in range(6):
+        env.step(np.array([[[1.0, 1.0], [0.0, 0.0], [0.0, 0.0]]]), np.zeros((1, 3), dtype=np.int64))
+    x, y, yaw = env.robot_poses()[0, 0]
+    vx, vy = env.world.robot_velocities()[0, 0, :2]
+    forward, left = math.cos(yaw) * vx + math.sin(yaw) * vy, -math.sin(yaw) * vx + math.cos(yaw) * vy
+    assert forward > 0.3  # it is moving
+    row = env.observe()["entities"][0, 0, 2]
+    np.testing.assert_allclose(row[[_col(env, "rel_vx"), _col(env, "rel_vy")]], [-forward, -left], atol=1e-5)
+    dx, dy = -1.6 - x, 0.2 - y
+    np.testing.assert_allclose(row[[_col(env, "rel_x"), _col(env, "rel_y")]],
+                               [(math.cos(yaw) * dx + math.sin(yaw) * dy) / 3.0,
+                                (-math.sin(yaw) * dx + math.cos(yaw) * dy) / 3.0], atol=1e-5)
