@@ -236,7 +236,8 @@ def test_blow_up_resets_only_that_arena():
     [
         (np.full((2, 5, 2), np.nan), np.zeros((2, 5), int), "NaN or inf"),
         (np.full((2, 5, 2), np.inf), np.zeros((2, 5), int), "NaN or inf"),
-        (np.zeros((2, 4, 2)), np.zeros((2, 5), int), "expected shape"),
+        (np.zeros((2, 4, 2)), np.zeros((2, 5), int), r"move: expected shape \(2, 5, 2\) \(arenas, agents, wheels\)"),
+        (np.zeros((2, 5, 2)), np.zeros((2, 4), int), r"engage: expected shape \(2, 5\) \(arenas, agents\)"),
         (np.full((2, 5, 2), 2.0), np.zeros((2, 5), int), r"\[-1, 1\]"),
         (np.zeros((2, 5, 2)), np.full((2, 5), 10), r"\[0, 9\]"),
         (np.zeros((2, 5, 2)), np.full((2, 5), -1), r"\[0, 9\]"),
@@ -414,3 +415,11 @@ def test_parallel_env_reset_infos_are_a_fresh_episodes_figures_with_the_keys_of_
     _, _, _, _, step_infos = env.step({a: {"move": np.zeros(2), "engage": 0} for a in env.agents})
     for a in env.agents:
         assert {k: type(v) for k, v in step_infos[a].items()} == {k: type(v) for k, v in infos[a].items()}
+
+
+def test_team_actions_default_to_the_scripted_controller_and_state_masks_are_boolean():
+    env = hgap_mj.make_vec_env("arena_3v3", 2, seed=0, opponent_difficulty="hard")  # hard: no aim noise
+    env.reset(0)
+    for a, b in zip(env.team_actions(1), env.team_actions(1, "scripted")):
+        np.testing.assert_array_equal(a, b)
+    assert env.state()["entity_mask"].dtype == bool and env.state()["entity_mask"].all()

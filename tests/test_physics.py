@@ -182,6 +182,7 @@ def test_batch_ray_agrees_with_mj_ray():
 @pytest.mark.parametrize(
     "commands, match",
     [(np.full((1, 1, 2), np.nan), "finite"), (np.full((1, 1, 2), np.inf), "finite"),
+     (np.array([[[0.5, np.nan]]]), r"must be finite; got nan at index \(0, 0, 1\)"),
      (np.ones((1, 2, 2)), "expected shape"), (np.full((1, 1, 2), 1.5), r"\[-1, 1\]")],
 )
 def test_bad_commands_raise_and_leave_state(commands, match):
@@ -240,3 +241,32 @@ def test_set_units_refuses_unknown_unit_types_and_wrong_shapes(units):
     with pytest.raises(ValueError, match=r"units must be indices into \('trooper'.*with shape \(1, 4\)"):
         w.set_units(np.array([0]), np.array(units))
     w.set_units(np.array([0]), np.array([[0, 1, 2, 4]]))  # the edges are fine
+
+
+def test_a_mujoco_error_in_one_arena_flags_that_arena_alone(monkeypatch):
+    """mujoco.batch reports the arenas whose step raised; step() returns them as faulted, and only them."""
+    import mujoco.batch
+
+    w = _5v5(3, 1)
+
+    def fail_in_arena_1(nstep):
+        raise mujoco.batch.SimulationError(np.array([1]), "simulated mju_error")
+
+    monkeypatch.setattr(w.batch, "step", fail_in_arena_1)
+    assert w.step(np.zeros((3, 10, 2))).tolist() == [False, True, False]
+
+
+@pytest.mark.parametrize("field", ["qpos", "qvel"])
+def test_a_non_finite_state_flags_that_arena_alone_without_a_mujoco_warning(monkeypatch, field):
+    """The last line of defence: physics skipped (so MuJoCo warns of nothing), a NaN in arena 2's qpos or qvel alone
+    marks arena 2 as faulted."""
+    w = _5v5(3, 1)
+    monkeypatch.setattr(w.batch, "step", lambda nstep: None)
+    getattr(w.batch, "bind")(field)[2, 0] = np.nan
+    assert w.step(np.zeros((3, 10, 2))).tolist() == [False, False, True]
+
+
+def test_disable_refuses_a_mask_of_the_wrong_shape():
+    w = _5v5(2, 1)
+    with pytest.raises(ValueError, match=r"mask shape: expected \(2, 10\), got \(2, 9\)"):
+        w.disable(np.zeros((2, 9), dtype=bool))

@@ -229,8 +229,8 @@ class BatchedWorld:
         if commands.shape != expected:
             raise ValueError(f"wheel commands: expected shape {expected} (arenas, robots, wheels), got {commands.shape}")
         if not np.isfinite(commands).all():
-            bad = np.argwhere(~np.isfinite(commands))[0]
-            raise ValueError(f"wheel commands must be finite; got {commands[tuple(bad)]} at index {tuple(bad)}")
+            bad = tuple(int(i) for i in np.argwhere(~np.isfinite(commands))[0])
+            raise ValueError(f"wheel commands must be finite; got {commands[bad]} at index {bad}")
         if np.abs(commands).max(initial=0.0) > 1.0 + 1e-6:
             raise ValueError(f"wheel commands must lie in [-1, 1]; got max |command| {np.abs(commands).max():.4g}")
         target = np.where(self.disabled[..., None], 0.0, commands) * self._wheel_speed_b[..., None]
