@@ -760,3 +760,15 @@ def test_scripted_opponents_shoot_only_on_decision_steps_with_a_reaction_delay()
         if info["engage_target"][0, 1] >= 0:
             shots.append(t)
     assert len(shots) >= 2 and all(t % 2 == 0 for t in shots)
+
+
+@pytest.mark.parametrize("full_info, turn", [(True, "left"), (False, "right")])
+def test_full_info_opponents_steer_for_a_learner_they_cannot_see(full_info, turn):
+    """Opponent at (2, 0) facing +x; both learners are behind it, out of its FOV. With full information it turns
+    left toward the nearer learner A (bearing +135°); without, it heads for its rally point, the learners' mean
+    spawn, which lies behind it to the right (bearing -168°)."""
+    env = _scene(("trooper", "trooper"), ("trooper",), [(0.5, 1.5, 0.0), (-2.5, -2.8, 0.0), (2.0, 0.0, 0.0)],
+                 opponent_full_info=full_info, opponent_difficulty="hard")
+    move, engage = env.team_actions(1, "scripted")
+    np.testing.assert_allclose(move[0, 0], [-1.0, 1.0] if turn == "left" else [1.0, -1.0], atol=1e-9)
+    assert engage[0, 0] == 0
