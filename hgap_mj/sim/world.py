@@ -339,8 +339,8 @@ class BatchedWorld:
         """Whether nothing opaque lies between robots' sensors.
 
         Args:
-            observers: (K,) or (n, K) robot indices (per arena in the second form).
-            targets: the same shape, robot indices.
+            observers: (K,) robot indices.
+            targets: (K,) robot indices.
             ids: the n arenas, or None for all B.
 
         Returns:
@@ -348,11 +348,10 @@ class BatchedWorld:
             of walls, obstacles and wrecks other than the target itself.
         """
         sensors = self.sensor_positions() if ids is None else self.sensor_positions()[ids]
-        shape = (len(sensors), np.shape(observers)[-1])
-        observers, targets = np.broadcast_to(observers, shape), np.broadcast_to(targets, shape)
-        origins = np.take_along_axis(sensors, observers[..., None], axis=1)
-        vectors = np.take_along_axis(sensors, targets[..., None], axis=1) - origins
-        dist, geom = self.ray(origins, vectors, self.arena.chassis_body[observers], ids)
+        origins = sensors[:, observers]
+        vectors = sensors[:, targets] - origins
+        exclude = np.broadcast_to(self.arena.chassis_body[observers], origins.shape[:2])
+        dist, geom = self.ray(origins, vectors, exclude, ids)
         hit_body = self.arena.model.geom_bodyid[geom]
         blocked = (dist >= 0) & (dist < 1) & (hit_body != self.arena.chassis_body[targets])
         return ~blocked
