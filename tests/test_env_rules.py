@@ -172,6 +172,15 @@ def test_medic_targets_damaged_allies_and_never_damaged_enemies():
     assert info["invalid_engagements"].dtype == np.int64
 
 
+def test_writing_into_a_returned_engage_mask_leaves_the_rules_alone():
+    """The medic's heal of its damaged ally stays valid after the caller zeroes the observation's engage mask."""
+    env = _scene(("medic", "trooper"), ("trooper", "trooper"),
+                 [(0.0, 0.0, 0.0), (1.0, 0.3, 0.0), (1.0, -0.3, math.pi), FAR])
+    _set_health(env, {1: 50.0})
+    env.observe()["engage_mask"][...] = False
+    *_, info = env.step(np.zeros((1, 2, 2)), np.array([[1, 0]]))
+    assert info["invalid_engagements"][0].tolist() == [0, 0] and env.health[0, 1] == 70.0  # a heal of 20
+
 def test_attacker_targets_enemies_and_never_allies():
     """Trooper at the origin; a damaged ally and an enemy both in range, arc and sight."""
     env = _scene(("trooper", "trooper"), ("trooper", "trooper"),

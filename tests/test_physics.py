@@ -270,3 +270,15 @@ def test_disable_refuses_a_mask_of_the_wrong_shape():
     w = _5v5(2, 1)
     with pytest.raises(ValueError, match=r"mask shape: expected \(2, 10\), got \(2, 9\)"):
         w.disable(np.zeros((2, 9), dtype=bool))
+
+
+@pytest.mark.parametrize("drop", ["disabled", "physics/qpos"])
+def test_set_state_refuses_a_state_missing_a_key_and_keeps_its_own(drop):
+    w = _5v5(2, 1)
+    w.step(_random_commands(1, 1, (2, 10, 2))[0])
+    before = w.get_state()
+    state = {k: v for k, v in before.items() if k != drop}
+    with pytest.raises(ValueError, match=rf"world state '{drop}': expected shape .*, got nothing"):
+        w.set_state(state)
+    for key, value in w.get_state().items():
+        np.testing.assert_array_equal(value, before[key])

@@ -81,8 +81,8 @@ class MAPPOConfig(ExperimentConfig):
     epochs: int = 5
     """PPO epochs over each rollout."""
     minibatch_size: int = 4096
-    """Agent steps per minibatch, rounded to whole (chunk, arena) units (4 minibatches of a default rollout:
-    twice the updates of 8192 per sample, which learned faster; README)."""
+    """Agent steps per minibatch, rounded to whole (chunk, arena) units (31 minibatches of a default rollout:
+    twice the updates of 8192 per sample, and 4096 learned faster; README)."""
     chunk_length: int = 10
     """L, length of the recurrent training sequences (must divide T)."""
     clip_coef: float = 0.2

@@ -358,7 +358,7 @@ class VecEnv:
             "own": own.astype(np.float32),
             "entities": (rows * sensed[..., None]).astype(np.float32),
             "entity_mask": sensed,
-            "engage_mask": mask[:, :N],
+            "engage_mask": mask[:, :N].copy(),  # the caller may write into it; the rules read self._mask
             "alive": alive[:, :N].copy(),
         }
         return obs, seen, mask, health_frac, rows.astype(np.float32)
