@@ -1,7 +1,7 @@
 """Benchmark: raw MuJoCo batch stepping vs the project's world and env on the same model.
 
     python -m hgap_mj.bench [--envs 1 16 64] [--seconds 3] [--json bench.json] [--peer vmas]
-    python -m hgap_mj.bench --train [--train-iterations 6] [--json bench.json]
+    python -m hgap_mj.bench --train [--algo mappo|maddpg] [--train-iterations 6] [--json bench.json]
     python -m hgap_mj.bench --soak [--soak-episodes 10000] | --soak-train 40
 
 All figures of one run come from the same process, model and thread count, so their ratios are
@@ -20,11 +20,11 @@ meaningful; absolute rates depend on the machine. Per arena count B it reports:
 
 It prints the core count and the load average first: figures taken beside other jobs are not measurements.
 
-With --train it instead runs the default MAPPO config (``python -m train.mappo`` with no
-overrides but the budget) for a fixed number of iterations and reports, first iteration left out
-as warm-up: train_agent_steps_per_s (end to end), train_env_s / train_inference_s / train_learn_s
-(per iteration), env_random_agent_steps_per_s (the same env, the learners acting with the random
-controller, timed in the same run) and train_over_env, their ratio.
+With --train it instead runs the default config of ``--algo`` (MAPPO unless told; ``python -m train.<algo>`` with
+no overrides but the budget) for a fixed number of iterations and reports, the first iteration left out as
+warm-up (for MADDPG all of them up to its first updates): train_agent_steps_per_s (end to end), train_env_s /
+train_inference_s / train_learn_s (per iteration), env_random_agent_steps_per_s (the same env, the learners acting
+with the random controller, timed in the same run) and train_over_env, their ratio.
 
 --soak runs at least ``--soak-episodes`` episodes of the task at B = 64, half with random and half with
 scripted learners, and reports the resident memory (RSS) after warm-up and at the end: growth must stay
@@ -138,14 +138,15 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument("--threads", type=int, default=0, help="mujoco.batch threads, and torch threads with --soak-train (0: all cores)")
     parser.add_argument("--json", metavar="PATH", help="also write the figures as JSON")
     parser.add_argument("--peer", choices=["vmas"], help="also run a peer simulator side by side")
-    parser.add_argument("--train", action="store_true", help="measure the default MAPPO training loop instead")
-    parser.add_argument("--train-iterations", type=int, default=6, help="training iterations with --train")
+    parser.add_argument("--train", action="store_true", help="measure the default training loop of --algo instead")
+    parser.add_argument("--algo", choices=["mappo", "maddpg"], default="mappo", help="algorithm with --train")
+    parser.add_argument("--train-iterations", type=int, default=6, help="timed training iterations with --train (after the warm-up)")
     parser.add_argument("--soak", action="store_true", help="memory soak: many episodes, RSS growth")
     parser.add_argument("--soak-episodes", type=int, default=10_000, help="episodes with --soak")
     parser.add_argument("--soak-train", type=int, metavar="N", help="memory soak of N training iterations")
     args = parser.parse_args(argv)
     if args.train:
-        return _report(bench_train(args.task, args.train_iterations, args.seconds), args.json)
+        return _report(bench_train(args.task, args.train_iterations, args.seconds, args.algo), args.json)
     if args.soak:
         return _report(bench_soak(args.task, args.soak_episodes), args.json)
     if args.soak_train:
@@ -184,27 +185,33 @@ def _report(flat: dict, path: str | None, results: dict | None = None) -> dict:
     return results
 
 
-def bench_train(task: str, iterations: int, seconds: float) -> dict:
-    """The default MAPPO config for ``iterations`` iterations, and the same env under random actions."""
+def bench_train(task: str, iterations: int, seconds: float, algo: str = "mappo") -> dict:
+    """The default config of ``algo`` for ``iterations`` timed iterations, and the same env under random actions."""
+    import math
     import tempfile
 
     import hgap_mj
+    from hgap_mj.algos import MADDPG, MAPPO
     from hgap_mj.algos.experiment import train
-    from hgap_mj.algos.mappo import MAPPO, MAPPOConfig
 
-    cfg = MAPPOConfig()
-    budget = iterations * cfg.rollout_length * cfg.num_envs
+    load_at_start = os.getloadavg()[0]
+    algorithm = {"mappo": MAPPO, "maddpg": MADDPG}[algo]
+    cfg = algorithm.config_cls()
+    env_steps = (cfg.rollout_length if algorithm is MAPPO else cfg.sequence_length) * cfg.num_envs
+    # untimed: the first iteration (allocators, thread pools), for MADDPG all up to its first updates
+    warmup = 1 if algorithm is MAPPO else max(1, math.ceil(cfg.learning_starts / cfg.num_envs))
     rows: list[dict] = []
     with tempfile.TemporaryDirectory() as tmp:
-        train(MAPPO, {"task": {"name": task}, "total_steps": budget, "run_dir": f"{tmp}/run", "progress": False,
-                      "tensorboard": False, "eval": {"at_start": False, "every": 0, "episodes": 1, "num_envs": 1}},
+        train(algorithm, {"task": {"name": task}, "total_steps": (warmup + iterations) * env_steps,
+                          "run_dir": f"{tmp}/run", "progress": False, "tensorboard": False,
+                          "eval": {"at_start": False, "every": 0, "episodes": 1, "num_envs": 1}},
               callback=lambda _i, m: rows.append({**m, "t": time.perf_counter()}))
-    timed = rows[1:]  # the first iteration warms up allocators and thread pools
+    timed = rows[warmup:]
     # wall time between iteration ends: everything included (logging, checkpoint snapshots and writes)
-    wall = (rows[-1]["t"] - rows[0]["t"]) / len(timed)
+    wall = (rows[-1]["t"] - rows[warmup - 1]["t"]) / len(timed)
     env = hgap_mj.make_vec_env(task, cfg.num_envs, seed=0)
     env.reset(0)
-    per_iter_agent_steps = cfg.rollout_length * cfg.num_envs * env.num_agents
+    per_iter_agent_steps = env_steps * env.num_agents
 
     def random_step(_i: int) -> None:
         env.step(*env.team_actions(0, "random"))
@@ -212,7 +219,7 @@ def bench_train(task: str, iterations: int, seconds: float) -> dict:
     env_rate = _rate(random_step, seconds) * cfg.num_envs * env.num_agents
     train_rate = per_iter_agent_steps / wall
     return {
-        "task": task, "cores": os.cpu_count(), "load_average_at_start": os.getloadavg()[0],
+        "task": task, "algo": algo, "cores": os.cpu_count(), "load_average_at_start": load_at_start,
         "iterations_timed": len(timed), "agent_steps_per_iteration": per_iter_agent_steps,
         "train_agent_steps_per_s": train_rate,
         "train_env_s": float(np.mean([r["perf/env_s"] for r in timed])),

@@ -360,6 +360,14 @@ def test_set_state_of_an_incomplete_state_raises():
         env.set_state(state)
 
 
+
+def test_set_state_names_the_key_and_both_shapes_of_a_state_that_does_not_fit():
+    env = _scene(("trooper",), ("trooper",), [(0.0, 0.0, 0.0), FAR])
+    state = env.get_state()
+    state["health"] = np.zeros((1, 3))
+    with pytest.raises(ValueError, match=r"env state 'health': expected shape \(1, 2\) \(this env\), got \(1, 3\)"):
+        env.set_state(state)
+
 # ------------------------------------------------------------------ wrecks
 def test_a_wreck_does_not_move_under_full_wheel_commands():
     """Two learners side by side get full forward commands for 1 s; learner 0 is a wreck."""

@@ -282,3 +282,39 @@ def test_set_state_refuses_a_state_missing_a_key_and_keeps_its_own(drop):
         w.set_state(state)
     for key, value in w.get_state().items():
         np.testing.assert_array_equal(value, before[key])
+
+
+def test_yaw_of_a_tilted_body_is_the_heading_of_its_x_axis():
+    """Random unit quaternions: the yaw is the angle of the body x axis projected on the floor (MuJoCo's matrix)."""
+    from hgap_mj.sim.world import yaw_from_quat
+
+    quats = np.random.default_rng(0).normal(size=(50, 4))
+    quats /= np.linalg.norm(quats, axis=1, keepdims=True)
+    mats = np.empty(9)
+    expected = []
+    for q in quats:
+        mujoco.mju_quat2Mat(mats, q)
+        expected.append(math.atan2(mats[3], mats[0]))
+    np.testing.assert_allclose(yaw_from_quat(quats), expected, atol=1e-12)
+
+
+def test_world_refuses_no_arenas_and_a_model_of_another_timestep():
+    arena = build_arena(ArenaSpec(8.0, 6.0, (RobotSpec(0, "trooper", 0.0, 0.0),)), SIM)
+    with pytest.raises(ValueError, match="num_envs must be >= 1, got 0"):
+        BatchedWorld(arena, 0, SIM)
+    with pytest.raises(ValueError, match=r"model timestep 0.01 differs from SimConfig.timestep 0.005; build the arena"):
+        BatchedWorld(arena, 1, dataclasses.replace(SIM, timestep=0.005))
+
+
+@pytest.mark.parametrize("shape, nan", [((1, 10, 3), True), ((1, 9, 3), False)])
+def test_reset_refuses_poses_not_finite_or_of_the_wrong_shape_and_changes_nothing(shape, nan):
+    w = _5v5(2, 1)
+    w.step(_random_commands(2, 1, (2, 10, 2))[0])
+    before = w.get_state()
+    poses = np.zeros(shape)
+    if nan:
+        poses[0, 3, 1] = np.nan
+    with pytest.raises(ValueError, match=rf"poses must be finite with shape \(1, 10, 3\), got \({shape[0]}, {shape[1]}, 3\)"):
+        w.reset(np.array([0]), poses)
+    for key, value in w.get_state().items():
+        np.testing.assert_array_equal(value, before[key])
