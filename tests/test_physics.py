@@ -272,6 +272,12 @@ def test_disable_refuses_a_mask_of_the_wrong_shape():
         w.disable(np.zeros((2, 9), dtype=bool))
 
 
+def test_set_state_names_the_key_and_both_shapes_of_a_world_state_that_does_not_fit():
+    state = _5v5(3, 1).get_state()
+    with pytest.raises(ValueError, match=r"world state 'physics/time': expected shape \(2,\), got \(3,\)"):
+        _5v5(2, 1).set_state(state)
+
+
 @pytest.mark.parametrize("drop", ["disabled", "physics/qpos"])
 def test_set_state_refuses_a_state_missing_a_key_and_keeps_its_own(drop):
     w = _5v5(2, 1)
@@ -302,7 +308,8 @@ def test_world_refuses_no_arenas_and_a_model_of_another_timestep():
     arena = build_arena(ArenaSpec(8.0, 6.0, (RobotSpec(0, "trooper", 0.0, 0.0),)), SIM)
     with pytest.raises(ValueError, match="num_envs must be >= 1, got 0"):
         BatchedWorld(arena, 0, SIM)
-    with pytest.raises(ValueError, match=r"model timestep 0.01 differs from SimConfig.timestep 0.005; build the arena"):
+    with pytest.raises(ValueError, match=r"model timestep 0.01 differs from SimConfig.timestep 0.005; build the arena with "
+                                         r"the same SimConfig$"):
         BatchedWorld(arena, 1, dataclasses.replace(SIM, timestep=0.005))
 
 
