@@ -2,9 +2,8 @@
 # its defaults, on a battle and a navigation task; 24 cells.
 # Budget: 102,400 env steps per cell (4 MAPPO iterations of 64 x 400; 80 MADDPG iterations of 64 x 20), evaluated
 # every 25,600 on 50 episodes. MADDPG's exploration noise decays over half the budget (its default, 500k, would
-# barely decay). MADDPG costs ~25 s per iteration on arena_5v5 (README), so the suite is bounded by it.
-# Expected wall time on 2 cores with jobs=2: about 3.5-4 h (estimated, not measured: ~33 min per MADDPG cell,
-# ~3 min per MAPPO cell).
+# barely decay). MADDPG's updates bound the suite: on 2 cores with jobs=2, seed 0's 8 cells took 33 min
+# (MADDPG cells 10.5-16.6 min, MAPPO cells 1.4-3.7 min), so about 1.7 h for all 24.
 name: algos
 total_steps: 102400
 overrides:
