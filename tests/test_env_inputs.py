@@ -194,6 +194,8 @@ BAD_TASK_VALUES = [
     ("spread_collision_penalty", NAN, "task key 'spread_collision_penalty' must be a finite number >= 0"),
     ("spread_claim_bonus", "1", "task key 'spread_claim_bonus' must be a finite number >= 0"),
     ("spread_conflict_penalty", INF, "task key 'spread_conflict_penalty' must be a finite number >= 0"),
+    ("spread_progress_weight", -100.0, "task key 'spread_progress_weight' must be a finite number >= 0 (reward per "
+                                       "metre of progress)"),
 ]
 
 

@@ -398,3 +398,44 @@ def test_hgap_maddpg_learns_arena_3v3_vs_static(tmp_path: Path) -> None:
         print(f"{steps:>9} | {win:6.2f} | {ret:6.2f} | {wall:6.0f}")
     assert curve[0][1] <= 0.1, f"the initial policy should (almost) never win: {curve}"
     assert out["eval"]["win_rate"] >= LEARNING_TARGET, f"final deterministic win rate {out['eval']['win_rate']:.2f}"
+
+
+SPREAD_REWARD_SCALE = 0.02
+"""The spread rewards (metres × weights, ~-300 per 100-step episode at the defaults) scaled toward the arena's
+returns of ~20: MADDPG has no value normaliser, and its Huber threshold and learning rates suit that range."""
+SPREAD_CONFIG = {
+    **LEARNING_CONFIG, "total_steps": 64_000, "gamma": 0.95, "noise_correlation": 0.9,
+    "task": {"name": "spread_3", "episode_limit": 100, **{
+        k: SPREAD_REWARD_SCALE * v for k, v in {"spread_distance_weight": 1.0, "spread_collision_penalty": 1.0,
+                                                 "spread_claim_bonus": 0.5, "spread_conflict_penalty": 0.5,
+                                                 "spread_progress_weight": 100.0}.items()}},
+    "eval": {"every": 32_000, "episodes": 50, "num_envs": 50},
+}
+SPREAD_MARGIN = 0.5
+"""Return the learned policy must gain over random wheel commands on the same 50 evaluation episodes (~9% of the
+random policy's return; each mean's 95% t half-width is ~0.4-0.5)."""
+
+
+@pytest.mark.slow
+def test_hgap_maddpg_beats_random_commands_on_spread_3(tmp_path: Path) -> None:
+    """HGAP-MADDPG on spread_3 (seed 0, 64k env steps): the deterministic evaluation return beats the random
+    policy's, measured on the same episodes, by ``SPREAD_MARGIN``. Measured with this config run on to 160k:
+    -5.74 / -6.16 / -4.53 / -4.97 / -4.55 / -3.60 at 0 / 32k / 64k / 96k / 128k / 160k, random -5.86 on these
+    episodes; the greedy built-in controller scores about -1. Less correlated exploration noise (0.9, not the
+    0.99 the arena needs) and the progress term are what it needs: without either it stayed at the random level."""
+    from hgap_mj.env import VecEnv, load_task
+
+    out = train(MADDPG, {**SPREAD_CONFIG, "run_dir": str(tmp_path / "run")})
+    with (Path(out["run_dir"]) / "metrics.csv").open() as f:
+        curve = [(int(r["env_steps"]), float(r["eval/return"]), float(r["eval/coverage"]))
+                 for r in csv.DictReader(f) if r["eval/return"] != ""]
+    episodes = SPREAD_CONFIG["eval"]["episodes"]
+    env = VecEnv(load_task(**SPREAD_CONFIG["task"]), episodes, 1)
+    env.reset(seed=SPREAD_CONFIG["seed"] + 1_000_000)  # the evaluation's episodes (EvalConfig.seed is None)
+    random_return = sum(env.step(*env.team_actions(0, "random"))[1][:, 0]
+                        for _ in range(env.task.episode_limit)).mean()
+    print(f"\nrandom commands: {random_return:.2f}\nenv steps | deterministic eval return | coverage")
+    for steps, ret, cov in curve:
+        print(f"{steps:>9} | {ret:6.2f} | {cov:.3f}")
+    steps, final, _ = curve[-1]
+    assert steps == SPREAD_CONFIG["total_steps"] and final >= random_return + SPREAD_MARGIN, (final, random_return)

@@ -16,7 +16,7 @@ from hgap_mj.sim import get_unit
 
 TASKS = ("spread_3", "spread_6", "spread_12", "spread_24")
 NO_TERMS = {"spread_distance_weight": 0.0, "spread_collision_penalty": 0.0, "spread_claim_bonus": 0.0,
-            "spread_conflict_penalty": 0.0}
+            "spread_conflict_penalty": 0.0, "spread_progress_weight": 0.0}
 
 
 def _scene(poses: list, landmarks: list, num_envs: int = 1, **overrides) -> VecEnv:
@@ -55,6 +55,17 @@ def test_presets_have_n_learners_n_landmarks_and_no_opponents(task):
     assert obs["entities"].shape == (2, n, 2 * n - 1, len(env.feature_names()["entities"]))
     assert obs["engage_mask"].shape == (2, n, 2 * n)
     assert task in hgap_mj.list_tasks()
+
+
+def test_one_robot_spread_has_no_robot_pairs_and_still_scores():
+    """A single learner (a sanity-check task): no robot rows, no pairs to collide, one landmark row to claim."""
+    env = _scene([(-1.0, 0.0, 0.0)], [(-0.9, 0.0)], **{**NO_TERMS, "spread_claim_bonus": 1.0,
+                                                       "spread_collision_penalty": 1.0})
+    obs = env.observe()
+    assert obs["entities"].shape[1:3] == (1, 1) and obs["engage_mask"][0, 0].tolist() == [True, True]
+    _, reward, *_, info = env.step(_still(env), np.array([[1]]))
+    assert info["collisions"].tolist() == [0] and info["coverage"][0] == 1.0
+    assert reward[0, 0] == pytest.approx(1.0) and info["claims"][0].tolist() == [0]
 
 
 def test_landmarks_are_scattered_clear_of_walls_obstacles_and_each_other_and_redrawn_each_episode():
@@ -160,6 +171,40 @@ def test_distance_term_is_minus_the_sum_of_each_landmarks_distance_to_its_neares
     np.testing.assert_allclose(reward[0], np.full(3, -1.6), atol=2e-3)  # the team reward, shared
     assert info["coverage"][0] == pytest.approx(1 / 3)  # only the landmark under robot 1 is within 0.25 m
     assert not term.any() and not trunc.any() and not info["battle_won"].any()
+
+
+def test_progress_term_pays_the_decrease_of_the_distance_sum_and_telescopes():
+    """Robot 0 drives at landmark 0 (1.5 m ahead, the only landmark it is nearest to) for 20 steps, then backs off."""
+    poses = [(-1.5, -1.0, 0.0), (1.0, 1.0, 0.0), (1.5, 0.0, 0.0)]
+    env = _scene(poses, [(0.0, -1.0), (1.0, 1.0), (1.5, 0.0)], **{**NO_TERMS, "spread_progress_weight": 4.0})
+    start = env.scenario.distances()[0].min(axis=0).sum()
+    forward = np.zeros((1, 3, 2))
+    forward[0, 0] = 1.0
+    paid = []
+    for _ in range(20):
+        _, reward, *_, info = env.step(forward, np.zeros((1, 3), int))
+        paid.append(info["reward/progress"][0])
+        assert reward[0, 0] == pytest.approx(paid[-1])
+    now = env.scenario.distances()[0].min(axis=0).sum()
+    assert sum(paid) == pytest.approx(4.0 * (start - now), rel=1e-9)  # a potential difference: it telescopes
+    assert start - now > 0.3 and all(p > 0 for p in paid[3:])  # it did drive closer, and every step paid
+    for _ in range(8):  # brake, then reverse
+        *_, info = env.step(-forward, np.zeros((1, 3), int))
+    assert info["reward/progress"][0] < 0  # moving away costs
+
+
+def test_progress_starts_from_the_new_episode_after_an_auto_reset():
+    """No jump between one episode's last distance sum and the next one's first: every step's progress is at most
+    what the robots can drive in one step."""
+    env = hgap_mj.make_vec_env("spread_3", 4, seed=3, episode_limit=5, **{**NO_TERMS, "spread_progress_weight": 1.0})
+    env.reset(3)
+    bound = env.num_agents * get_unit("trooper").top_speed * env.task.timestep * env.task.substeps * 1.2
+    resets = 0
+    for _ in range(23):
+        *_, trunc, info = env.step(*env.team_actions(0, "random"))
+        resets += int(trunc[:, 0].sum())
+        assert (np.abs(info["reward/progress"]) <= bound).all()
+    assert resets == 16  # episodes ended at steps 5, 10, 15 and 20 in every arena
 
 
 def test_coverage_is_the_fraction_of_landmarks_with_a_robot_within_the_radius():

@@ -44,6 +44,7 @@ _RANGES: dict[str, tuple[Callable[[float], bool], str]] = {
     "spread_collision_penalty": (lambda v: v >= 0, "a finite number >= 0 (reward per colliding pair)"),
     "spread_claim_bonus": (lambda v: v >= 0, "a finite number >= 0 (reward per claimer on its landmark)"),
     "spread_conflict_penalty": (lambda v: v >= 0, "a finite number >= 0 (reward per surplus claimer)"),
+    "spread_progress_weight": (lambda v: v >= 0, "a finite number >= 0 (reward per metre of progress)"),
 }
 _OPTIONAL = ("sight_radius", "fov_deg")
 _COUNTS = {"substeps": 1, "episode_limit": 1, "lidar_rays": 0}  # int fields and their minimum
@@ -102,6 +103,9 @@ class TaskSpec:
         spread_collision_penalty: spread: reward per step lost per pair of robots in contact.
         spread_claim_bonus: spread: reward per step per robot that claims (engages) a landmark it is on.
         spread_conflict_penalty: spread: reward per step lost per claim of a landmark beyond its first claimer.
+        spread_progress_weight: spread: reward per step is plus this times the decrease of that distance sum
+            over the step (potential-based shaping). 100 = 1 / (1 - 0.99): the distance term's discounted sum
+            over a standstill, so each step pays what its move changes in that sum.
     """
 
     name: str = "custom"
@@ -133,6 +137,7 @@ class TaskSpec:
     spread_collision_penalty: float = 1.0
     spread_claim_bonus: float = 0.5
     spread_conflict_penalty: float = 0.5
+    spread_progress_weight: float = 100.0
 
     def __post_init__(self) -> None:
         """Check every field's type and range, so that a bad value fails here and not deep inside a reset.

@@ -113,9 +113,9 @@ class VecEnv:
         # entity slots of every robot: its own team (minus itself) first, then the other team
         self.slots = np.array(
             [[j for j in range(R) if j != i and self.team[j] == self.team[i]]
-             + [j for j in range(R) if self.team[j] != self.team[i]] for i in range(R)]
-        )
-        self._pairs = np.array([(i, j) for i in range(R) for j in range(i + 1, R)])
+             + [j for j in range(R) if self.team[j] != self.team[i]] for i in range(R)], dtype=np.int64
+        ).reshape(R, R - 1)
+        self._pairs = np.array([(i, j) for i in range(R) for j in range(i + 1, R)], dtype=np.int64).reshape(-1, 2)
         self._lidar_dirs = lidar_directions(task.lidar_rays)
         self._rng = np.random.default_rng(seed)
         self._difficulty = DIFFICULTIES[task.opponent_difficulty]

@@ -8,7 +8,10 @@ team reward is the sum of four named, weighted terms (weights are TaskSpec keys)
 * distance: minus `spread_distance_weight` × the sum over landmarks of the distance to the nearest robot (m);
 * collision: minus `spread_collision_penalty` × the robot pairs in contact (MuJoCo contact sensors);
 * claim: plus `spread_claim_bonus` × the claimers within `spread_radius` of the landmark they claim;
-* conflict: minus `spread_conflict_penalty` × the claims of a landmark beyond its first claimer.
+* conflict: minus `spread_conflict_penalty` × the claims of a landmark beyond its first claimer;
+* progress: plus `spread_progress_weight` × the decrease of that distance sum over the step (m). It is
+  potential-based shaping (Ng et al., 1999, with the distance sum as potential), so it adds no new optimum,
+  but it gives each step's move a signal of its own, where the distance term's lies in the critic's values.
 
 There is no win: episodes end at `episode_limit`. `info["coverage"]` is the fraction of landmarks with a robot
 within `spread_radius`.
@@ -27,7 +30,7 @@ from hgap_mj.env.spawns import SCATTER_CLEARANCE, scatter_points
 if TYPE_CHECKING:
     from hgap_mj.env.vec_env import VecEnv
 
-REWARD_TERMS = ("distance", "collision", "claim", "conflict")
+REWARD_TERMS = ("distance", "collision", "claim", "conflict", "progress")
 """Names of the reward terms; `info["reward/<name>"]` (B,) holds each one's weighted contribution."""
 LANDMARK_CLEARANCE = SCATTER_CLEARANCE  # metres from a landmark to walls and obstacles: a robot fits on it
 CONTACT_SLACK = 0.01  # metres: two robots in contact have centres at most their radii plus this apart
@@ -36,7 +39,7 @@ CONTACT_SLACK = 0.01  # metres: two robots in contact have centres at most their
 class Spread(Scenario):
     """Cooperative navigation with landmark claims; see the module docstring for the reward."""
 
-    state_keys = ("landmarks",)
+    state_keys = ("landmarks", "distance_sum")
     episode_info = ("coverage",)
 
     def __init__(self, env: "VecEnv"):
@@ -46,12 +49,14 @@ class Spread(Scenario):
         i, j = env._pairs[:, 0], env._pairs[:, 1]
         self._touch = radii[i] + radii[j] + CONTACT_SLACK  # (P,) contact distance of each robot pair
         self._claims = np.full((env.num_envs, env.num_agents), -1)
+        self.distance_sum = np.zeros(env.num_envs)  # (B,) the distance term's sum at the end of the last step
 
     def reset(self, ids: np.ndarray, rng: np.random.Generator) -> None:
         """Scatter each arena's landmarks, far enough apart that all of them can be covered at once."""
         gap = 2 * self.env.task.spread_radius + 0.4  # two of the largest chassis fit on neighbouring landmarks
         for b in ids:
             self.landmarks[b] = scatter_points(self.env.task, self.num_landmarks, gap, LANDMARK_CLEARANCE, rng)
+        self.distance_sum[ids] = self.distances()[ids].min(axis=1).sum(axis=1)
 
     def place_landmarks(self, points: np.ndarray) -> dict[str, np.ndarray]:
         """Put every arena's landmarks at `points` (B, L, 2) and return the new observation: hand-made scenes for
@@ -60,6 +65,7 @@ class Spread(Scenario):
         if points.shape != self.landmarks.shape or not np.isfinite(points).all():
             raise ValueError(f"landmarks must be finite with shape {self.landmarks.shape}, got {points.shape}")
         self.landmarks[...] = points
+        self.distance_sum[...] = self.distances().min(axis=1).sum(axis=1)
         self.env._obs = self.env.observe()
         return self.env._obs
 
@@ -103,13 +109,16 @@ class Spread(Scenario):
         claimers = np.zeros((B, L), dtype=np.int64)
         np.add.at(claimers, (np.arange(B)[:, None].repeat(self._claims.shape[1], 1)[claimed], self._claims[claimed]), 1)
         collisions = self.collisions()
+        distance_sum = nearest.sum(axis=1)
+        progress, self.distance_sum = self.distance_sum - distance_sum, distance_sum
         terms = {
-            "distance": -task.spread_distance_weight * nearest.sum(axis=1),
+            "distance": -task.spread_distance_weight * distance_sum,
             "collision": -task.spread_collision_penalty * collisions,
             "claim": task.spread_claim_bonus * on_claim.sum(axis=1),
             "conflict": -task.spread_conflict_penalty * np.maximum(claimers - 1, 0).sum(axis=1),
+            "progress": task.spread_progress_weight * progress,
         }
-        reward = terms["distance"] + terms["collision"] + terms["claim"] + terms["conflict"]
+        reward = sum(terms.values())
         info = {
             "coverage": (nearest <= task.spread_radius).mean(axis=1),
             "collisions": collisions,
