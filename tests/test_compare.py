@@ -297,3 +297,7 @@ def test_every_suite_file_plans_and_names_only_existing_tasks_and_models(name: s
         complete = [c for c in cells if c.label == "complete"]
         assert len(complete) == 6 and all("model.graph=complete" in c.overrides for c in complete)
         assert not any("model.graph=complete" in c.overrides for c in cells if c.label == "sensed")
+    if name == "algos":  # MADDPG's spread settings reach its spread cells only
+        spread = {c.id for c in cells if "reward_scale=0.02" in c.overrides}
+        assert len(cells) == 24 and spread == {c.id for c in cells if c.task == "spread_6" and c.algo == "maddpg"}
+        assert len(spread) == 6

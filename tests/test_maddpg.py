@@ -7,6 +7,7 @@ Fast: tiny arenas, few steps. The bounded learning check is ``test_hgap_maddpg_l
 from __future__ import annotations
 
 import copy
+import dataclasses
 import csv
 import math
 from pathlib import Path
@@ -115,6 +116,27 @@ def test_truncated_steps_are_masked_out_of_the_td_loss() -> None:
     for net in ("actor", "critic", "target_critic"):
         for (k, v), w in zip(getattr(nets_a, net).state_dict().items(), getattr(nets_b, net).state_dict().values()):
             assert torch.equal(v, w), (net, k)
+
+
+def test_reward_scale_scales_the_rewards_in_the_td_targets_only() -> None:
+    """reward_scale 0.25 on a batch gives the update that scale 1 gives on that batch with rewards × 0.25."""
+    algo = _algo()
+    _filled(algo)
+    batch = algo.replay.sample(8, np.random.default_rng(0))
+    batch["reward"] = torch.randn(batch["reward"].shape, generator=torch.Generator().manual_seed(0))
+    scaled = {k: v.clone() for k, v in batch.items()}
+    scaled["reward"] *= 0.25
+    results = []
+    for b, cfg in ((batch, dataclasses.replace(algo.cfg, reward_scale=0.25)), (scaled, algo.cfg)):
+        nets = copy.deepcopy(algo.nets)
+        opt = maddpg.Optimisers(torch.optim.Adam(nets.actor.parameters()), torch.optim.Adam(nets.critic.parameters()))
+        torch.manual_seed(1)  # the same Gumbel noise
+        results.append((maddpg.maddpg_update(nets, opt, b, cfg), nets))
+    (out_a, nets_a), (out_b, nets_b) = results
+    assert out_a["stats/target"] == out_b["stats/target"] and out_a["loss/critic"] == out_b["loss/critic"]
+    for (k, v), w in zip(nets_a.critic.state_dict().items(), nets_b.critic.state_dict().values()):
+        assert torch.equal(v, w), k
+    assert batch["reward"].abs().sum() == 4 * scaled["reward"].abs().sum()  # the batch itself is left alone
 
 
 # ------------------------------------------------------------------------------ targets
@@ -346,16 +368,14 @@ def test_resume_restores_everything_but_the_replay_buffer(tmp_path: Path) -> Non
 def test_bad_config_values_fail_before_any_work(tmp_path: Path) -> None:
     run = tmp_path / "never"
     for bad, match in (({"critic": {"name": "mlp"}}, "critic must be hgap"), ({"tau": 0.0}, "tau"),
-                       ({"batch_size": 64}, "batch_size"), ({"burn_in": -1}, "burn_in"), ({"rollout_length": 5},
-                                                                                          "rollout_length")):
+                       ({"batch_size": 64}, "batch_size"), ({"burn_in": -1}, "burn_in"),
+                       ({"reward_scale": 0.0}, "reward_scale must be > 0"), ({"rollout_length": 5}, "rollout_length")):
         with pytest.raises(ValueError, match=match):
             train(MADDPG, tiny_config(run, **bad))
         assert not run.exists()
 
 
 def test_hydra_config_equals_dataclass_defaults() -> None:
-    import dataclasses
-
     from hydra import compose, initialize_config_dir
     from omegaconf import OmegaConf
 
@@ -400,29 +420,23 @@ def test_hgap_maddpg_learns_arena_3v3_vs_static(tmp_path: Path) -> None:
     assert out["eval"]["win_rate"] >= LEARNING_TARGET, f"final deterministic win rate {out['eval']['win_rate']:.2f}"
 
 
-SPREAD_REWARD_SCALE = 0.02
-"""The spread rewards (metres × weights, ~-300 per 100-step episode at the defaults) scaled toward the arena's
-returns of ~20: MADDPG has no value normaliser, and its Huber threshold and learning rates suit that range."""
 SPREAD_CONFIG = {
-    **LEARNING_CONFIG, "total_steps": 64_000, "gamma": 0.95, "noise_correlation": 0.9,
-    "task": {"name": "spread_3", "episode_limit": 100, **{
-        k: SPREAD_REWARD_SCALE * v for k, v in {"spread_distance_weight": 1.0, "spread_collision_penalty": 1.0,
-                                                 "spread_claim_bonus": 0.5, "spread_conflict_penalty": 0.5,
-                                                 "spread_progress_weight": 100.0}.items()}},
+    **LEARNING_CONFIG, "total_steps": 64_000, "gamma": 0.95, "noise_correlation": 0.9, "reward_scale": 0.02,
+    "task": {"name": "spread_3", "episode_limit": 100},
     "eval": {"every": 32_000, "episodes": 50, "num_envs": 50},
 }
-SPREAD_MARGIN = 0.5
+SPREAD_MARGIN = 25.0
 """Return the learned policy must gain over random wheel commands on the same 50 evaluation episodes (~9% of the
-random policy's return; each mean's 95% t half-width is ~0.4-0.5)."""
+random policy's return, -293; each mean's 95% t half-width is ~20-27)."""
 
 
 @pytest.mark.slow
 def test_hgap_maddpg_beats_random_commands_on_spread_3(tmp_path: Path) -> None:
     """HGAP-MADDPG on spread_3 (seed 0, 64k env steps): the deterministic evaluation return beats the random
-    policy's, measured on the same episodes, by ``SPREAD_MARGIN``. Measured with this config run on to 160k:
-    -5.74 / -6.16 / -4.53 / -4.97 / -4.55 / -3.60 at 0 / 32k / 64k / 96k / 128k / 160k, random -5.86 on these
-    episodes; the greedy built-in controller scores about -1. Less correlated exploration noise (0.9, not the
-    0.99 the arena needs) and the progress term are what it needs: without either it stayed at the random level."""
+    policy's, measured on the same episodes, by ``SPREAD_MARGIN``. Measured: -287 / -307 / -211 at 0 / 32k / 64k
+    env steps, random -293 (coverage 0.05 / 0.05 / 0.11); the greedy built-in controller scores about -50. Less
+    correlated exploration noise (0.9, not the 0.99 the arena needs) and spread's progress term are what it
+    needs: without either it stayed at the random level (README, "Using the env")."""
     from hgap_mj.env import VecEnv, load_task
 
     out = train(MADDPG, {**SPREAD_CONFIG, "run_dir": str(tmp_path / "run")})

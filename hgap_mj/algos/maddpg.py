@@ -88,6 +88,10 @@ class MADDPGConfig(ExperimentConfig):
     """Sequences in the buffer before updates start."""
     gamma: float = 0.99
     """Discount."""
+    reward_scale: float = 1.0
+    """Multiplies the team reward in the critic's targets (the replay buffer and every logged return stay in the
+    task's units). MADDPG has no value normaliser, and its Huber threshold and learning rates suit returns of tens:
+    spread's metres-per-step rewards (about -300 per 100-step spread_3 episode) want ~0.02."""
     n_step: int = 5
     """Rewards summed before the bootstrap (fewer at the end of a sequence or episode). One wheel command
     barely changes the next state at 20 Hz, so a one-step target hardly tells one action from another."""
@@ -133,7 +137,7 @@ class MADDPGConfig(ExperimentConfig):
              f"({self.buffer_size})")
         need(0.0 < self.gamma <= 1.0, f"gamma must be in (0, 1], got {self.gamma}")
         need(0.0 < self.tau <= 1.0, f"tau must be in (0, 1], got {self.tau}")
-        for name in ("lr_actor", "lr_critic", "adam_eps", "max_grad_norm", "huber_delta", "gumbel_tau"):
+        for name in ("lr_actor", "lr_critic", "adam_eps", "max_grad_norm", "huber_delta", "gumbel_tau", "reward_scale"):
             need(getattr(self, name) > 0, f"{name} must be > 0, got {getattr(self, name)}")
         for name in ("noise_start", "noise_end", "action_reg"):
             need(getattr(self, name) >= 0, f"{name} must be >= 0, got {getattr(self, name)}")
@@ -454,7 +458,7 @@ def maddpg_update(nets: Nets, opt: Optimisers, batch: dict[str, Tensor], cfg: MA
     with torch.no_grad():
         move_next, engage_next, _ = unroll_actions(nets.target_actor, batch, following, cfg.gumbel_tau)
         q_next = q_values(nets.target_critic, batch, following, move_next, engage_next)
-        target, valid = n_step_targets(batch["reward"][:, trained], batch["terminated"][:, trained],
+        target, valid = n_step_targets(cfg.reward_scale * batch["reward"][:, trained], batch["terminated"][:, trained],
                                        batch["truncated"][:, trained], q_next, cfg.gamma, cfg.n_step)
     learn = active & valid.unsqueeze(-1)  # (U, L, N): steps with a target
     engage_taken = F.one_hot(batch["engage"][:, trained], batch["engage_mask"].shape[-1]).to(q_next.dtype)

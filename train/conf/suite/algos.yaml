@@ -4,6 +4,9 @@
 # every 25,600 on 50 episodes. MADDPG's exploration noise decays over half the budget (its default, 500k, would
 # barely decay). MADDPG's updates bound the suite: on 2 cores with jobs=2, seed 0's 8 cells took 33 min
 # (MADDPG cells 10.5-16.6 min, MAPPO cells 1.4-3.7 min), so about 1.7 h for all 24.
+# MADDPG on spread has the settings under which it learns spread_3 (README, "Tasks"; tests/test_maddpg.py): rewards
+# scaled to tens in its targets, less correlated exploration noise, γ 0.95. Its arena cells keep the defaults,
+# which the arena needs (noise correlation 0.99).
 name: algos
 total_steps: 102400
 overrides:
@@ -14,4 +17,7 @@ overrides:
 algo_overrides:
   maddpg: [noise_decay_steps=51200]
 grids:
-  - {tasks: [arena_5v5, spread_6], algos: [mappo, maddpg], models: [hgap, gru], seeds: [0, 1, 2]}
+  - {tasks: [arena_5v5], algos: [mappo, maddpg], models: [hgap, gru], seeds: [0, 1, 2]}
+  - {tasks: [spread_6], algos: [mappo], models: [hgap, gru], seeds: [0, 1, 2]}
+  - {tasks: [spread_6], algos: [maddpg], models: [hgap, gru], seeds: [0, 1, 2],
+     overrides: [reward_scale=0.02, noise_correlation=0.9, gamma=0.95]}
