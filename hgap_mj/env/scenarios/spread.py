@@ -3,7 +3,7 @@
 
 Landmarks are points at sensor height, not bodies: robots drive through them, walls and obstacles hide them.
 The engage action claims a landmark: only landmark rows are valid targets, and only sensed ones. Per step the
-team reward is the sum of four named, weighted terms (weights are TaskSpec keys):
+team reward is the sum of five named, weighted terms (weights are TaskSpec keys):
 
 * distance: minus `spread_distance_weight` × the sum over landmarks of the distance to the nearest robot (m);
 * collision: minus `spread_collision_penalty` × the robot pairs in contact (MuJoCo contact sensors);
