@@ -393,10 +393,11 @@ def test_evaluation_reports_the_mean_coverage_at_the_counted_episodes_last_steps
     result = evaluate_policy(actor, env, episodes=6, seed=3, observer=Observer())
     assert len(ends) == 6 and set(result.scenario_info) == {"coverage"}
     assert result.scenario_info["coverage"] == pytest.approx(np.mean(ends))
-    assert "coverage" in result.summary()
+    assert "coverage" in result.summary(env.scenario.has_wins) and "win rate" not in result.summary(False)
+    assert not env.scenario.has_wins
     arena = hgap_mj.make_vec_env("arena_3v3", 1, nthread=1, episode_limit=3)
     battle = evaluate_policy(untrained("hgap", arena, seed=0).actor, arena, episodes=1, seed=0)
-    assert battle.scenario_info == {}
+    assert battle.scenario_info == {} and "win rate" in battle.summary(arena.scenario.has_wins)
 
 
 @pytest.mark.parametrize("algo", ["mappo", "maddpg"])

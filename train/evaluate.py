@@ -51,7 +51,7 @@ def run(config: Any) -> EvalResult:
     print(f"evaluating on {task.name!r} ({env.num_agents} agents, M={env.num_entities}), "
           f"{cfg.eval.episodes} episodes, {'deterministic' if cfg.eval.deterministic else 'stochastic'}, seed {seed}")
     result = evaluate_policy(actor, env, cfg.eval.episodes, seed, cfg.eval.deterministic)
-    print(result.summary())
+    print(result.summary(env.scenario.has_wins))
     if cfg.output:
         out = {"checkpoint": str(cfg.checkpoint), "task": task.name, "task_config": task_cfg,
                "model": ckpt["model"]["name"], "seed": seed, "deterministic": cfg.eval.deterministic,

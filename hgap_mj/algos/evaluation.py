@@ -104,9 +104,11 @@ class EvalResult:
     def as_dict(self) -> dict[str, Any]:
         return asdict(self)
 
-    def summary(self) -> str:
-        """One line: win rate with CI, return with CI, length, the scenario's numbers."""
-        return (f"win rate {100 * self.win_rate:.1f}% (95% Wilson CI {100 * self.win_ci_low:.1f}–{100 * self.win_ci_high:.1f}%), "
+    def summary(self, wins: bool = True) -> str:
+        """One line: win rate with CI (unless ``wins`` is false: a scenario without wins), return with CI, length,
+        the scenario's numbers."""
+        win = f"win rate {100 * self.win_rate:.1f}% (95% Wilson CI {100 * self.win_ci_low:.1f}–{100 * self.win_ci_high:.1f}%), "
+        return ((win if wins else "") +
                 f"return {self.mean_return:.2f} (95% t-CI {self.return_ci_low:.2f}–{self.return_ci_high:.2f}), "
                 f"length {self.mean_length:.0f}, " + "".join(f"{k} {v:.3f}, " for k, v in self.scenario_info.items())
                 + f"{self.episodes} episodes")

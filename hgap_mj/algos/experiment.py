@@ -512,7 +512,7 @@ def train(algorithm: type[Algorithm], config: Any, callback: Callable[[int, dict
         if (res.win_rate, res.mean_return) > (progress["best_win_rate"], progress["best_return"]):
             progress["best_win_rate"], progress["best_return"] = res.win_rate, res.mean_return
             save_checkpoint(ckpt_dir / "best.pt", snapshot())
-        tqdm.write(f"[eval @ {progress['env_steps']:,} env steps] {res.summary()}")
+        tqdm.write(f"[eval @ {progress['env_steps']:,} env steps] {res.summary(eval_env.scenario.has_wins)}")
 
     bar = tqdm(total=num_iterations * steps_per_iter, initial=progress["env_steps"], unit="step", unit_scale=True,
                dynamic_ncols=True, disable=not cfg.progress, desc=f"{algo.name} {task.name} {actor.name}",

@@ -23,9 +23,11 @@ class Scenario:
         landmarks: (B, L, 2) world x, y of each arena's landmarks.
         state_keys: attribute names of the per-arena arrays that `VecEnv.get_state` saves (as `scenario/<name>`).
         episode_info: names of per-arena numbers that `info` carries each step, and the PettingZoo infos too.
+        has_wins: whether an episode can be won (`battle_won`); summaries leave the win rate out if not.
     """
 
     num_landmarks: int = 0
+    has_wins: bool = True
     state_keys: tuple[str, ...] = ()
     episode_info: tuple[str, ...] = ()
 

@@ -41,6 +41,7 @@ class Spread(Scenario):
 
     state_keys = ("landmarks", "distance_sum")
     episode_info = ("coverage",)
+    has_wins = False
 
     def __init__(self, env: "VecEnv"):
         self.num_landmarks = env.task.num_landmarks
