@@ -57,7 +57,7 @@ class Spread(Scenario):
         gap = 2 * self.env.task.spread_radius + 0.4  # two of the largest chassis fit on neighbouring landmarks
         for b in ids:
             self.landmarks[b] = scatter_points(self.env.task, self.num_landmarks, gap, LANDMARK_CLEARANCE, rng)
-        self.distance_sum[ids] = self.distances()[ids].min(axis=1).sum(axis=1)
+        self.distance_sum[ids] = self.distances(ids).min(axis=1).sum(axis=1)
 
     def place_landmarks(self, points: np.ndarray) -> dict[str, np.ndarray]:
         """Put every arena's landmarks at `points` (B, L, 2) and return the new observation: hand-made scenes for
@@ -86,10 +86,10 @@ class Spread(Scenario):
         self._claims = np.where(fired, engage - self._first_landmark_column(), -1)
         return fired, ~allowed, np.full(engage.shape, -1)
 
-    def distances(self) -> np.ndarray:
-        """(B, N, L) distance (m) from each learner to each landmark."""
-        xy = self.env.robot_poses()[:, : self.env.num_agents, :2]
-        return np.linalg.norm(xy[:, :, None] - self.landmarks[:, None], axis=-1)
+    def distances(self, arenas: np.ndarray | slice = slice(None)) -> np.ndarray:
+        """(n, N, L) distance (m) from each learner to each landmark of `arenas` (all by default)."""
+        xy = self.env.robot_poses()[arenas, : self.env.num_agents, :2]
+        return np.linalg.norm(xy[:, :, None] - self.landmarks[arenas, None], axis=-1)
 
     def collisions(self) -> np.ndarray:
         """(B,) robot pairs in contact: both chassis report contact with another robot and they are that close."""
