@@ -13,7 +13,7 @@ meaningful; absolute rates depend on the machine. Per arena count B it reports:
 - world_over_raw: their ratio (target >= 0.9 at B = 64);
 - sim_seconds_per_wall_second: simulated time advanced per second, summed over arenas;
 - contacts_per_robot and us_per_physics_step (single arena, single thread);
-- env_steps_per_s, env_over_physics (env step time / physics time, target <= 1.25) once the env exists;
+- env_steps_per_s, env_over_physics (env step time / physics time, target <= 1.10 at B = 64) once the env exists;
 - with --peer vmas, at the largest B: VMAS navigation (10 agents, CPU, random actions) timed in windows
   interleaved with our env's, ours_over_vmas (env-steps/s) and ours_over_vmas_sim_time (simulated seconds per
   wall second: a VMAS step is 0.1 s, ours `control_dt`).

@@ -12,7 +12,7 @@ import dataclasses
 
 import numpy as np
 
-from hgap_mj.env.sensing import wrap_angle
+from hgap_mj.env.sensing import PairGeometry
 
 
 @dataclasses.dataclass
@@ -34,7 +34,7 @@ class UnitStats:
 
 
 def engage_mask(
-    poses: np.ndarray,
+    pairs: PairGeometry,
     alive: np.ndarray,
     health: np.ndarray,
     cooldown_left: np.ndarray,
@@ -47,15 +47,13 @@ def engage_mask(
     """(B, R, M+1) bool: column 0 ("none") is always allowed, column k+1 targets robot slots[i, k].
 
     Args:
-        poses: (B, R, 3); alive: (B, R) bool; health, cooldown_left: (B, R).
+        pairs: the robots' distances and bearings (`sensing.pair_geometry`).
+        alive: (B, R) bool; health, cooldown_left: (B, R).
         seen, clear: (B, R, R) bool sensed and line-of-sight.
         stats: unit stats; team: (R,); slots: (R, M) robot index of each entity slot.
     """
     B, R = alive.shape
     rows = np.arange(R)[:, None]
-    delta = poses[:, slots, :2] - poses[:, :, None, :2]  # (B, R, M, 2)
-    dist = np.linalg.norm(delta, axis=-1)
-    bearing = wrap_angle(np.arctan2(delta[..., 1], delta[..., 0]) - poses[:, :, None, 2])
     ally = (team[slots] == team[:, None])[None]  # (1, R, M)
     heals = stats.heals[..., None]
     wanted = np.where(heals, ally & (health[:, slots] < stats.max_health[:, slots]), ~ally)
@@ -65,8 +63,8 @@ def engage_mask(
         & alive[:, slots]
         & seen[:, rows, slots]
         & clear[:, rows, slots]
-        & (dist <= stats.weapon_range[..., None])
-        & (np.abs(bearing) <= stats.firing_arc[..., None] / 2)
+        & (pairs.dist[:, rows, slots] <= stats.weapon_range[..., None])
+        & (np.abs(pairs.bearing[:, rows, slots]) <= stats.firing_arc[..., None] / 2)
         & wanted
     )
     return np.concatenate([np.ones((B, R, 1), dtype=bool), ok], axis=-1)

@@ -6,6 +6,8 @@ one `mujoco.batch` ray query for all robot pairs.
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numpy as np
 
 from hgap_mj.sim import UNIT_NAMES
@@ -17,6 +19,7 @@ ENTITY_FEATURES: tuple[str, ...] = (
     "rel_x", "rel_y", "dist", "rel_vx", "rel_vy", "rel_sin_heading", "rel_cos_heading", "health", "cooldown",
     "team_ally", "team_enemy", "team_landmark", *(f"unit_{u}" for u in UNIT_NAMES), "alive",
 )
+_COLUMN = {name: k for k, name in enumerate(ENTITY_FEATURES)}
 OWN_FEATURES: tuple[str, ...] = (
     "health", "cooldown", "vx", "vy", "yaw_rate", "sin_yaw", "cos_yaw", "x", "y",
     *(f"unit_{u}" for u in UNIT_NAMES), "weapon_range", "sight_radius",
@@ -34,23 +37,37 @@ def body_frame(poses: np.ndarray, vectors: np.ndarray) -> np.ndarray:
     return np.stack([c * x + s * y, -s * x + c * y], axis=-1)
 
 
+class PairGeometry(NamedTuple):
+    """Where every robot lies as seen from every other, computed once per observation for sensing and the
+    engage mask: dist (B, i, j) metres from robot i to robot j, bearing (B, i, j) the direction of j in i's
+    body frame (radians in [-pi, pi))."""
+
+    dist: np.ndarray
+    bearing: np.ndarray
+
+
+def pair_geometry(poses: np.ndarray) -> PairGeometry:
+    """The PairGeometry of robots at poses (B, R, 3) x, y, yaw."""
+    delta = poses[:, None, :, :2] - poses[:, :, None, :2]  # (B, i, j, 2)
+    dist = np.linalg.norm(delta, axis=-1)
+    bearing = wrap_angle(np.arctan2(delta[..., 1], delta[..., 0]) - poses[:, :, None, 2])
+    return PairGeometry(dist, bearing)
+
+
 def visibility(
-    poses: np.ndarray, alive: np.ndarray, sight: np.ndarray, fov: np.ndarray, clear: np.ndarray
+    pairs: PairGeometry, alive: np.ndarray, sight: np.ndarray, fov: np.ndarray, clear: np.ndarray
 ) -> np.ndarray:
     """(B, R, R) bool: observer i senses robot j.
 
     Args:
-        poses: (B, R, 3) x, y, yaw.
+        pairs: the robots' PairGeometry.
         alive: (B, R) bool; dead observers sense nothing (wrecks are still seen by others).
         sight: (B, R) sight radius per observer.
         fov: (B, R) full field of view per observer (radians).
         clear: (B, R, R) bool line of sight (symmetric), from the world's ray query.
     """
-    delta = poses[:, None, :, :2] - poses[:, :, None, :2]  # (B, i, j, 2)
-    dist = np.linalg.norm(delta, axis=-1)
-    bearing = wrap_angle(np.arctan2(delta[..., 1], delta[..., 0]) - poses[:, :, None, 2])
-    seen = (dist <= sight[..., None]) & (np.abs(bearing) <= fov[..., None] / 2) & clear & alive[..., None]
-    n = poses.shape[1]
+    seen = (pairs.dist <= sight[..., None]) & (np.abs(pairs.bearing) <= fov[..., None] / 2) & clear & alive[..., None]
+    n = alive.shape[1]
     seen[:, np.arange(n), np.arange(n)] = False
     return seen
 
@@ -105,7 +122,9 @@ def entity_rows(
     observers: np.ndarray,
     entities: np.ndarray,
 ) -> np.ndarray:
-    """Feature rows (B, n, M, len(ENTITY_FEATURES)) of robots `entities[k]` as seen by `observers[k]`.
+    """Feature rows (B, n, M, len(ENTITY_FEATURES)), float32, of robots `entities[k]` as seen by `observers[k]`.
+
+    Computed in float64 and written column by column into the float32 result (no float64 row array).
 
     Args:
         poses, vel: (B, R, 3) world pose and (vx, vy, yaw rate).
@@ -115,31 +134,30 @@ def entity_rows(
         observers: (n,) robot index of each observer.
         entities: (n, M) robot index of each entity slot of each observer.
     """
-    B = poses.shape[0]
-    obs_pose = poses[:, observers]  # (B, n, 3)
-    ent_pose = poses[:, entities]  # (B, n, M, 3)
-    sc = scale[:, observers][..., None]  # (B, n, 1)
-    rel = body_frame(obs_pose, ent_pose[..., :2] - obs_pose[:, :, None, :2]) / sc[..., None]
-    rel_v = body_frame(obs_pose, vel[:, entities, :2] - vel[:, observers, None, :2]) / SPEED_SCALE
-    heading = ent_pose[..., 2] - obs_pose[:, :, None, 2]
+    out = np.empty((poses.shape[0], *entities.shape, len(ENTITY_FEATURES)), dtype=np.float32)
+    col = _COLUMN
+    yaw = poses[:, observers, 2][..., None]  # (B, n, 1)
+    c, s = np.cos(yaw), np.sin(yaw)
+    sc = scale[:, observers][..., None]
+    dx = poses[:, entities, 0] - poses[:, observers, 0][..., None]  # (B, n, M)
+    dy = poses[:, entities, 1] - poses[:, observers, 1][..., None]
+    rel_x, rel_y = (c * dx + s * dy) / sc, (-s * dx + c * dy) / sc  # body frame, as body_frame()
+    out[..., col["rel_x"]], out[..., col["rel_y"]] = rel_x, rel_y
+    out[..., col["dist"]] = np.sqrt(rel_x * rel_x + rel_y * rel_y)
+    dvx = vel[:, entities, 0] - vel[:, observers, 0][..., None]
+    dvy = vel[:, entities, 1] - vel[:, observers, 1][..., None]
+    out[..., col["rel_vx"]] = np.clip((c * dvx + s * dvy) / SPEED_SCALE, -2.0, 2.0)
+    out[..., col["rel_vy"]] = np.clip((-s * dvx + c * dvy) / SPEED_SCALE, -2.0, 2.0)
+    heading = poses[:, entities, 2] - yaw
+    out[..., col["rel_sin_heading"]], out[..., col["rel_cos_heading"]] = np.sin(heading), np.cos(heading)
+    out[..., col["health"]] = health_frac[:, entities]
+    out[..., col["cooldown"]] = cooldown_frac[:, entities]
     same = team[entities] == team[observers][:, None]  # (n, M)
-    team_cols = np.stack([same, ~same, np.zeros_like(same)], axis=-1).astype(np.float64)
-    unit_cols = np.eye(len(UNIT_NAMES))[units[:, entities]]  # (B, n, M, U)
-    return np.concatenate(
-        [
-            rel,
-            np.linalg.norm(rel, axis=-1, keepdims=True),
-            np.clip(rel_v, -2.0, 2.0),
-            np.sin(heading)[..., None],
-            np.cos(heading)[..., None],
-            health_frac[:, entities][..., None],
-            cooldown_frac[:, entities][..., None],
-            np.broadcast_to(team_cols, (B, *team_cols.shape)),
-            unit_cols,
-            alive[:, entities][..., None].astype(np.float64),
-        ],
-        axis=-1,
-    )
+    out[..., col["team_ally"]], out[..., col["team_enemy"]], out[..., col["team_landmark"]] = same, ~same, 0.0
+    first = col[f"unit_{UNIT_NAMES[0]}"]
+    out[..., first:first + len(UNIT_NAMES)] = np.eye(len(UNIT_NAMES), dtype=np.float32)[units[:, entities]]
+    out[..., col["alive"]] = alive[:, entities]
+    return out
 
 
 def lidar_directions(num_rays: int) -> np.ndarray:

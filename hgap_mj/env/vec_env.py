@@ -18,7 +18,7 @@ from hgap_mj.env.opponents import DIFFICULTIES, TeamView, random_policy, scripte
 from hgap_mj.env.scenarios import make_scenario
 from hgap_mj.env.sensing import (
     ENTITY_FEATURES, OWN_FEATURES, YAW_RATE_SCALE, SPEED_SCALE, body_frame, entity_rows, lidar_directions,
-    point_rows, point_visibility, visibility,
+    pair_geometry, point_rows, point_visibility, visibility,
 )
 from hgap_mj.env.spawns import draw_layout
 from hgap_mj.env.task import TaskSpec
@@ -326,7 +326,8 @@ class VecEnv:
         alive = self.alive[arenas]
         stats, units = self.stats.take(arenas), self.units[arenas]
         clear = self._line_of_sight(arenas)
-        seen = visibility(poses, alive, stats.sight, stats.fov, clear)
+        pairs = pair_geometry(poses)
+        seen = visibility(pairs, alive, stats.sight, stats.fov, clear)
         if task.opponent_full_info:
             seen[:, N:] = alive[:, N:, None]
             seen[:, np.arange(N, R), np.arange(N, R)] = False
@@ -340,9 +341,9 @@ class VecEnv:
         if self.num_landmarks:
             landmark_seen = self._sense_landmarks(arenas, poses, alive, stats)
             rows = np.concatenate([rows, point_rows(poses[:, :N], vel[:, :N], self.scenario.landmarks[arenas],
-                                                    stats.sight[:, :N])], axis=2)
+                                                    stats.sight[:, :N])], axis=2, dtype=np.float32)
             sensed = np.concatenate([sensed, landmark_seen], axis=2)  # (n, N, M)
-        mask = self.scenario.engage_mask(arenas, poses, alive, seen, clear, landmark_seen)
+        mask = self.scenario.engage_mask(arenas, poses, pairs, alive, seen, clear, landmark_seen)
         own_v = body_frame(poses[:, :N], vel[:, :N, None, :2])[:, :, 0] / SPEED_SCALE
         own = np.concatenate([
             health_frac[:, :N, None], cool_frac[:, :N, None], own_v, vel[:, :N, 2:3] / YAW_RATE_SCALE,
@@ -356,12 +357,12 @@ class VecEnv:
         own = own * alive[:, :N, None]
         obs = {
             "own": own.astype(np.float32),
-            "entities": (rows * sensed[..., None]).astype(np.float32),
+            "entities": rows * sensed[..., None],
             "entity_mask": sensed,
             "engage_mask": mask[:, :N].copy(),  # the caller may write into it; the rules read self._mask
             "alive": alive[:, :N].copy(),
         }
-        return obs, seen, mask, health_frac, rows.astype(np.float32)
+        return obs, seen, mask, health_frac, rows
 
     def state(self) -> dict[str, np.ndarray]:
         """Agent-specific global state for a centralised critic: each agent's own features and the true,

@@ -11,6 +11,8 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from hgap_mj.env.sensing import PairGeometry
+
 if TYPE_CHECKING:
     from hgap_mj.env.vec_env import VecEnv
 
@@ -38,13 +40,14 @@ class Scenario:
     def reset(self, ids: np.ndarray, rng: np.random.Generator) -> None:
         """Draw the per-arena state of arenas `ids` (n,) for a new episode (after the robots are placed)."""
 
-    def engage_mask(self, arenas: np.ndarray | slice, poses: np.ndarray, alive: np.ndarray, seen: np.ndarray,
-                    clear: np.ndarray, landmark_seen: np.ndarray) -> np.ndarray:
+    def engage_mask(self, arenas: np.ndarray | slice, poses: np.ndarray, pairs: PairGeometry, alive: np.ndarray,
+                    seen: np.ndarray, clear: np.ndarray, landmark_seen: np.ndarray) -> np.ndarray:
         """(n, R, M+1) bool engage mask of n arenas; column 0 ("none") is always allowed.
 
         Args:
             arenas: which arenas (an index array, or a slice for all): the others are given for them only.
-            poses: (n, R, 3); alive: (n, R) bool; seen, clear: (n, R, R) robot sensing and line of sight.
+            poses: (n, R, 3); pairs: robot-to-robot distances and bearings (`sensing.pair_geometry`).
+            alive: (n, R) bool; seen, clear: (n, R, R) robot sensing and line of sight.
             landmark_seen: (n, N, L) bool, learner k senses landmark l.
         """
         raise NotImplementedError

@@ -8,16 +8,17 @@ import numpy as np
 
 from hgap_mj.env.engagement import engage_mask, resolve
 from hgap_mj.env.scenarios import Scenario
+from hgap_mj.env.sensing import PairGeometry
 
 
 class Battle(Scenario):
     """Damage dealt, plus a kill bonus, plus a win bonus, normalised so that a perfect episode sums to
     `reward_scale`; an episode ends when a team is wiped out. Engagement columns target robots."""
 
-    def engage_mask(self, arenas: np.ndarray | slice, poses: np.ndarray, alive: np.ndarray, seen: np.ndarray,
-                    clear: np.ndarray, landmark_seen: np.ndarray) -> np.ndarray:
+    def engage_mask(self, arenas: np.ndarray | slice, poses: np.ndarray, pairs: PairGeometry, alive: np.ndarray,
+                    seen: np.ndarray, clear: np.ndarray, landmark_seen: np.ndarray) -> np.ndarray:
         env = self.env
-        return engage_mask(poses, alive, env.health[arenas], env.cooldown_left[arenas], seen, clear,
+        return engage_mask(pairs, alive, env.health[arenas], env.cooldown_left[arenas], seen, clear,
                            env.stats.take(arenas), env.team, env.slots)
 
     def act(self, engage: np.ndarray, mask: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -25,6 +25,7 @@ import numpy as np
 
 from hgap_mj.env.opponents import steer
 from hgap_mj.env.scenarios import Scenario
+from hgap_mj.env.sensing import PairGeometry
 from hgap_mj.env.spawns import SCATTER_CLEARANCE, scatter_points
 
 if TYPE_CHECKING:
@@ -73,8 +74,8 @@ class Spread(Scenario):
     def _first_landmark_column(self) -> int:
         return self.env.num_robots  # column 0 is "none", then R - 1 robot rows, then the landmark rows
 
-    def engage_mask(self, arenas: np.ndarray | slice, poses: np.ndarray, alive: np.ndarray, seen: np.ndarray,
-                    clear: np.ndarray, landmark_seen: np.ndarray) -> np.ndarray:
+    def engage_mask(self, arenas: np.ndarray | slice, poses: np.ndarray, pairs: PairGeometry, alive: np.ndarray,
+                    seen: np.ndarray, clear: np.ndarray, landmark_seen: np.ndarray) -> np.ndarray:
         """Claims only: robot columns are never valid, a landmark column is valid while that landmark is sensed."""
         B, R = alive.shape
         return np.concatenate([np.ones((B, R, 1), bool), np.zeros((B, R, R - 1), bool), landmark_seen], axis=-1)
