@@ -423,3 +423,51 @@ def test_team_actions_default_to_the_scripted_controller_and_state_masks_are_boo
     for a, b in zip(env.team_actions(1), env.team_actions(1, "scripted")):
         np.testing.assert_array_equal(a, b)
     assert env.state()["entity_mask"].dtype == bool and env.state()["entity_mask"].all()
+
+
+def _world_members() -> set[str]:
+    from hgap_mj.sim.backend import World
+
+    return {n for n in dir(World) if not n.startswith("_")} | set(World.__annotations__)
+
+
+class _InterfaceOnly:
+    """A world that answers only the members of the World protocol, to show what VecEnv relies on."""
+
+    def __init__(self, world):
+        self._world = world
+
+    def __getattr__(self, name):
+        if name not in _world_members():
+            raise AttributeError(f"VecEnv used world.{name}, which is not part of hgap_mj.sim.backend.World")
+        return getattr(self._world, name)
+
+
+@pytest.mark.parametrize("task, overrides", [("arena_hetero_5v5", {}), ("arena_5v5_obstacles", {"lidar_rays": 4}),
+                                             ("spread_3", {"lidar_rays": 4})])
+def test_vec_env_uses_only_the_world_interface(task, overrides, monkeypatch):
+    """Any backend that implements World runs the env: battles, unit mixes, lidar, landmarks, resets, state."""
+    import hgap_mj.env.vec_env as vec_env
+
+    make = vec_env.make_world
+    monkeypatch.setattr(vec_env, "make_world", lambda *a, **k: _InterfaceOnly(make(*a, **k)))
+    env = hgap_mj.make_vec_env(task, 4, seed=0, episode_limit=15, **overrides)
+    assert isinstance(env.world, _InterfaceOnly)
+    env.reset(0)
+    for _ in range(40):  # two auto-resets of every arena
+        env.step(*env.team_actions(0, "scripted"))
+    env.set_state(env.get_state())
+
+
+def test_batched_world_implements_the_world_interface():
+    import inspect
+
+    from hgap_mj.sim import BatchedWorld
+    from hgap_mj.sim.backend import World
+
+    for name in _world_members() - set(World.__annotations__):
+        want, have = getattr(World, name), getattr(BatchedWorld, name)
+        if callable(want):
+            assert list(inspect.signature(have).parameters) == list(inspect.signature(want).parameters), name
+    world = hgap_mj.make_vec_env("arena_3v3", 2, seed=0).world
+    assert all(hasattr(world, n) for n in World.__annotations__)

@@ -66,7 +66,7 @@ class SceneInfo:
 
     @classmethod
     def from_env(cls, env: Any) -> SceneInfo:
-        spec = env.world.arena.spec
+        spec = env.task.arena_spec()
         return cls(task=env.task.name, width=float(spec.width), height=float(spec.height), obstacles=tuple(spec.obstacles),
                    team=np.asarray(env.team).copy(), slots=np.asarray(env.slots).copy(), num_agents=int(env.num_agents),
                    control_dt=float(env.task.sim.control_dt), opponent_full_info=bool(env.task.opponent_full_info),

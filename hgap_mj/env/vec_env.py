@@ -22,7 +22,8 @@ from hgap_mj.env.sensing import (
 )
 from hgap_mj.env.spawns import draw_layout
 from hgap_mj.env.task import TaskSpec
-from hgap_mj.sim import UNIT_NAMES, BatchedWorld, get_unit
+from hgap_mj.sim import UNIT_NAMES, get_unit
+from hgap_mj.sim.backend import make_world
 from hgap_mj.sim.world import SIGHT_HEIGHT
 
 Obs = dict[str, np.ndarray]
@@ -108,8 +109,8 @@ class VecEnv:
         self.num_robots = R = N + E
         self.num_landmarks = L = task.num_landmarks
         self.num_entities = R - 1 + L
-        self.world = BatchedWorld(task.build_arena(), B, task.sim, nthread)
-        self.team = self.world.arena.team
+        self.world = make_world(task.build_arena(), B, task.sim, nthread)
+        self.team = self.world.team
         # entity slots of every robot: its own team (minus itself) first, then the other team
         self.slots = np.array(
             [[j for j in range(R) if j != i and self.team[j] == self.team[i]]
@@ -275,10 +276,8 @@ class VecEnv:
         n, N, K = len(poses), self.num_agents, self.task.lidar_rays
         angles = poses[:, :N, 2:3] + self._lidar_dirs  # (n, N, K)
         vec = np.stack([np.cos(angles), np.sin(angles), np.zeros_like(angles)], axis=-1) * self.task.lidar_range
-        origin = self.world.sensor_positions()[arenas, :N, None, :].repeat(K, axis=2)
-        exclude = np.broadcast_to(self.world.arena.chassis_body[:N, None], (n, N, K))
-        dist, _ = self.world.ray(origin.reshape(n, -1, 3), vec.reshape(n, -1, 3), exclude.reshape(n, -1),
-                                 self._ray_ids(arenas))
+        robots = np.broadcast_to(np.arange(N).repeat(K), (n, N * K))
+        dist = self.world.ray_from_robots(robots, vec.reshape(n, -1, 3), self._ray_ids(arenas))
         dist = np.where(dist < 0, 1.0, np.minimum(dist, 1.0))
         return dist.reshape(n, N, K)
 

@@ -1,5 +1,6 @@
 """Physics layer: arena composition (dm_control.mjcf) and the batched MuJoCo world."""
 
+from hgap_mj.sim.backend import World, make_world
 from hgap_mj.sim.builder import ArenaModel, build_arena
 from hgap_mj.sim.spec import ArenaSpec, Obstacle, RobotSpec, SimConfig
 from hgap_mj.sim.units import UNIT_NAMES, UNIT_TYPES, UnitType, get_unit
@@ -7,5 +8,5 @@ from hgap_mj.sim.world import BatchedWorld
 
 __all__ = [
     "ArenaModel", "ArenaSpec", "BatchedWorld", "Obstacle", "RobotSpec", "SimConfig",
-    "UNIT_NAMES", "UNIT_TYPES", "UnitType", "build_arena", "get_unit",
+    "UNIT_NAMES", "UNIT_TYPES", "UnitType", "World", "build_arena", "get_unit", "make_world",
 ]

@@ -101,6 +101,11 @@ class BatchedWorld:
         self._warnings_seen = np.zeros(num_envs, dtype=np.int64)
         self.reset()
 
+    @property
+    def team(self) -> np.ndarray:
+        """(R,) team index of each robot."""
+        return self.arena.team
+
     # ------------------------------------------------------------------ state
     def reset(self, ids: np.ndarray | None = None, poses: np.ndarray | None = None) -> None:
         """Reset arenas to rest at spawn poses, bit-exactly (state rows are mjSTATE_INTEGRATION).
@@ -315,6 +320,23 @@ class BatchedWorld:
             dist (n, K), -1 for a miss; geom id (n, K), -1 for a miss.
         """
         return self.batch.ray(origins, vectors, self._ray_groups, True, exclude_body, ids=ids)
+
+    def ray_from_robots(self, robots: np.ndarray, vectors: np.ndarray,
+                        ids: np.ndarray | None = None) -> np.ndarray:
+        """Rays from robots' sensors (lidar), each ignoring its own chassis.
+
+        Args:
+            robots: (n, K) robot index of each ray.
+            vectors: (n, K, 3) ray vectors.
+            ids: the n arenas, or None for all B.
+
+        Returns:
+            (n, K) distance to the first sight-blocking hit in units of |vector|, -1 for a miss.
+        """
+        sensors = self.sensor_positions() if ids is None else self.sensor_positions()[ids]
+        origins = np.take_along_axis(sensors, robots[..., None], axis=1)
+        dist, _ = self.ray(origins, vectors, self.arena.chassis_body[robots], ids)
+        return dist
 
     def line_of_sight_to_points(self, observers: np.ndarray, points: np.ndarray,
                                 ids: np.ndarray | None = None) -> np.ndarray:

@@ -27,6 +27,7 @@ from hgap_mj.env.opponents import steer
 from hgap_mj.env.scenarios import Scenario
 from hgap_mj.env.sensing import PairGeometry
 from hgap_mj.env.spawns import SCATTER_CLEARANCE, scatter_points
+from hgap_mj.sim import UNIT_NAMES, get_unit
 
 if TYPE_CHECKING:
     from hgap_mj.env.vec_env import VecEnv
@@ -47,9 +48,7 @@ class Spread(Scenario):
     def __init__(self, env: "VecEnv"):
         self.num_landmarks = env.task.num_landmarks
         super().__init__(env)
-        radii = np.array([u.chassis_radius for u in env.world.arena.units])
-        i, j = env._pairs[:, 0], env._pairs[:, 1]
-        self._touch = radii[i] + radii[j] + CONTACT_SLACK  # (P,) contact distance of each robot pair
+        self._radius = np.array([get_unit(name).chassis_radius for name in UNIT_NAMES])  # per unit type
         self._claims = np.full((env.num_envs, env.num_agents), -1)
         self.distance_sum = np.zeros(env.num_envs)  # (B,) the distance term's sum at the end of the last step
 
@@ -98,7 +97,8 @@ class Spread(Scenario):
         touching = world.robot_contacts() > 0  # (B, R)
         i, j = self.env._pairs[:, 0], self.env._pairs[:, 1]
         xy = world.robot_poses()[..., :2]
-        close = np.linalg.norm(xy[:, i] - xy[:, j], axis=-1) <= self._touch
+        radii = self._radius[world.units]  # (B, R)
+        close = np.linalg.norm(xy[:, i] - xy[:, j], axis=-1) <= radii[:, i] + radii[:, j] + CONTACT_SLACK
         return (touching[:, i] & touching[:, j] & close).sum(axis=1)
 
     def outcome(self, alive_before: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
