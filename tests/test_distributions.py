@@ -102,17 +102,35 @@ def test_move_density_matches_monte_carlo_histogram(seed: int) -> None:
 @settings(max_examples=10, deadline=None)
 @given(seed=seeds)
 def test_entropy_matches_monte_carlo_of_sample_log_probs(seed: int) -> None:
-    """H = -E[log p(a)] per part, estimated over 20k samples of each batch element."""
+    """H = -E[log p(a)] per part, estimated over 20k samples of each batch element, within 5 standard errors of
+    the estimate (a wide move std has heavy-tailed log-probs: at std 2.4 one standard error is ~0.02)."""
     dist, (mean, log_std, logits, mask), gen = random_dist(seed, batch=3)
     n = 20_000
     big = HybridActionDist(mean.repeat(n, 1), log_std.repeat(n, 1), logits.repeat(n, 1), mask.repeat(n, 1))
     action = big.sample(generator=gen)
     lp = big.log_prob(action.move_raw, action.engage)
-    mc_move = -lp.move.view(n, 3).mean(0)
-    mc_engage = -lp.engage.view(n, 3).mean(0)
     ent = dist.entropy()
-    torch.testing.assert_close(mc_move, ent.move, atol=0.05, rtol=0)
-    torch.testing.assert_close(mc_engage, ent.engage, atol=0.05, rtol=0)
+    for part in ("move", "engage"):
+        samples = -getattr(lp, part).view(n, 3)
+        error = (samples.mean(0) - getattr(ent, part)).abs()
+        bound = 5 * samples.std(0) / n ** 0.5 + 1e-3
+        assert (error <= bound).all(), (part, error, bound)
+
+
+@settings(max_examples=20, deadline=None)
+@given(mean=st.floats(-3, 3), log_std=st.floats(-5, 0.5))
+def test_move_entropy_quadrature_matches_dense_integration(mean: float, log_std: float) -> None:
+    """The squashed Gaussian's entropy (24-node Gauss-Hermite) against a trapezoid rule on 400k points over
+    ±12 std, for stds up to e^0.5 ≈ 1.65 (beyond, the quadrature's error grows: see HybridActionDist.entropy)."""
+    dist = HybridActionDist(torch.tensor([[mean, mean]], dtype=torch.float64),
+                            torch.tensor([[log_std, log_std]], dtype=torch.float64), torch.zeros(1, 1))
+    std = math.exp(log_std)
+    u = torch.linspace(mean - 12 * std, mean + 12 * std, 400_001, dtype=torch.float64)
+    density = torch.exp(-0.5 * ((u - mean) / std) ** 2) / (std * math.sqrt(2 * math.pi))
+    log_jacobian = 2 * (math.log(2) - u - torch.nn.functional.softplus(-2 * u))  # log(1 - tanh(u)^2), stably
+    jacobian = float(torch.trapezoid(density * log_jacobian, u))
+    exact = 2 * (0.5 + 0.5 * math.log(2 * math.pi) + log_std + jacobian)
+    assert abs(float(dist.entropy().move[0]) - exact) < 1e-3
 
 
 @settings(max_examples=20, deadline=None)
