@@ -175,9 +175,9 @@ class HybridActionDist:
         """Entropies: the squashed Gaussian's (Gaussian entropy + ``E[log(1 − tanh²(u))]`` by 24-node
         Gauss–Hermite quadrature) summed over move dimensions, and the categorical's over allowed options.
 
-        The quadrature is exact to 1e-3 nats per dimension for stds up to ~2 (log-std 0.7); wider Gaussians
-        resolve the curvature of ``log(1 − tanh²)`` near 0 with too few nodes: the error is ~4e-3 at std e, ~0.03
-        at e^1.5 and ~0.13 at the clamp's top e^2 (measured against dense integration)."""
+        Against dense integration, per dimension (mean 0): the error is 1e-6 nats at std 1 and 1.4e-4 at
+        e^0.5; wider Gaussians resolve the curvature of ``log(1 − tanh²)`` near 0 with too few nodes: 4e-3 at
+        std e, 0.03 at e^1.5 and 0.13 at the clamp's top e^2."""
         x = _HERMITE_X.to(self.move_mean)
         w = _HERMITE_W.to(self.move_mean) / math.sqrt(math.pi)
         u = self.move_mean.unsqueeze(-1) + math.sqrt(2.0) * self.move_log_std.exp().unsqueeze(-1) * x
