@@ -288,6 +288,24 @@ def test_resuming_a_half_finished_suite_reruns_only_unfinished_cells(smoke: Path
     assert "5 finished, 0 to run" in capfd.readouterr().out
 
 
+def test_an_interrupted_suite_still_tabulates_its_finished_cells(smoke: Path, tmp_path: Path,
+                                                                monkeypatch: pytest.MonkeyPatch) -> None:
+    """Ctrl-C while cells run: the interrupt goes on to the caller, and results.md holds the finished cells."""
+    out = tmp_path / "r"
+    shutil.copytree(smoke, out)
+    for c in SMOKE_CELLS[:2]:
+        (cell_dir(out, c) / compare.DONE).unlink()
+    (out / "results.md").unlink()
+
+    def interrupted(*_args) -> None:
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(compare, "launch", interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        compare.run_suite(compare.load_suite(out), out, jobs=1, shard="1/1")
+    assert f"3 of {len(SMOKE_CELLS)} cells finished" in (out / "results.md").read_text()
+
+
 @pytest.mark.parametrize("name", ["smoke", "agents", "algos", "transfer", "fullinfo", "population", "graph"])
 def test_every_suite_file_plans_and_names_only_existing_tasks_and_models(name: str) -> None:
     suite = OmegaConf.to_object(_compose_compare([f"suite={name}"]).suite)

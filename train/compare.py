@@ -11,7 +11,7 @@ overrides for every cell. Each cell is one ``train.<algo>`` run in ``<out>/cells
 metrics.csv, checkpoints; its output in ``<out>/logs/<cell>.log``), and is finished once its ``done.json`` is
 written (atomically, after the run). The cells still to run are launched as one Hydra multirun of this app
 (``cell=<id>,<id>,...``) through the joblib launcher, ``jobs`` at a time; fine-tuning cells wait for the run
-they start from. Then ``<out>`` gets results.md, results.csv, cells.csv, commands.sh and curves_<task>.png
+they start from. Then (after a Ctrl-C too) ``<out>`` gets results.md, results.csv, cells.csv, commands.sh and curves_<task>.png
 (``train.results``) of every finished cell. ``out`` defaults to ``results/<suite>`` and is pinned to its suite:
 ``<out>/suite.yaml`` holds the suite it was run with, and another one is refused there.
 
@@ -240,17 +240,18 @@ def run_suite(suite: SuiteConfig, out: Path, jobs: int, shard: str) -> list[str]
     part = f", shard {i}/{n}: {len(mine)}" if n > 1 else ""
     print(f"suite {suite.name}: {len(cells)} cells{part}; {len(mine) - len(pending)} finished, {len(pending)} to run, "
           f"{jobs} at a time, in {out}", flush=True)
-    while pending:  # waves: a fine-tuning cell runs once the cell it starts from has finished
-        ready = [c for c in pending if c.source is None or c.source in done]
-        if not ready:
-            break
-        launch(out, ready, jobs)
-        done |= {c.id for c in ready if finished(out, c.id)}
-        pending = [c for c in pending if c not in ready]
-    failed = [c.id for c in mine if c.id not in done]
-    tabulate(out, suite, cells)
-    print(f"tables: {out / 'results.md'}, {out / 'results.csv'}", flush=True)
-    return failed
+    try:
+        while pending:  # waves: a fine-tuning cell runs once the cell it starts from has finished
+            ready = [c for c in pending if c.source is None or c.source in done]
+            if not ready:
+                break
+            launch(out, ready, jobs)
+            done |= {c.id for c in ready if finished(out, c.id)}
+            pending = [c for c in pending if c not in ready]
+    finally:  # after Ctrl-C too: the tables of the cells finished so far
+        tabulate(out, suite, cells)
+        print(f"tables: {out / 'results.md'}, {out / 'results.csv'}", flush=True)
+    return [c.id for c in mine if c.id not in done]
 
 
 def merge(folders: list[Path], out: Path) -> None:
