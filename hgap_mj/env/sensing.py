@@ -30,11 +30,15 @@ def wrap_angle(a: np.ndarray) -> np.ndarray:
     return (a + np.pi) % (2 * np.pi) - np.pi
 
 
+def body_frame_xy(yaw: np.ndarray, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """World-frame vector components x, y rotated into the frame of observers heading `yaw` (broadcast)."""
+    c, s = np.cos(yaw), np.sin(yaw)
+    return c * x + s * y, -s * x + c * y
+
+
 def body_frame(poses: np.ndarray, vectors: np.ndarray) -> np.ndarray:
     """Rotate world-frame (B, R, K, 2) vectors into each observer's body frame; poses (B, R, 3)."""
-    c, s = np.cos(poses[..., 2])[..., None], np.sin(poses[..., 2])[..., None]
-    x, y = vectors[..., 0], vectors[..., 1]
-    return np.stack([c * x + s * y, -s * x + c * y], axis=-1)
+    return np.stack(body_frame_xy(poses[..., 2][..., None], vectors[..., 0], vectors[..., 1]), axis=-1)
 
 
 class PairGeometry(NamedTuple):
@@ -137,17 +141,16 @@ def entity_rows(
     out = np.empty((poses.shape[0], *entities.shape, len(ENTITY_FEATURES)), dtype=np.float32)
     col = _COLUMN
     yaw = poses[:, observers, 2][..., None]  # (B, n, 1)
-    c, s = np.cos(yaw), np.sin(yaw)
     sc = scale[:, observers][..., None]
-    dx = poses[:, entities, 0] - poses[:, observers, 0][..., None]  # (B, n, M)
-    dy = poses[:, entities, 1] - poses[:, observers, 1][..., None]
-    rel_x, rel_y = (c * dx + s * dy) / sc, (-s * dx + c * dy) / sc  # body frame, as body_frame()
+    rel_x, rel_y = body_frame_xy(yaw, poses[:, entities, 0] - poses[:, observers, 0][..., None],
+                                 poses[:, entities, 1] - poses[:, observers, 1][..., None])
+    rel_x, rel_y = rel_x / sc, rel_y / sc
     out[..., col["rel_x"]], out[..., col["rel_y"]] = rel_x, rel_y
     out[..., col["dist"]] = np.sqrt(rel_x * rel_x + rel_y * rel_y)
-    dvx = vel[:, entities, 0] - vel[:, observers, 0][..., None]
-    dvy = vel[:, entities, 1] - vel[:, observers, 1][..., None]
-    out[..., col["rel_vx"]] = np.clip((c * dvx + s * dvy) / SPEED_SCALE, -2.0, 2.0)
-    out[..., col["rel_vy"]] = np.clip((-s * dvx + c * dvy) / SPEED_SCALE, -2.0, 2.0)
+    rel_vx, rel_vy = body_frame_xy(yaw, vel[:, entities, 0] - vel[:, observers, 0][..., None],
+                                   vel[:, entities, 1] - vel[:, observers, 1][..., None])
+    out[..., col["rel_vx"]] = np.clip(rel_vx / SPEED_SCALE, -2.0, 2.0)
+    out[..., col["rel_vy"]] = np.clip(rel_vy / SPEED_SCALE, -2.0, 2.0)
     heading = poses[:, entities, 2] - yaw
     out[..., col["rel_sin_heading"]], out[..., col["rel_cos_heading"]] = np.sin(heading), np.cos(heading)
     out[..., col["health"]] = health_frac[:, entities]

@@ -333,10 +333,13 @@ class BatchedWorld:
         Returns:
             (n, K) distance to the first sight-blocking hit in units of |vector|, -1 for a miss.
         """
-        sensors = self.sensor_positions() if ids is None else self.sensor_positions()[ids]
-        origins = np.take_along_axis(sensors, robots[..., None], axis=1)
-        dist, _ = self.ray(origins, vectors, self.arena.chassis_body[robots], ids)
+        dist, _ = self.ray(self._sensors_of(robots, ids), vectors, self.arena.chassis_body[robots], ids)
         return dist
+
+    def _sensors_of(self, robots: np.ndarray, ids: np.ndarray | None) -> np.ndarray:
+        """(n, K, 3) sensor positions of robots `robots` (n, K) in arenas `ids` (all if None)."""
+        sensors = self.sensor_positions() if ids is None else self.sensor_positions()[ids]
+        return np.take_along_axis(sensors, robots[..., None], axis=1)
 
     def line_of_sight_to_points(self, observers: np.ndarray, points: np.ndarray,
                                 ids: np.ndarray | None = None) -> np.ndarray:
@@ -352,8 +355,7 @@ class BatchedWorld:
             obstacles and wrecks.
         """
         observers = np.broadcast_to(observers, points.shape[:2])
-        sensors = self.sensor_positions() if ids is None else self.sensor_positions()[ids]
-        origins = np.take_along_axis(sensors, observers[..., None], axis=1)
+        origins = self._sensors_of(observers, ids)
         dist, _ = self.ray(origins, points - origins, self.arena.chassis_body[observers], ids)
         return ~((dist >= 0) & (dist < 1))
 
