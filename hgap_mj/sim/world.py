@@ -6,13 +6,16 @@ All inputs and outputs are numpy arrays batched over arenas (B) and robots (R).
 
 from __future__ import annotations
 
+import abc
+import functools
+
 import mujoco
 import mujoco.batch  # noqa: F401  (the submodule is not imported by `import mujoco`)
 import numpy as np
 
 from hgap_mj.sim.builder import ArenaModel, WHEEL_RADIUS, SPAWN_CLEARANCE, build_arena
 from hgap_mj.sim.spec import ArenaSpec, RobotSpec, SimConfig
-from hgap_mj.sim.units import UNIT_NAMES, UnitType, get_unit
+from hgap_mj.sim.units import UNIT_NAMES
 
 SIGHT_GROUP = 0  # geom group that blocks sight rays: walls, obstacles, wrecks
 LIVE_GROUP = 1  # living chassis: solid, but transparent to sight
@@ -27,7 +30,7 @@ STATE_FIELDS = ("time", "qpos", "qvel", "act", "qacc_warmstart", "ctrl", "qfrc_a
 """The MjData fields of a state row (mjSTATE_INTEGRATION): together they determine every future step."""
 
 
-def _check_ids(ids: np.ndarray | None, num_envs: int) -> np.ndarray:
+def check_ids(ids: np.ndarray | None, num_envs: int) -> np.ndarray:
     if ids is None:
         return np.arange(num_envs)
     ids = np.asarray(ids, dtype=np.int64).reshape(-1)
@@ -38,7 +41,7 @@ def _check_ids(ids: np.ndarray | None, num_envs: int) -> np.ndarray:
 
 # Model fields that a unit type sets on one robot, read from a compiled one-robot arena so that they are
 # exactly what the builder would have compiled. (field, which index array of ArenaModel selects them)
-_UNIT_FIELDS = (
+UNIT_FIELDS = (
     ("geom_size", "chassis_geom"), ("geom_rbound", "chassis_geom"), ("geom_aabb", "chassis_geom"),
     ("body_mass", "chassis_body"), ("body_inertia", "chassis_body"), ("body_ipos", "chassis_body"),
     ("body_pos", "wheel_bodies"), ("geom_pos", "caster_geoms"),
@@ -46,9 +49,26 @@ _UNIT_FIELDS = (
 )
 
 
-def _unit_values(unit: UnitType, sim: SimConfig) -> dict[str, np.ndarray]:
-    one = build_arena(ArenaSpec(2.0, 2.0, (RobotSpec(0, unit.name, 0.0, 0.0),)), sim)
-    return {f: getattr(one.model, f)[getattr(one, idx)[0]].copy() for f, idx in _UNIT_FIELDS}
+@functools.cache
+def unit_table(sim: SimConfig) -> dict[str, np.ndarray]:
+    """Each `UNIT_FIELDS` field of one robot of every unit type, (len(UNIT_NAMES), ...): one small compile per
+    unit type, once per process and timing."""
+    values = []
+    for name in UNIT_NAMES:
+        one = build_arena(ArenaSpec(2.0, 2.0, (RobotSpec(0, name, 0.0, 0.0),)), sim)
+        values.append({f: getattr(one.model, f)[getattr(one, idx)[0]].copy() for f, idx in UNIT_FIELDS})
+    return {f: np.stack([v[f] for v in values]) for f, _ in UNIT_FIELDS}
+
+
+def write_units(fields: dict[str, np.ndarray], arena: ArenaModel, ids: np.ndarray, units: np.ndarray,
+                sim: SimConfig) -> None:
+    """Write the unit types `units` (n, R) of arenas `ids` into per-arena model fields `fields` (B, n_f, ...) in
+    place."""
+    table = unit_table(sim)
+    for f, idx in UNIT_FIELDS:
+        where = np.ix_(ids, getattr(arena, idx).reshape(-1))  # a robot's one or two entries of the field
+        values = table[f][units]  # (n, R, ...) in MuJoCo's layout; a backend may shape an entry otherwise
+        fields[f][where] = values.reshape(fields[f][where].shape)
 
 
 def yaw_from_quat(quat: np.ndarray) -> np.ndarray:
@@ -57,17 +77,18 @@ def yaw_from_quat(quat: np.ndarray) -> np.ndarray:
     return np.arctan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
 
 
-class BatchedWorld:
-    """B arenas of one model.
+class ArenaWorld(abc.ABC):
+    """What every backend derives on the host from its state rows: poses, velocities, sensor positions and lines
+    of sight (through the backend's `ray`). A backend keeps (B, nq) / (B, nv) float64 arrays `_qpos` / `_qvel`
+    of the current state.
 
-    Args:
-        arena: the compiled arena.
-        num_envs: B, the number of arenas.
-        sim: physics timing; `substeps` physics steps per `step()`.
-        nthread: threads for mujoco.batch (0: all cores).
+    Args: as `BatchedWorld`'s first three.
     """
 
-    def __init__(self, arena: ArenaModel, num_envs: int, sim: SimConfig | None = None, nthread: int = 0):
+    _qpos: np.ndarray
+    _qvel: np.ndarray
+
+    def __init__(self, arena: ArenaModel, num_envs: int, sim: SimConfig | None = None):
         if num_envs < 1:
             raise ValueError(f"num_envs must be >= 1, got {num_envs}")
         self.arena = arena
@@ -79,52 +100,34 @@ class BatchedWorld:
             )
         self.num_envs = num_envs
         self.num_robots = arena.num_robots
-        self.batch = mujoco.batch.Batch(arena.model, num_envs, nthread)
-        self._qpos = self.batch.bind("qpos")
-        self._qvel = self.batch.bind("qvel")
-        self._ctrl = self.batch.bind("ctrl")
-        self._act = arena.actuators  # (R, 2)
-        self._wheel_speed_b = np.array([[u.top_wheel_speed for u in arena.units]] * num_envs)  # (B, R)
-        # per-arena model fields that change when a robot becomes a wreck
-        self._geom_group = self.batch.expand("geom_group")
-        self._wheel_damping = self.batch.expand("dof_damping")
-        self._geom_priority = self.batch.expand("geom_priority")
-        self._unit_fields: dict[str, np.ndarray] = {}
         self.units = np.array([[UNIT_NAMES.index(u.name) for u in arena.units]] * num_envs)  # (B, R)
-        self._unit_table: dict[str, np.ndarray] | None = None
-        self._ray_groups = np.zeros(mujoco.mjNGROUP, np.uint8)
-        self._ray_groups[SIGHT_GROUP] = 1
+        self.disabled = np.zeros((num_envs, self.num_robots), dtype=bool)
+        self._act = arena.actuators  # (R, 2)
         self._root_pos = np.stack([arena.qpos_adr + k for k in range(3)], axis=-1)  # (R, 3)
         self._root_quat = np.stack([arena.qpos_adr + 3 + k for k in range(4)], axis=-1)  # (R, 4)
         self._root_vel = np.stack([arena.qvel_adr + k for k in range(6)], axis=-1)  # (R, 6)
-        self.disabled = np.zeros((num_envs, self.num_robots), dtype=bool)
-        self._warnings_seen = np.zeros(num_envs, dtype=np.int64)
-        self.reset()
+        self._wheel_speed_b = np.array([[u.top_wheel_speed for u in arena.units]] * num_envs)  # (B, R)
 
     @property
     def team(self) -> np.ndarray:
         """(R,) team index of each robot."""
         return self.arena.team
 
-    # ------------------------------------------------------------------ state
-    def reset(self, ids: np.ndarray | None = None, poses: np.ndarray | None = None) -> None:
-        """Reset arenas to rest at spawn poses, bit-exactly (state rows are mjSTATE_INTEGRATION).
+    def _spawn_poses(self, ids: np.ndarray, poses: np.ndarray | None) -> np.ndarray:
+        """(n, R, 3) x, y, yaw of every robot of arenas `ids` at reset: `poses`, or the spec's spawns if None.
 
-        Args:
-            ids: arenas to reset, or None for all (the VMAS `env_index` convention).
-            poses: (n, R, 3) x, y, yaw for each reset arena, or None for the spec's spawns.
+        Raises:
+            ValueError: poses of the wrong shape or not finite.
         """
-        ids = _check_ids(ids, self.num_envs)
-        if ids.size == 0:
-            return
         if poses is None:
             poses = np.array([[r.x, r.y, r.yaw] for r in self.arena.spec.robots])[None].repeat(len(ids), 0)
         poses = np.asarray(poses, dtype=np.float64)
         if poses.shape != (len(ids), self.num_robots, 3) or not np.isfinite(poses).all():
             raise ValueError(f"poses must be finite with shape {(len(ids), self.num_robots, 3)}, got {poses.shape}")
-        self.batch.reset(ids, stage=mujoco.mjtStage.mjSTAGE_NONE)
-        self._set_disabled(ids, np.zeros((len(ids), self.num_robots), dtype=bool))
-        qpos = self._qpos[ids]
+        return poses
+
+    def _place(self, qpos: np.ndarray, poses: np.ndarray) -> None:
+        """Write poses (n, R, 3) into state rows qpos (n, nq): every free joint upright, just above the floor."""
         qpos[:, self._root_pos] = np.concatenate(
             [poses[..., :2], np.full((*poses.shape[:2], 1), WHEEL_RADIUS + SPAWN_CLEARANCE)], axis=-1
         )
@@ -132,102 +135,26 @@ class BatchedWorld:
         quat = np.zeros((*poses.shape[:2], 4))
         quat[..., 0], quat[..., 3] = np.cos(half), np.sin(half)
         qpos[:, self._root_quat] = quat
-        self._qpos[ids] = qpos
-        self.batch.forward(ids)
-        self._warnings_seen[ids] = self.batch.warning[ids, :, 1].sum(axis=1)
 
-    def get_state(self) -> dict[str, np.ndarray]:
-        """Copies of everything that determines the future of every arena: the state rows
-        (``STATE_FIELDS``), the wrecks, the unit types and the warning counters."""
-        state = {f"physics/{f}": self.batch.bind(f).copy() for f in STATE_FIELDS}
-        state.update(disabled=self.disabled.copy(), units=self.units.copy(), warnings_seen=self._warnings_seen.copy())
-        return state
-
-    def set_state(self, state: dict[str, np.ndarray]) -> None:
-        """Restores a ``get_state()`` of a world of the same arena and size; the next steps are bit-identical.
+    def _take_units(self, ids: np.ndarray | None, units: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Checked (ids, units) of a `set_units` call, recorded in `units` and the top wheel speeds.
 
         Raises:
-            ValueError: If a key is missing or an array has the wrong shape.
+            ValueError: an arena id out of range, or units that are not (n, R) indices into UNIT_NAMES.
         """
-        for key, now in self.get_state().items():
-            if key not in state or np.shape(state[key]) != now.shape:
-                raise ValueError(f"world state {key!r}: expected shape {now.shape}, got "
-                                 f"{np.shape(state[key]) if key in state else 'nothing'}")
-        ids = np.arange(self.num_envs)
-        if self._unit_table is not None or not np.array_equal(state["units"], self.units):
-            self.set_units(ids, state["units"])
-        self._set_disabled(ids, np.asarray(state["disabled"], dtype=bool))
-        for f in STATE_FIELDS:
-            self.batch.bind(f)[...] = state[f"physics/{f}"]
-        self._warnings_seen = np.array(state["warnings_seen"], dtype=np.int64)
-
-    def disable(self, mask: np.ndarray) -> None:
-        """Turn robots into wrecks: wheels braked, casters dragging, chassis opaque to sight.
-
-        Args:
-            mask: (B, R) bool, robots to disable (already-disabled ones stay so).
-        """
-        mask = np.asarray(mask, dtype=bool)
-        if mask.shape != self.disabled.shape:
-            raise ValueError(f"mask shape: expected {self.disabled.shape}, got {mask.shape}")
-        ids = np.flatnonzero((mask & ~self.disabled).any(axis=1))
-        if ids.size:
-            self._set_disabled(ids, self.disabled[ids] | mask[ids])
-
-    def _set_disabled(self, ids: np.ndarray, disabled: np.ndarray) -> None:
-        self.disabled[ids] = disabled
-        d = disabled[:, :, None]  # (n, R, 1)
-        self._geom_group[np.ix_(ids, self.arena.chassis_geom)] = np.where(disabled, SIGHT_GROUP, LIVE_GROUP)
-        dofs = self.arena.wheel_dofs.reshape(-1)
-        default = self.arena.model.dof_damping[dofs].reshape(1, -1, 2)
-        self._wheel_damping[np.ix_(ids, dofs)] = np.where(d, WRECK_BRAKE, default).reshape(len(ids), -1)
-        # Braked wheels alone let a pushed wreck tip onto its frictionless casters and slide; a wreck's
-        # casters drag on the floor instead.
-        casters = self.arena.caster_geoms.reshape(-1)
-        default = self.arena.model.geom_priority[casters].reshape(1, -1, 2)
-        self._geom_priority[np.ix_(ids, casters)] = np.where(d, WRECK_CASTER_PRIORITY, default).reshape(len(ids), -1)
-
-    def set_units(self, ids: np.ndarray, units: np.ndarray) -> None:
-        """Give robots other unit types in some arenas (per-arena model fields, as SMACv2 redraws unit mixes).
-
-        Chassis size and mass, wheel track, casters and wheel actuator limits change; derived constants are
-        recomputed with mj_setConst. Call before `reset` of the same arenas.
-
-        Args:
-            ids: (n,) arenas.
-            units: (n, R) unit-type indices into `hgap_mj.sim.UNIT_NAMES`.
-        """
-        ids = _check_ids(ids, self.num_envs)
+        ids = check_ids(ids, self.num_envs)
         units = np.asarray(units, dtype=np.int64)
         if units.shape != (len(ids), self.num_robots) or units.min(initial=0) < 0 or units.max(initial=0) >= len(UNIT_NAMES):
             raise ValueError(f"units must be indices into {UNIT_NAMES} with shape {(len(ids), self.num_robots)}")
-        if self._unit_table is None:  # one small compile per unit type, once
-            values = [_unit_values(get_unit(n), self.sim) for n in UNIT_NAMES]
-            self._unit_table = {f: np.stack([v[f] for v in values]) for f, _ in _UNIT_FIELDS}
-            for f, _ in _UNIT_FIELDS:
-                self._unit_fields[f] = self.batch.expand(f)
-        for f, idx in _UNIT_FIELDS:
-            cols = getattr(self.arena, idx)  # (R,) or (R, 2)
-            table = self._unit_table[f][units]  # (n, R, ...)
-            field = self._unit_fields[f]
-            if cols.ndim == 1:
-                field[np.ix_(ids, cols)] = table
-            else:
-                field[np.ix_(ids, cols.reshape(-1))] = table.reshape(len(ids), -1, *table.shape[3:])
         self.units[ids] = units
-        self._wheel_speed_b[ids] = self._unit_table["actuator_ctrlrange"][units][..., 0, 1]
-        self.batch.set_const(ids)
+        self._wheel_speed_b[ids] = unit_table(self.sim)["actuator_ctrlrange"][units][..., 0, 1]
+        return ids, units
 
-    # --------------------------------------------------------------- stepping
-    def set_commands(self, commands: np.ndarray) -> None:
-        """Set wheel commands for the next step.
-
-        Args:
-            commands: (B, R, 2) left/right wheel velocity as a fraction of each unit's top wheel speed, in [-1, 1].
-                Wrecks ignore their commands and brake.
+    def _wheel_targets(self, commands: np.ndarray) -> np.ndarray:
+        """(B, R, 2) wheel velocity targets (rad/s) of commands, as `BatchedWorld.set_commands` documents.
 
         Raises:
-            ValueError: wrong shape, NaN/inf, or outside [-1, 1]; the state is unchanged.
+            ValueError: wrong shape, NaN/inf, or outside [-1, 1].
         """
         commands = np.asarray(commands, dtype=np.float64)
         expected = (self.num_envs, self.num_robots, 2)
@@ -238,31 +165,7 @@ class BatchedWorld:
             raise ValueError(f"wheel commands must be finite; got {commands[bad]} at index {bad}")
         if np.abs(commands).max(initial=0.0) > 1.0 + 1e-6:
             raise ValueError(f"wheel commands must lie in [-1, 1]; got max |command| {np.abs(commands).max():.4g}")
-        target = np.where(self.disabled[..., None], 0.0, commands) * self._wheel_speed_b[..., None]
-        self._ctrl[:, self._act] = target
-
-    def step(self, commands: np.ndarray | None = None) -> np.ndarray:
-        """Advance every arena by one control step (`substeps` physics steps).
-
-        Args:
-            commands: optional (B, R, 2) wheel commands, as set_commands.
-
-        Returns:
-            (B,) bool, arenas that blew up in this step (MuJoCo error or warning, or a non-finite state).
-            MuJoCo already reset a blown-up simulation's data; the caller should reset it to spawn poses.
-        """
-        if commands is not None:
-            self.set_commands(commands)
-        faulted = np.zeros(self.num_envs, dtype=bool)
-        try:
-            self.batch.step(nstep=self.sim.substeps)
-        except mujoco.batch.SimulationError as err:
-            faulted[err.ids] = True
-        warnings = self.batch.warning[:, :, 1].sum(axis=1)
-        faulted |= warnings > self._warnings_seen
-        self._warnings_seen = warnings
-        faulted |= ~np.isfinite(self._qpos).all(axis=1) | ~np.isfinite(self._qvel).all(axis=1)
-        return faulted
+        return np.where(self.disabled[..., None], 0.0, commands) * self._wheel_speed_b[..., None]
 
     # ---------------------------------------------------------------- readout
     def robot_poses(self) -> np.ndarray:
@@ -285,6 +188,13 @@ class BatchedWorld:
         v = self._qvel[:, self._root_vel]
         return v[..., [0, 1, 5]]  # free joint: linear velocity in world frame, angular in body frame
 
+    def sensor_positions(self) -> np.ndarray:
+        """(B, R, 3): each robot's sight origin in world coordinates."""
+        pos = self._qpos[:, self._root_pos].copy()
+        pos[..., 2] += SENSOR_HEIGHT
+        return pos
+
+    # ------------------------------------------------------------------- rays
     def robot_contacts(self) -> np.ndarray:
         """(B, R) int: contact points between each robot's chassis and other robots, at the last physics step.
 
@@ -296,30 +206,19 @@ class BatchedWorld:
         adr = self.arena.contact_sensors
         if adr is None:
             raise RuntimeError("this arena has no contact sensors; build it with ArenaSpec(robot_contacts=True)")
-        data = self.batch.bind("sensordata")
+        data = self._sensor_values()
         return np.rint(data[:, adr[:, 0]] - data[:, adr[:, 1]]).astype(np.int64)
 
-    def sensor_positions(self) -> np.ndarray:
-        """(B, R, 3): each robot's sight origin in world coordinates."""
-        pos = self._qpos[:, self._root_pos].copy()
-        pos[..., 2] += SENSOR_HEIGHT
-        return pos
+    @abc.abstractmethod
+    def _sensor_values(self) -> np.ndarray:
+        """(B, nsensordata) sensor readings of the last physics step."""
 
-    # ------------------------------------------------------------------- rays
+    @abc.abstractmethod
     def ray(self, origins: np.ndarray, vectors: np.ndarray, exclude_body: np.ndarray,
             ids: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
-        """Cast rays against sight-blocking geoms (walls, obstacles, wrecks) in every arena, or in arenas `ids`.
-
-        Args:
-            origins: (n, K, 3) ray origins, n = B or len(ids).
-            vectors: (n, K, 3) ray vectors; distances are returned in units of |vector|.
-            exclude_body: (n, K) body id each ray ignores, or -1.
-            ids: the arenas, or None for all.
-
-        Returns:
-            dist (n, K), -1 for a miss; geom id (n, K), -1 for a miss.
-        """
-        return self.batch.ray(origins, vectors, self._ray_groups, True, exclude_body, ids=ids)
+        """Rays (n, K) from origins (n, K, 3) along vectors (n, K, 3) against sight-blocking geoms (walls,
+        obstacles, wrecks) of arenas `ids` (all if None), each ignoring body exclude_body[n, k] (-1: none).
+        Returns distance in units of |vector| and geom id, both -1 for a miss."""
 
     def ray_from_robots(self, robots: np.ndarray, vectors: np.ndarray,
                         ids: np.ndarray | None = None) -> np.ndarray:
@@ -379,3 +278,172 @@ class BatchedWorld:
         hit_body = self.arena.model.geom_bodyid[geom]
         blocked = (dist >= 0) & (dist < 1) & (hit_body != self.arena.chassis_body[targets])
         return ~blocked
+
+
+class BatchedWorld(ArenaWorld):
+    """B arenas of one model, stepped by `mujoco.batch` on a thread pool.
+
+    Args:
+        arena: the compiled arena.
+        num_envs: B, the number of arenas.
+        sim: physics timing; `substeps` physics steps per `step()`.
+        nthread: threads for mujoco.batch (0: all cores).
+    """
+
+    def __init__(self, arena: ArenaModel, num_envs: int, sim: SimConfig | None = None, nthread: int = 0):
+        super().__init__(arena, num_envs, sim)
+        self.batch = mujoco.batch.Batch(arena.model, num_envs, nthread)
+        self._qpos = self.batch.bind("qpos")
+        self._qvel = self.batch.bind("qvel")
+        self._ctrl = self.batch.bind("ctrl")
+        # per-arena model fields that change when a robot becomes a wreck
+        self._geom_group = self.batch.expand("geom_group")
+        self._wheel_damping = self.batch.expand("dof_damping")
+        self._geom_priority = self.batch.expand("geom_priority")
+        self._unit_fields: dict[str, np.ndarray] = {}
+        self._ray_groups = np.zeros(mujoco.mjNGROUP, np.uint8)
+        self._ray_groups[SIGHT_GROUP] = 1
+        self._warnings_seen = np.zeros(num_envs, dtype=np.int64)
+        self.reset()
+
+    # ------------------------------------------------------------------ state
+    def reset(self, ids: np.ndarray | None = None, poses: np.ndarray | None = None) -> None:
+        """Reset arenas to rest at spawn poses, bit-exactly (state rows are mjSTATE_INTEGRATION).
+
+        Args:
+            ids: arenas to reset, or None for all (the VMAS `env_index` convention).
+            poses: (n, R, 3) x, y, yaw for each reset arena, or None for the spec's spawns.
+        """
+        ids = check_ids(ids, self.num_envs)
+        if ids.size == 0:
+            return
+        poses = self._spawn_poses(ids, poses)
+        self.batch.reset(ids, stage=mujoco.mjtStage.mjSTAGE_NONE)
+        self._set_disabled(ids, np.zeros((len(ids), self.num_robots), dtype=bool))
+        qpos = self._qpos[ids]
+        self._place(qpos, poses)
+        self._qpos[ids] = qpos
+        self.batch.forward(ids)
+        self._warnings_seen[ids] = self.batch.warning[ids, :, 1].sum(axis=1)
+
+    def get_state(self) -> dict[str, np.ndarray]:
+        """Copies of everything that determines the future of every arena: the state rows
+        (``STATE_FIELDS``), the wrecks, the unit types and the warning counters."""
+        state = {f"physics/{f}": self.batch.bind(f).copy() for f in STATE_FIELDS}
+        state.update(disabled=self.disabled.copy(), units=self.units.copy(), warnings_seen=self._warnings_seen.copy())
+        return state
+
+    def set_state(self, state: dict[str, np.ndarray]) -> None:
+        """Restores a ``get_state()`` of a world of the same arena and size; the next steps are bit-identical.
+
+        Raises:
+            ValueError: If a key is missing or an array has the wrong shape.
+        """
+        for key, now in self.get_state().items():
+            if key not in state or np.shape(state[key]) != now.shape:
+                raise ValueError(f"world state {key!r}: expected shape {now.shape}, got "
+                                 f"{np.shape(state[key]) if key in state else 'nothing'}")
+        ids = np.arange(self.num_envs)
+        if self._unit_fields or not np.array_equal(state["units"], self.units):
+            self.set_units(ids, state["units"])
+        self._set_disabled(ids, np.asarray(state["disabled"], dtype=bool))
+        for f in STATE_FIELDS:
+            self.batch.bind(f)[...] = state[f"physics/{f}"]
+        self._warnings_seen = np.array(state["warnings_seen"], dtype=np.int64)
+
+    def disable(self, mask: np.ndarray) -> None:
+        """Turn robots into wrecks: wheels braked, casters dragging, chassis opaque to sight.
+
+        Args:
+            mask: (B, R) bool, robots to disable (already-disabled ones stay so).
+        """
+        mask = np.asarray(mask, dtype=bool)
+        if mask.shape != self.disabled.shape:
+            raise ValueError(f"mask shape: expected {self.disabled.shape}, got {mask.shape}")
+        ids = np.flatnonzero((mask & ~self.disabled).any(axis=1))
+        if ids.size:
+            self._set_disabled(ids, self.disabled[ids] | mask[ids])
+
+    def _set_disabled(self, ids: np.ndarray, disabled: np.ndarray) -> None:
+        self.disabled[ids] = disabled
+        d = disabled[:, :, None]  # (n, R, 1)
+        self._geom_group[np.ix_(ids, self.arena.chassis_geom)] = np.where(disabled, SIGHT_GROUP, LIVE_GROUP)
+        dofs = self.arena.wheel_dofs.reshape(-1)
+        default = self.arena.model.dof_damping[dofs].reshape(1, -1, 2)
+        self._wheel_damping[np.ix_(ids, dofs)] = np.where(d, WRECK_BRAKE, default).reshape(len(ids), -1)
+        # Braked wheels alone let a pushed wreck tip onto its frictionless casters and slide; a wreck's
+        # casters drag on the floor instead.
+        casters = self.arena.caster_geoms.reshape(-1)
+        default = self.arena.model.geom_priority[casters].reshape(1, -1, 2)
+        self._geom_priority[np.ix_(ids, casters)] = np.where(d, WRECK_CASTER_PRIORITY, default).reshape(len(ids), -1)
+
+    def set_units(self, ids: np.ndarray, units: np.ndarray) -> None:
+        """Give robots other unit types in some arenas (per-arena model fields, as SMACv2 redraws unit mixes).
+
+        Chassis size and mass, wheel track, casters and wheel actuator limits change; derived constants are
+        recomputed with mj_setConst. Call before `reset` of the same arenas.
+
+        Args:
+            ids: (n,) arenas.
+            units: (n, R) unit-type indices into `hgap_mj.sim.UNIT_NAMES`.
+        """
+        ids, units = self._take_units(ids, units)
+        if not self._unit_fields:
+            self._unit_fields = {f: self.batch.expand(f) for f, _ in UNIT_FIELDS}
+        write_units(self._unit_fields, self.arena, ids, units, self.sim)
+        self.batch.set_const(ids)
+
+    # --------------------------------------------------------------- stepping
+    def set_commands(self, commands: np.ndarray) -> None:
+        """Set wheel commands for the next step.
+
+        Args:
+            commands: (B, R, 2) left/right wheel velocity as a fraction of each unit's top wheel speed, in [-1, 1].
+                Wrecks ignore their commands and brake.
+
+        Raises:
+            ValueError: wrong shape, NaN/inf, or outside [-1, 1]; the state is unchanged.
+        """
+        target = self._wheel_targets(commands)
+        self._ctrl[:, self._act] = target
+
+    def step(self, commands: np.ndarray | None = None) -> np.ndarray:
+        """Advance every arena by one control step (`substeps` physics steps).
+
+        Args:
+            commands: optional (B, R, 2) wheel commands, as set_commands.
+
+        Returns:
+            (B,) bool, arenas that blew up in this step (MuJoCo error or warning, or a non-finite state).
+            MuJoCo already reset a blown-up simulation's data; the caller should reset it to spawn poses.
+        """
+        if commands is not None:
+            self.set_commands(commands)
+        faulted = np.zeros(self.num_envs, dtype=bool)
+        try:
+            self.batch.step(nstep=self.sim.substeps)
+        except mujoco.batch.SimulationError as err:
+            faulted[err.ids] = True
+        warnings = self.batch.warning[:, :, 1].sum(axis=1)
+        faulted |= warnings > self._warnings_seen
+        self._warnings_seen = warnings
+        faulted |= ~np.isfinite(self._qpos).all(axis=1) | ~np.isfinite(self._qvel).all(axis=1)
+        return faulted
+
+    def _sensor_values(self) -> np.ndarray:
+        return self.batch.bind("sensordata")
+
+    def ray(self, origins: np.ndarray, vectors: np.ndarray, exclude_body: np.ndarray,
+            ids: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """Cast rays against sight-blocking geoms (walls, obstacles, wrecks) in every arena, or in arenas `ids`.
+
+        Args:
+            origins: (n, K, 3) ray origins, n = B or len(ids).
+            vectors: (n, K, 3) ray vectors; distances are returned in units of |vector|.
+            exclude_body: (n, K) body id each ray ignores, or -1.
+            ids: the arenas, or None for all.
+
+        Returns:
+            dist (n, K), -1 for a miss; geom id (n, K), -1 for a miss.
+        """
+        return self.batch.ray(origins, vectors, self._ray_groups, True, exclude_body, ids=ids)
