@@ -3,6 +3,7 @@
     python -m hgap_mj.bench [--envs 1 16 64] [--seconds 3] [--json bench.json] [--peer vmas]
     python -m hgap_mj.bench --train [--algo mappo|maddpg] [--train-iterations 6] [--json bench.json]
     python -m hgap_mj.bench --soak [--soak-episodes 10000] | --soak-train 40
+    python -m hgap_mj.bench --backend warp [--device cuda] [--envs 1024 4096 16384] [--train]
 
 All figures of one run come from the same process, model and thread count, so their ratios are
 meaningful; absolute rates depend on the machine. Per arena count B it reports:
@@ -25,6 +26,11 @@ no overrides but the budget) for a fixed number of iterations and reports, the f
 warm-up (for MADDPG all of them up to its first updates): train_agent_steps_per_s (end to end), train_env_s /
 train_inference_s / train_learn_s (per iteration), env_random_agent_steps_per_s (the same env, the learners acting
 with the random controller, timed in the same run) and train_over_env, their ratio.
+
+--backend warp measures MuJoCo Warp on --device (``cpu``, or ``cuda`` on a GPU machine) instead, per B: raw
+``mujoco_warp.step`` (raw_physics_steps_per_s), ``WarpWorld.step`` with its host copies of the state
+(world_physics_steps_per_s), and env_steps_per_s / env_over_physics of the env on it; with --train, the
+training loop with ``task.sim.backend=warp``.
 
 --soak runs at least ``--soak-episodes`` episodes of the task at B = 64, half with random and half with
 scripted learners, and reports the resident memory (RSS) after warm-up and at the end: growth must stay
@@ -73,7 +79,7 @@ def bench_world(task: str, num_envs: int, seconds: float, nthread: int) -> dict[
     from hgap_mj.env.task import load_task
 
     spec = load_task(task)
-    arena, sim = spec.build_arena(), spec.sim
+    arena, sim = spec.build_arena(), spec.physics
     rng = np.random.default_rng(0)
     commands = rng.uniform(-1, 1, (64, num_envs, arena.num_robots, 2))
 
@@ -101,6 +107,32 @@ def bench_world(task: str, num_envs: int, seconds: float, nthread: int) -> dict[
     }
 
 
+def bench_warp_world(task: str, num_envs: int, seconds: float, device: str) -> dict[str, float]:
+    """Raw `mujoco_warp.step` against `WarpWorld.step` on the task's compiled arena, on a Warp device."""
+    import mujoco_warp as mjw
+    import warp as wp
+
+    from hgap_mj.env.task import load_task
+    from hgap_mj.sim.warp_world import WarpWorld
+
+    spec = load_task(task)
+    world = WarpWorld(spec.build_arena(), num_envs, spec.physics, device)
+    commands = np.random.default_rng(0).uniform(-1, 1, (num_envs, world.num_robots, 2))
+    world.step(commands)  # compiles (or loads) the kernels and sets the commands
+
+    def raw(_i: int) -> None:
+        with wp.ScopedDevice(world.device):
+            for _ in range(spec.substeps):
+                mjw.step(world.model, world.data)
+            wp.synchronize_device(world.device)
+
+    rates = _best_rates({"raw": raw, "world": lambda _i: world.step(commands)}, 2 * seconds)
+    physics = spec.substeps * num_envs
+    return {"raw_physics_steps_per_s": rates["raw"] * physics, "world_physics_steps_per_s": rates["world"] * physics,
+            "world_over_raw": rates["world"] / rates["raw"],
+            "sim_seconds_per_wall_second": rates["world"] * physics * spec.timestep}
+
+
 def bench_model(task: str) -> dict[str, float]:
     """Contacts per resting robot and the cost of one physics step, one arena on one thread."""
     from hgap_mj.env.task import load_task
@@ -108,7 +140,7 @@ def bench_model(task: str) -> dict[str, float]:
     spec = load_task(task)
     arena = spec.build_arena()
     model, data = arena.model, mujoco.MjData(arena.model)
-    world = BatchedWorld(arena, 1, spec.sim, 1)
+    world = BatchedWorld(arena, 1, spec.physics, 1)
     world.step(np.zeros((1, arena.num_robots, 2)))
     data = world.batch.get_data(0, data)
     mujoco.mj_forward(model, data)
@@ -117,15 +149,15 @@ def bench_model(task: str) -> dict[str, float]:
     n = 2000
     start = time.perf_counter()
     for i in range(n):
-        if i % spec.sim.substeps == 0:
+        if i % spec.physics.substeps == 0:
             data.ctrl[:] = rng.uniform(-1, 1, model.nu) * model.actuator_ctrlrange[:, 1]
         mujoco.mj_step(model, data)
     return {
         "contacts_per_resting_robot": contacts,
         "us_per_physics_step": (time.perf_counter() - start) / n * 1e6,
-        "timestep_s": spec.sim.timestep,
-        "substeps": spec.sim.substeps,
-        "control_hz": 1.0 / spec.sim.control_dt,
+        "timestep_s": spec.physics.timestep,
+        "substeps": spec.physics.substeps,
+        "control_hz": 1.0 / spec.physics.control_dt,
     }
 
 
@@ -144,9 +176,13 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument("--soak", action="store_true", help="memory soak: many episodes, RSS growth")
     parser.add_argument("--soak-episodes", type=int, default=10_000, help="episodes with --soak")
     parser.add_argument("--soak-train", type=int, metavar="N", help="memory soak of N training iterations")
+    parser.add_argument("--backend", choices=["batch", "warp"], default="batch",
+                        help="physics backend to measure (task.sim.backend); warp needs the warp extra")
+    parser.add_argument("--device", default="cpu", help="Warp device with --backend warp: cpu, cuda or cuda:<index>")
     args = parser.parse_args(argv)
+    sim = {"backend": args.backend, "device": args.device}
     if args.train:
-        return _report(bench_train(args.task, args.train_iterations, args.seconds, args.algo), args.json)
+        return _report(bench_train(args.task, args.train_iterations, args.seconds, args.algo, sim), args.json)
     if args.soak:
         return _report(bench_soak(args.task, args.soak_episodes), args.json)
     if args.soak_train:
@@ -157,10 +193,12 @@ def main(argv: list[str] | None = None) -> dict:
     print(f"{os.cpu_count()} cores, load average {load[0]:.2f} {load[1]:.2f} {load[2]:.2f} (1, 5, 15 min): "
           "figures taken beside other jobs are not measurements")
     results: dict = {"task": args.task, "cores": os.cpu_count(), "threads": nthread, "load_average": list(load),
-                     "mujoco": mujoco.__version__, "model": bench_model(args.task)}
+                     "mujoco": mujoco.__version__, "backend": args.backend, "device": args.device,
+                     "model": bench_model(args.task)}
     for b in args.envs:
-        results[f"B={b}"] = bench_world(args.task, b, args.seconds, nthread)
-    _extend(results, args, nthread)
+        results[f"B={b}"] = (bench_world(args.task, b, args.seconds, nthread) if args.backend == "batch"
+                             else bench_warp_world(args.task, b, args.seconds, args.device))
+    _extend(results, args, nthread, sim)
 
     print(f"task {args.task}, {results['cores']} cores, {nthread} threads, mujoco {mujoco.__version__}")
     for k, v in results["model"].items():
@@ -185,8 +223,9 @@ def _report(flat: dict, path: str | None, results: dict | None = None) -> dict:
     return results
 
 
-def bench_train(task: str, iterations: int, seconds: float, algo: str = "mappo") -> dict:
-    """The default config of ``algo`` for ``iterations`` timed iterations, and the same env under random actions."""
+def bench_train(task: str, iterations: int, seconds: float, algo: str = "mappo", sim: dict | None = None) -> dict:
+    """The default config of ``algo`` for ``iterations`` timed iterations, and the same env under random actions
+    (``sim``: the task's physics backend and device, default the batch backend)."""
     import math
     import tempfile
 
@@ -195,6 +234,7 @@ def bench_train(task: str, iterations: int, seconds: float, algo: str = "mappo")
     from hgap_mj.algos.experiment import train
 
     load_at_start = os.getloadavg()[0]
+    sim = sim or {"backend": "batch", "device": "cpu"}
     algorithm = {"mappo": MAPPO, "maddpg": MADDPG}[algo]
     cfg = algorithm.config_cls()
     env_steps = (cfg.rollout_length if algorithm is MAPPO else cfg.sequence_length) * cfg.num_envs
@@ -202,14 +242,14 @@ def bench_train(task: str, iterations: int, seconds: float, algo: str = "mappo")
     warmup = 1 if algorithm is MAPPO else max(1, math.ceil(cfg.learning_starts / cfg.num_envs))
     rows: list[dict] = []
     with tempfile.TemporaryDirectory() as tmp:
-        train(algorithm, {"task": {"name": task}, "total_steps": (warmup + iterations) * env_steps,
+        train(algorithm, {"task": {"name": task, "sim": sim}, "total_steps": (warmup + iterations) * env_steps,
                           "run_dir": f"{tmp}/run", "progress": False, "tensorboard": False,
                           "eval": {"at_start": False, "every": 0, "episodes": 1, "num_envs": 1}},
               callback=lambda _i, m: rows.append({**m, "t": time.perf_counter()}))
     timed = rows[warmup:]
     # wall time between iteration ends: everything included (logging, checkpoint snapshots and writes)
     wall = (rows[-1]["t"] - rows[warmup - 1]["t"]) / len(timed)
-    env = hgap_mj.make_vec_env(task, cfg.num_envs, seed=0)
+    env = hgap_mj.make_vec_env(task, cfg.num_envs, seed=0, sim=sim)
     env.reset(0)
     per_iter_agent_steps = env_steps * env.num_agents
 
@@ -219,7 +259,7 @@ def bench_train(task: str, iterations: int, seconds: float, algo: str = "mappo")
     env_rate = _rate(random_step, seconds) * cfg.num_envs * env.num_agents
     train_rate = per_iter_agent_steps / wall
     return {
-        "task": task, "algo": algo, "cores": os.cpu_count(), "load_average_at_start": load_at_start,
+        "task": task, "algo": algo, **sim, "cores": os.cpu_count(), "load_average_at_start": load_at_start,
         "iterations_timed": len(timed), "agent_steps_per_iteration": per_iter_agent_steps,
         "train_agent_steps_per_s": train_rate,
         "train_env_s": float(np.mean([r["perf/env_s"] for r in timed])),
@@ -298,20 +338,20 @@ def bench_soak_train(task: str, iterations: int, threads: int = 0) -> dict:
             "rss_growth_second_half_mib": rss[-1] - rss[half], "rss_per_iteration_mib": [round(r, 1) for r in rss]}
 
 
-def _env_stepper(task: str, num_envs: int, nthread: int):
+def _env_stepper(task: str, num_envs: int, nthread: int, sim: dict | None = None):
     """(step(i), env): VecEnv.step with random wheel commands and no engagements."""
     import hgap_mj
 
-    env = hgap_mj.make_vec_env(task, num_envs, nthread=nthread, seed=0)
+    env = hgap_mj.make_vec_env(task, num_envs, nthread=nthread, seed=0, sim=sim or {})
     env.reset(0)
     moves = np.random.default_rng(0).uniform(-1, 1, (64, num_envs, env.num_agents, 2))
     engage = np.zeros((num_envs, env.num_agents), dtype=np.int64)
     return (lambda i: env.step(moves[i % 64], engage)), env
 
 
-def bench_env(task: str, num_envs: int, seconds: float, nthread: int) -> dict[str, float]:
+def bench_env(task: str, num_envs: int, seconds: float, nthread: int, sim: dict | None = None) -> dict[str, float]:
     """VecEnv.step (sensing, engagement, opponents, rewards) against the physics it contains."""
-    step_env, env = _env_stepper(task, num_envs, nthread)
+    step_env, env = _env_stepper(task, num_envs, nthread, sim)
     physics = 0.0
     step = env.world.step
 
@@ -357,20 +397,20 @@ def bench_peer(task: str, num_envs: int, seconds: float, nthread: int) -> dict[s
     vmas_step, vmas_dt = _vmas_stepper(num_envs)
     rates = _best_rates({"ours": ours, "vmas": vmas_step}, 2 * seconds)
     ours_rate, vmas_rate = rates["ours"] * num_envs, rates["vmas"] * num_envs
-    ours_sim, vmas_sim = ours_rate * env.task.sim.control_dt, vmas_rate * vmas_dt
+    ours_sim, vmas_sim = ours_rate * env.task.physics.control_dt, vmas_rate * vmas_dt
     return {
         "peer_num_envs": num_envs,
         "ours_env_steps_per_s": ours_rate, "vmas_env_steps_per_s": vmas_rate, "ours_over_vmas": ours_rate / vmas_rate,
         "ours_sim_seconds_per_wall_second": ours_sim, "vmas_sim_seconds_per_wall_second": vmas_sim,
         "ours_over_vmas_sim_time": ours_sim / vmas_sim,
-        "ours_control_dt_s": env.task.sim.control_dt, "vmas_dt_s": vmas_dt,
+        "ours_control_dt_s": env.task.physics.control_dt, "vmas_dt_s": vmas_dt,
     }
 
 
-def _extend(results: dict, args: argparse.Namespace, nthread: int) -> None:
+def _extend(results: dict, args: argparse.Namespace, nthread: int, sim: dict) -> None:
     """Env-level figures per B and the peer comparison at the largest B."""
     for b in args.envs:
-        results[f"B={b}"].update(bench_env(args.task, b, args.seconds, nthread))
+        results[f"B={b}"].update(bench_env(args.task, b, args.seconds, nthread, sim))
     if args.peer == "vmas":
         results["peer"] = bench_peer(args.task, max(args.envs), args.seconds, nthread)
 

@@ -1,7 +1,19 @@
-"""Shared test settings."""
+"""Shared test settings and fixtures."""
+
+import importlib.util
 
 import pytest
 import torch
+
+HAS_WARP = importlib.util.find_spec("mujoco_warp") is not None
+needs_warp = pytest.mark.skipif(not HAS_WARP, reason="MuJoCo Warp is not installed: pip install -e '.[warp]'")
+
+
+@pytest.fixture(params=["batch", pytest.param("warp", marks=needs_warp)])
+def backend(request) -> str:
+    """Each physics backend in turn (`task.sim.backend`): the env and world contract holds on both. Warp runs
+    on its CPU device here, so the suite needs no GPU."""
+    return request.param
 
 
 @pytest.fixture(autouse=True, scope="module")

@@ -35,8 +35,8 @@ def test_every_task_resets_and_steps_finite(task):
         assert np.isfinite(reward).all()
 
 
-def _rollout(task: str, seed: int, steps: int = 300):
-    env = hgap_mj.make_vec_env(task, 2, seed=seed)
+def _rollout(task: str, seed: int, steps: int = 300, backend: str = "batch"):
+    env = hgap_mj.make_vec_env(task, 2, seed=seed, sim={"backend": backend})
     obs, _ = env.reset(seed)
     trace = [obs]
     for _ in range(steps):
@@ -46,12 +46,12 @@ def _rollout(task: str, seed: int, steps: int = 300):
     return trace
 
 
-def test_same_seed_same_300_steps():
-    assert tree_equal(_rollout("arena_hetero_5v5", 7), _rollout("arena_hetero_5v5", 7))
+def test_same_seed_same_300_steps(backend):
+    assert tree_equal(_rollout("arena_hetero_5v5", 7, backend=backend), _rollout("arena_hetero_5v5", 7, backend=backend))
 
 
 @pytest.mark.parametrize("task", ["arena_5v5", "arena_hetero_5v5", "spread_6"])
-def test_set_state_of_get_state_continues_bit_identically(task):
+def test_set_state_of_get_state_continues_bit_identically(task, backend):
     """get_state after 37 steps, then 200 more steps with episodes ending and resetting in between: a fresh env
     (stepped elsewhere first) given that state reproduces them bit for bit (scripted opponents hold decisions)."""
     def run(env, steps, seed):
@@ -64,19 +64,19 @@ def test_set_state_of_get_state_continues_bit_identically(task):
                         env.state()["entities"].copy()))
         return out
 
-    a = hgap_mj.make_vec_env(task, 4, seed=3, episode_limit=60)
+    a = hgap_mj.make_vec_env(task, 4, seed=3, episode_limit=60, sim={"backend": backend})
     a.reset(seed=3)
     run(a, 37, 1)
     state = a.get_state()
     ref = run(a, 200, 2)
     assert sum(int(r[4]["episode_done"].sum()) for r in ref) >= 8, "episodes must end and reset in between"
-    b = hgap_mj.make_vec_env(task, 4, seed=99, episode_limit=60)
+    b = hgap_mj.make_vec_env(task, 4, seed=99, episode_limit=60, sim={"backend": backend})
     b.reset(seed=5)
     run(b, 11, 7)
     b.set_state(state)
     assert tree_equal(run(b, 200, 2), ref)
     with pytest.raises(ValueError, match="expected shape"):
-        hgap_mj.make_vec_env(task, 3, seed=0, episode_limit=60).set_state(state)
+        hgap_mj.make_vec_env(task, 3, seed=0, episode_limit=60, sim={"backend": backend}).set_state(state)
 
 
 def test_different_seed_different_spawns():
@@ -89,26 +89,27 @@ def test_different_seed_different_spawns():
 
 
 # ---------------------------------------------------------------- sensing
-def _scene(learners, opponents, poses, **overrides) -> VecEnv:
-    task = load_task("arena_5v5", learner_units=learners, opponent_units=opponents, opponent="static", **overrides)
+def _scene(learners, opponents, poses, backend="batch", **overrides) -> VecEnv:
+    task = load_task("arena_5v5", learner_units=learners, opponent_units=opponents, opponent="static",
+                     sim={"backend": backend}, **overrides)
     env = VecEnv(task, 1, 1)
     env.reset(0)
     env.reset_to(np.asarray(poses, float)[None])
     return env
 
 
-def test_sight_radius_fov_and_occlusion():
+def test_sight_radius_fov_and_occlusion(backend):
     # observer at the origin facing +x; A in front and in range, B behind (outside the 180° FOV),
     # C in range but behind the pillar, D in front but beyond the 3 m sight radius.
     poses = [(-2.0, 0.0, 0.0), (-1.0, 0.0, 0.0), (-3.5, 0.0, 0.0), (-2.0, 1.8, 0.0), (1.3, 0.0, 0.0)]
-    env = _scene(("trooper", "trooper"), ("trooper", "trooper", "trooper"), poses,
+    env = _scene(("trooper", "trooper"), ("trooper", "trooper", "trooper"), poses, backend,
                  obstacles=({"kind": "cylinder", "x": -2.0, "y": 0.9, "size": [0.3]},))
     mask = env.observe()["entity_mask"][0, 0]  # slots: ally A, enemies B, C, D
     assert mask.tolist() == [True, False, False, False]
 
 
-def test_masked_rows_are_zero_and_sensed_rows_follow_body_frame():
-    env = _scene(("trooper",), ("trooper", "trooper"), [(0.0, 0.0, 0.0), (1.0, 0.5, 0.3), (-2.0, 0.0, 0.0)])
+def test_masked_rows_are_zero_and_sensed_rows_follow_body_frame(backend):
+    env = _scene(("trooper",), ("trooper", "trooper"), [(0.0, 0.0, 0.0), (1.0, 0.5, 0.3), (-2.0, 0.0, 0.0)], backend)
     obs = env.observe()
     cols = env.feature_names()["entities"]
     assert obs["entity_mask"][0, 0].tolist() == [True, False]
@@ -131,8 +132,8 @@ def test_masked_rows_are_zero_and_sensed_rows_follow_body_frame():
     np.testing.assert_allclose(row2[cols.index("rel_x")] * sight, expected[0] * sight - 0.5, atol=2e-3)
 
 
-def test_lidar_sees_walls():
-    env = _scene(("trooper",), ("trooper",), [(0.0, 0.0, 0.0), (-3.0, 2.0, 0.0)], lidar_rays=4, lidar_range=5.0)
+def test_lidar_sees_walls(backend):
+    env = _scene(("trooper",), ("trooper",), [(0.0, 0.0, 0.0), (-3.0, 2.0, 0.0)], backend, lidar_rays=4, lidar_range=5.0)
     lidar = env.observe()["own"][0, 0, -4:]
     # rays ahead (+x), left (+y), behind, right: walls at 4, 3, 4, 3 m, minus the sensor's offset of 0
     np.testing.assert_allclose(lidar * 5.0, [4.0, 3.0, 4.0, 3.0], atol=0.02)
@@ -149,8 +150,8 @@ def _engage_scene(shooter=(0.0, 0.0, 0.0), target=(1.5, 0.0, 0.0), shooter_unit=
     return env
 
 
-def test_engageable_in_the_open():
-    env = _engage_scene()
+def test_engageable_in_the_open(backend):
+    env = _engage_scene(backend=backend)
     assert env.observe()["engage_mask"][0, 0].tolist() == [True, True, False]
 
 
@@ -158,7 +159,7 @@ def test_engageable_in_the_open():
     "change",
     ["dead", "unsensed", "range", "arc", "cooldown", "blocked"],
 )
-def test_each_condition_alone_blocks(change):
+def test_each_condition_alone_blocks(change, backend):
     kw = {}
     target = (1.5, 0.0, 0.0)
     if change == "range":
@@ -170,7 +171,7 @@ def test_each_condition_alone_blocks(change):
         target = (1.0, 0.3, 0.0)  # in range and inside the 60° arc but outside a 10° FOV
     if change == "blocked":
         kw["obstacles"] = ({"kind": "box", "x": 0.75, "y": 0.0, "size": [0.05, 0.3]},)
-    env = _engage_scene(target=target, **kw)
+    env = _engage_scene(backend=backend, target=target, **kw)
     if change == "dead":
         env.health[0, 1] = 0.0
         env.world.disable(np.array([[False, True, False]]))
@@ -182,8 +183,8 @@ def test_each_condition_alone_blocks(change):
     assert env.observe()["entity_mask"][0, 0, 0] == (change in ("range", "arc"))
 
 
-def test_damage_cooldown_and_kill_make_a_wreck():
-    env = _engage_scene()
+def test_damage_cooldown_and_kill_make_a_wreck(backend):
+    env = _engage_scene(backend=backend)
     unit = get_unit("trooper")
     move = np.zeros((1, 1, 2))
     _, reward, *_ , info = env.step(move, np.array([[1]]))
@@ -211,9 +212,9 @@ def test_medic_heals_damaged_ally_only():
 
 
 # ---------------------------------------------------------------- faults
-def test_blow_up_resets_only_that_arena():
-    env = hgap_mj.make_vec_env("arena_5v5", 3, seed=0, opponent="static")
-    ref = hgap_mj.make_vec_env("arena_5v5", 3, seed=0, opponent="static")
+def test_blow_up_resets_only_that_arena(backend):
+    env = hgap_mj.make_vec_env("arena_5v5", 3, seed=0, opponent="static", sim={"backend": backend})
+    ref = hgap_mj.make_vec_env("arena_5v5", 3, seed=0, opponent="static", sim={"backend": backend})
     env.reset(0)
     ref.reset(0)
     move = np.full((3, 5, 2), 0.5)
@@ -221,7 +222,12 @@ def test_blow_up_resets_only_that_arena():
     for _ in range(5):
         env.step(move, engage)
         ref.step(move, engage)
-    env.world.batch.bind("qvel")[1, 0] = np.nan  # inject a blow-up in arena 1
+    if backend == "batch":  # inject a blow-up in arena 1
+        env.world.batch.bind("qvel")[1, 0] = np.nan
+    else:
+        qvel = env.world.data.qvel.numpy()
+        qvel[1, 0] = np.nan
+        env.world.data.qvel.assign(qvel)
     _, _, term, trunc, info = env.step(move, engage)
     _, _, _, _, _ = ref.step(move, engage)
     assert info["physics_faults"].tolist() == [False, True, False]
@@ -320,8 +326,8 @@ def test_a_perfect_episode_never_exceeds_the_reward_scale():
     assert returns and max(returns) <= env.task.reward_scale + 1e-6
 
 
-def test_final_state_matches_final_obs():
-    env = hgap_mj.make_vec_env("arena_3v3", 2, seed=0, episode_limit=3)
+def test_final_state_matches_final_obs(backend):
+    env = hgap_mj.make_vec_env("arena_3v3", 2, seed=0, episode_limit=3, sim={"backend": backend})
     env.reset(0)
     for _ in range(3):
         *_, info = env.step(np.full((2, 3, 2), 0.5), np.zeros((2, 3), dtype=np.int64))
@@ -354,10 +360,10 @@ def test_auto_reset_observes_only_the_reset_arenas_and_equals_observing_all():
     assert partial >= 2 and stale_mask
 
 
-def test_auto_reset_gives_the_opponents_the_new_episodes_engage_masks():
+def test_auto_reset_gives_the_opponents_the_new_episodes_engage_masks(backend):
     """Face to face at 1 m, the (static) opponent may shoot; the episode truncates after one step and the arena
     restarts with the teams apart: the opponent's engage mask is the new episode's, not the last one's."""
-    env = _scene(("trooper",), ("trooper",), [(0.0, 0.0, 0.0), (1.0, 0.0, math.pi)], episode_limit=1)
+    env = _scene(("trooper",), ("trooper",), [(0.0, 0.0, 0.0), (1.0, 0.0, math.pi)], backend, episode_limit=1)
     assert env._mask[0, 1, 1]  # the opponent could shoot the learner
     *_, info = env.step(np.zeros((1, 1, 2)), np.zeros((1, 1), dtype=np.int64))
     assert info["episode_done"][0] and info["final_obs"]["engage_mask"][0, 0, 1]
@@ -445,13 +451,13 @@ class _InterfaceOnly:
 
 @pytest.mark.parametrize("task, overrides", [("arena_hetero_5v5", {}), ("arena_5v5_obstacles", {"lidar_rays": 4}),
                                              ("spread_3", {"lidar_rays": 4})])
-def test_vec_env_uses_only_the_world_interface(task, overrides, monkeypatch):
+def test_vec_env_uses_only_the_world_interface(task, overrides, backend, monkeypatch):
     """Any backend that implements World runs the env: battles, unit mixes, lidar, landmarks, resets, state."""
     import hgap_mj.env.vec_env as vec_env
 
     make = vec_env.make_world
     monkeypatch.setattr(vec_env, "make_world", lambda *a, **k: _InterfaceOnly(make(*a, **k)))
-    env = hgap_mj.make_vec_env(task, 4, seed=0, episode_limit=15, **overrides)
+    env = hgap_mj.make_vec_env(task, 4, seed=0, episode_limit=15, sim={"backend": backend}, **overrides)
     assert isinstance(env.world, _InterfaceOnly)
     env.reset(0)
     for _ in range(40):  # two auto-resets of every arena
@@ -459,15 +465,14 @@ def test_vec_env_uses_only_the_world_interface(task, overrides, monkeypatch):
     env.set_state(env.get_state())
 
 
-def test_batched_world_implements_the_world_interface():
+def test_each_backend_implements_the_world_interface(backend):
     import inspect
 
-    from hgap_mj.sim import BatchedWorld
     from hgap_mj.sim.backend import World
 
+    world = hgap_mj.make_vec_env("arena_3v3", 2, seed=0, sim={"backend": backend}).world
     for name in _world_members() - set(World.__annotations__):
-        want, have = getattr(World, name), getattr(BatchedWorld, name)
+        want, have = getattr(World, name), getattr(type(world), name)
         if callable(want):
             assert list(inspect.signature(have).parameters) == list(inspect.signature(want).parameters), name
-    world = hgap_mj.make_vec_env("arena_3v3", 2, seed=0).world
     assert all(hasattr(world, n) for n in World.__annotations__)

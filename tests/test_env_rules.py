@@ -223,7 +223,7 @@ def test_engagement_includes_a_target_at_exactly_the_firing_arc_edge():
 def test_a_shot_deals_the_shooters_damage_once_per_cooldown():
     """Sniper (45 damage, 2 s cooldown) fires at a trooper 2.5 m ahead every step it is allowed for 3 s."""
     env = _scene(("sniper",), ("trooper", "trooper"), [(0.0, 0.0, 0.0), (2.5, 0.0, math.pi), FAR])
-    sniper, steps = get_unit("sniper"), round(3.0 / env.task.sim.control_dt)
+    sniper, steps = get_unit("sniper"), round(3.0 / env.task.physics.control_dt)
     fired = []
     for _ in range(steps):
         *_, info = env.step(np.zeros((1, 1, 2)), np.array([[1]]))
@@ -374,7 +374,7 @@ def test_a_wreck_does_not_move_under_full_wheel_commands():
     env = _scene(("trooper", "trooper"), ("trooper",), [(0.0, 0.0, 0.0), (0.0, 1.0, 0.0), FAR])
     _set_health(env, {0: 0.0})
     start = env.robot_poses()[0].copy()
-    for _ in range(round(1.0 / env.task.sim.control_dt)):
+    for _ in range(round(1.0 / env.task.physics.control_dt)):
         env.step(np.ones((1, 2, 2)), np.zeros((1, 2), int))
     moved = env.robot_poses()[0] - start
     np.testing.assert_allclose(moved[0], 0.0, atol=1e-9)
@@ -661,7 +661,7 @@ def test_scripted_controller_fires_exactly_when_allowed():
     shoots; a learner that senses an enemy out of range holds fire."""
     env = _scene(("trooper", "trooper"), ("trooper", "trooper"),
                  [(0.0, 0.0, 0.0), (-3.0, 2.5, 0.0), (1.5, 0.0, math.pi), FAR], opponent_difficulty="hard")
-    cooldown, dt = get_unit("trooper").cooldown, env.task.sim.control_dt
+    cooldown, dt = get_unit("trooper").cooldown, env.task.physics.control_dt
     expected, left = [], 0.0
     for t in range(round(2.0 / dt)):
         if left <= 0:

@@ -9,18 +9,18 @@ import mujoco
 import numpy as np
 import pytest
 
-from hgap_mj.sim import ArenaSpec, BatchedWorld, Obstacle, RobotSpec, SimConfig, build_arena, get_unit
+from hgap_mj.sim import ArenaSpec, BatchedWorld, Obstacle, RobotSpec, SimConfig, World, build_arena, get_unit, make_world
 from hgap_mj.sim.units import WHEEL_RADIUS
 
 SIM = SimConfig()
 
 
-def world(robots, num_envs=1, obstacles=(), size=(12.0, 12.0), nthread=1) -> BatchedWorld:
+def world(robots, num_envs=1, obstacles=(), size=(12.0, 12.0), nthread=1, backend="batch") -> World:
     spec = ArenaSpec(size[0], size[1], tuple(robots), tuple(obstacles))
-    return BatchedWorld(build_arena(spec, SIM), num_envs, SIM, nthread)
+    return make_world(build_arena(spec, SIM), num_envs, SIM, nthread, backend)
 
 
-def drive(w: BatchedWorld, command, seconds: float) -> list[np.ndarray]:
+def drive(w: World, command, seconds: float) -> list[np.ndarray]:
     cmd = np.broadcast_to(np.asarray(command, float), (w.num_envs, w.num_robots, 2))
     poses = []
     for _ in range(round(seconds / SIM.control_dt)):
@@ -29,8 +29,8 @@ def drive(w: BatchedWorld, command, seconds: float) -> list[np.ndarray]:
     return poses
 
 
-def test_drives_straight_at_wheel_speed():
-    w = world([RobotSpec(0, "trooper", -5.0, 0.0, 0.0)])
+def test_drives_straight_at_wheel_speed(backend):
+    w = world([RobotSpec(0, "trooper", -5.0, 0.0, 0.0)], backend=backend)
     poses = np.array(drive(w, [1, 1], 8.0))[:, 0, 0]
     spin_up = round(1.0 / SIM.control_dt)
     dist = poses[-1, 0] - poses[spin_up, 0]
@@ -41,8 +41,8 @@ def test_drives_straight_at_wheel_speed():
     assert np.all(w.robot_up() > 0.99)
 
 
-def test_turns_in_place():
-    w = world([RobotSpec(0, "trooper", 0.0, 0.0, 0.0)])
+def test_turns_in_place(backend):
+    w = world([RobotSpec(0, "trooper", 0.0, 0.0, 0.0)], backend=backend)
     poses = np.array(drive(w, [-1, 1], 4.0))[:, 0, 0]
     spin_up = round(1.0 / SIM.control_dt)
     yaw = np.unwrap(poses[:, 2])
@@ -55,8 +55,8 @@ def test_turns_in_place():
 
 
 @pytest.mark.parametrize("unit", ["trooper", "scout", "tank"])
-def test_top_speed_and_hard_braking_stay_stable(unit):
-    w = world([RobotSpec(0, unit, -5.0, 0.0, 0.0)])
+def test_top_speed_and_hard_braking_stay_stable(unit, backend):
+    w = world([RobotSpec(0, unit, -5.0, 0.0, 0.0)], backend=backend)
     drive(w, [1, 1], 3.0)
     heights = []
     for cmd in ([-1, -1], [0, 0], [1, 1], [0, 0]):  # reverse hard, brake, sprint, brake
@@ -67,8 +67,8 @@ def test_top_speed_and_hard_braking_stay_stable(unit):
     assert np.ptp(heights) < 0.002  # no bounce or jitter beyond 2 mm
 
 
-def test_wall_stops_robot_upright():
-    w = world([RobotSpec(0, "scout", 0.0, 0.0, 0.0)], size=(4.0, 4.0))
+def test_wall_stops_robot_upright(backend):
+    w = world([RobotSpec(0, "scout", 0.0, 0.0, 0.0)], size=(4.0, 4.0), backend=backend)
     radius = get_unit("scout").chassis_radius
     for _ in range(round(8.0 / SIM.control_dt)):
         w.step(np.ones((1, 1, 2)))
@@ -77,8 +77,8 @@ def test_wall_stops_robot_upright():
     assert w.robot_up()[0, 0] > 0.98
 
 
-def test_head_on_collision_does_not_interpenetrate():
-    w = world([RobotSpec(0, "trooper", -1.0, 0.0, 0.0), RobotSpec(1, "trooper", 1.0, 0.0, math.pi)])
+def test_head_on_collision_does_not_interpenetrate(backend):
+    w = world([RobotSpec(0, "trooper", -1.0, 0.0, 0.0), RobotSpec(1, "trooper", 1.0, 0.0, math.pi)], backend=backend)
     radius = get_unit("trooper").chassis_radius
     gaps = []
     for _ in range(round(6.0 / SIM.control_dt)):
@@ -90,12 +90,12 @@ def test_head_on_collision_does_not_interpenetrate():
     assert np.all(w.robot_up() > 0.98)
 
 
-def test_wreck_resists_gentle_push_and_blocks_rays():
+def test_wreck_resists_gentle_push_and_blocks_rays(backend):
     w = world([
         RobotSpec(0, "trooper", -1.0, 0.0, 0.0),  # pusher
         RobotSpec(1, "trooper", 0.0, 0.0, 0.0),  # wreck
         RobotSpec(0, "trooper", 1.5, 0.0, math.pi),  # observer beyond the wreck
-    ])
+    ], backend=backend)
     assert w.line_of_sight(np.array([2]), np.array([0]))[0, 0]  # living robots do not block sight
     w.disable(np.array([[False, True, False]]))
     assert not w.line_of_sight(np.array([2]), np.array([0]))[0, 0]
@@ -115,10 +115,10 @@ def _random_commands(seed: int, steps: int, shape) -> np.ndarray:
     return np.random.default_rng(seed).uniform(-1, 1, (steps, *shape))
 
 
-def _5v5(num_envs: int, nthread: int) -> BatchedWorld:
+def _5v5(num_envs: int, nthread: int, backend: str = "batch") -> World:
     robots = [RobotSpec(t, "trooper", -2.0 if t == 0 else 2.0, -2.0 + i, 0.0 if t == 0 else math.pi)
               for t in (0, 1) for i in range(5)]
-    return BatchedWorld(build_arena(ArenaSpec(8.0, 6.0, tuple(robots)), SIM), num_envs, SIM, nthread)
+    return make_world(build_arena(ArenaSpec(8.0, 6.0, tuple(robots)), SIM), num_envs, SIM, nthread, backend)
 
 
 def test_determinism_across_runs_and_threads():
@@ -132,9 +132,9 @@ def test_determinism_across_runs_and_threads():
     assert np.array_equal(finals[0], finals[1]) and np.array_equal(finals[1], finals[2])
 
 
-def test_reset_mid_batch_leaves_other_arenas_unchanged():
+def test_reset_mid_batch_leaves_other_arenas_unchanged(backend):
     cmds = _random_commands(1, 200, (3, 10, 2))
-    ref, w = _5v5(3, 2), _5v5(3, 2)
+    ref, w = _5v5(3, 2, backend), _5v5(3, 2, backend)
     for t, c in enumerate(cmds):
         ref.step(c)
         w.step(c)
@@ -143,7 +143,7 @@ def test_reset_mid_batch_leaves_other_arenas_unchanged():
     assert np.array_equal(ref.robot_poses()[[0, 2]], w.robot_poses()[[0, 2]])
     assert not np.array_equal(ref.robot_poses()[1], w.robot_poses()[1])
     # a reset arena replays bit-exactly from spawn
-    fresh = _5v5(3, 2)
+    fresh = _5v5(3, 2, backend)
     for c in cmds[101:]:
         fresh.step(c)
     assert np.array_equal(fresh.robot_poses()[1], w.robot_poses()[1])
@@ -212,21 +212,24 @@ def test_resting_contacts_per_robot():
     assert ncon / 10 <= 6, ncon
 
 
-def test_set_units_matches_a_model_built_with_those_units():
+def test_set_units_matches_a_model_built_with_those_units(backend):
     """A unit mix applied per arena drives exactly like an arena compiled with that mix."""
     from hgap_mj.sim import UNIT_NAMES
 
     mix = ["scout", "tank", "medic", "sniper"]
     robots = [RobotSpec(0, "trooper", -2.0 + 1.2 * i, 0.0, 0.3 * i) for i in range(4)]
-    swapped = world(robots, num_envs=2)
+    swapped = world(robots, num_envs=2, backend=backend)
     swapped.set_units(np.array([1]), np.array([[UNIT_NAMES.index(u) for u in mix]]))
     swapped.reset(np.array([1]))
-    built = world([dataclasses.replace(r, unit=u) for r, u in zip(robots, mix)])
-    cmds = _random_commands(4, 150, (2, 4, 2))
+    built = world([dataclasses.replace(r, unit=u) for r, u in zip(robots, mix)], backend=backend)
+    # Warp recomputes the derived constants in float32, last bits off the compiler's float64 ones, and random
+    # driving amplifies that (2e-6 rad at 16 steps, 1e-4 at 32, 0.1 at 150): it is held to 1e-4 over 20 steps.
+    steps, atol = (150, 1e-6) if backend == "batch" else (20, 1e-4)
+    cmds = _random_commands(4, steps, (2, 4, 2))
     for c in cmds:
         swapped.step(c)
         built.step(c[1:])
-    np.testing.assert_allclose(swapped.robot_poses()[1], built.robot_poses()[0], atol=1e-6)
+    np.testing.assert_allclose(swapped.robot_poses()[1], built.robot_poses()[0], atol=atol)
     assert not np.allclose(swapped.robot_poses()[0], built.robot_poses()[0], atol=1e-3)
 
 

@@ -52,7 +52,7 @@ def _omegaconf_type(hint: Any) -> Any:
         item = args[0] if args else Any
         item = Any if item in (dict, Ellipsis) or typing.get_origin(item) is dict else _omegaconf_type(item)
         return list[item]
-    if origin is dict or hint is dict:
+    if origin is dict or hint is dict or dataclasses.is_dataclass(hint):  # nested configs: checked by their class
         return dict[str, Any]
     if hint in (int, float, bool, str):
         return hint

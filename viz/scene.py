@@ -69,7 +69,7 @@ class SceneInfo:
         spec = env.task.arena_spec()
         return cls(task=env.task.name, width=float(spec.width), height=float(spec.height), obstacles=tuple(spec.obstacles),
                    team=np.asarray(env.team).copy(), slots=np.asarray(env.slots).copy(), num_agents=int(env.num_agents),
-                   control_dt=float(env.task.sim.control_dt), opponent_full_info=bool(env.task.opponent_full_info),
+                   control_dt=float(env.task.physics.control_dt), opponent_full_info=bool(env.task.opponent_full_info),
                    num_landmarks=int(env.scenario.num_landmarks), cover_radius=float(env.task.spread_radius))
 
     @property

@@ -16,7 +16,8 @@ from typing import Any, Literal
 
 import yaml
 
-from hgap_mj.sim import UNIT_NAMES, ArenaModel, ArenaSpec, Obstacle, RobotSpec, SimConfig, build_arena, get_unit
+from hgap_mj.sim import (UNIT_NAMES, ArenaModel, ArenaSpec, BackendConfig, Obstacle, RobotSpec, SimConfig, build_arena,
+                         get_unit)
 from hgap_mj.sim.builder import data_dir
 
 TASKS_DIR = data_dir("tasks")
@@ -84,6 +85,7 @@ class TaskSpec:
         formation: "lines" (facing lines), "reflect", "surround", "random" (reflect or surround per episode),
             or "scatter" (uniformly random, apart and clear of obstacles).
         spawn_jitter: metres of uniform jitter added to formation spawns.
+        sim: the physics backend and its device (`hgap_mj.sim.BackendConfig`): ``task.sim.backend=warp``.
         timestep: physics step (s).
         substeps: physics steps per control step (control at 1 / (timestep × substeps) Hz).
         episode_limit: control steps before the episode is truncated.
@@ -119,6 +121,7 @@ class TaskSpec:
     scenario: Literal["battle", "spread"] = "battle"
     formation: Literal["lines", "reflect", "surround", "random", "scatter"] = "lines"
     spawn_jitter: float = 0.15
+    sim: BackendConfig = BackendConfig()
     timestep: float = 0.01
     substeps: int = 5
     episode_limit: int = 400
@@ -164,6 +167,8 @@ class TaskSpec:
             value = getattr(self, key)
             if not isinstance(value, numbers.Integral) or isinstance(value, bool) or value < low:
                 raise ValueError(f"task key {key!r} must be an integer >= {low}, got {value!r}")
+        if not isinstance(self.sim, BackendConfig):  # a dict from YAML or the command line
+            object.__setattr__(self, "sim", _nested("sim", BackendConfig, self.sim))
         if not isinstance(self.opponent_full_info, bool):
             raise ValueError(f"task key 'opponent_full_info' must be true or false, got {self.opponent_full_info!r}")
         _choice("formation", self.formation, ("lines", "reflect", "surround", "random", "scatter"))
@@ -231,7 +236,8 @@ class TaskSpec:
         return self.num_agents if self.scenario == "spread" else 0
 
     @property
-    def sim(self) -> SimConfig:
+    def physics(self) -> SimConfig:
+        """The physics timing of `timestep` and `substeps`."""
         return SimConfig(self.timestep, self.substeps)
 
     def arena_spec(self, poses: Any = None, units: tuple[str, ...] | None = None) -> ArenaSpec:
@@ -250,7 +256,7 @@ class TaskSpec:
                          robot_contacts=self.scenario == "spread")
 
     def build_arena(self) -> ArenaModel:
-        return build_arena(self.arena_spec(), self.sim)
+        return build_arena(self.arena_spec(), self.physics)
 
 
 def _choice(key: str, value: Any, valid: tuple[str, ...]) -> None:
@@ -269,6 +275,8 @@ def list_tasks() -> list[str]:
 def _coerce(key: str, value: Any) -> Any:
     """Check an override's type against the field's annotation and convert lists to tuples."""
     hint = typing.get_type_hints(TaskSpec)[key]
+    if dataclasses.is_dataclass(hint):  # a nested config: TaskSpec builds and checks it
+        return value
     origin, args = typing.get_origin(hint), typing.get_args(hint)
     if origin is tuple:
         if isinstance(value, (str, bytes)) or not hasattr(value, "__iter__"):
@@ -287,6 +295,23 @@ def _coerce(key: str, value: Any) -> Any:
         if t is not type(None) and isinstance(value, t) and not (t is int and isinstance(value, bool)):
             return value
     raise ValueError(f"task key {key!r} expects {hint}, got {value!r} ({type(value).__name__})")
+
+
+def _nested(key: str, cls: type, value: Any) -> Any:
+    """A nested config (``task.sim``) from a dict of some of its fields.
+
+    Raises:
+        ValueError: not a dict, an unknown field, or a bad value (the config's own check).
+    """
+    if not (isinstance(value, dict) or hasattr(value, "items")):
+        raise ValueError(f"task key {key!r} expects a dict of {', '.join(f.name for f in dataclasses.fields(cls))}, "
+                         f"got {value!r}")
+    names = [f.name for f in dataclasses.fields(cls)]
+    unknown = sorted(set(value) - set(names))
+    if unknown:
+        raise ValueError(f"unknown task key(s) {[f'{key}.{k}' for k in unknown]}; valid: "
+                         f"{', '.join(f'{key}.{n}' for n in names)}")
+    return cls(**dict(value))
 
 
 def load_task(name: str, **overrides: Any) -> TaskSpec:

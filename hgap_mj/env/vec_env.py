@@ -109,7 +109,7 @@ class VecEnv:
         self.num_robots = R = N + E
         self.num_landmarks = L = task.num_landmarks
         self.num_entities = R - 1 + L
-        self.world = make_world(task.build_arena(), B, task.sim, nthread)
+        self.world = make_world(task.build_arena(), B, task.physics, nthread, task.sim.backend, task.sim.device)
         self.team = self.world.team
         # entity slots of every robot: its own team (minus itself) first, then the other team
         self.slots = np.array(

@@ -1,6 +1,7 @@
 """The world interface that `VecEnv` uses: what a physics backend must provide.
 
-`BatchedWorld` (`mujoco.batch`, threads on the CPU) is the one backend today. Everything is batched over
+Two backends implement it: `BatchedWorld` (`mujoco.batch`, threads on the CPU, the default) and `WarpWorld`
+(MuJoCo Warp, on a GPU or the CPU; the `warp` extra). Everything is batched over
 B arenas and R robots as numpy arrays; a backend owns its model, state and ray casting, and the env above
 it only sees robots (poses, velocities, sensors, wrecks) and lines of sight.
 """
@@ -78,8 +79,30 @@ class World(Protocol):
         """Restore a `get_state()`: the next steps are bit-identical."""
 
 
-def make_world(arena: ArenaModel, num_envs: int, sim: SimConfig, nthread: int = 0) -> World:
-    """The world of B = num_envs copies of `arena` (`mujoco.batch` on `nthread` threads, 0 = all cores)."""
-    from hgap_mj.sim.world import BatchedWorld
+BACKENDS = ("batch", "warp")
+"""`batch`: `mujoco.batch` on CPU threads (`BatchedWorld`); `warp`: MuJoCo Warp on a Warp device (`WarpWorld`)."""
 
-    return BatchedWorld(arena, num_envs, sim, nthread)
+
+def make_world(arena: ArenaModel, num_envs: int, sim: SimConfig, nthread: int = 0, backend: str = "batch",
+               device: str = "cpu") -> World:
+    """The world of B = num_envs copies of `arena`.
+
+    Args:
+        backend: "batch" (`mujoco.batch` on `nthread` threads, 0 = all cores) or "warp" (MuJoCo Warp on
+            `device`: "cpu", "cuda" or "cuda:<index>").
+
+    Raises:
+        ValueError: an unknown backend, or a device the batch backend cannot use.
+    """
+    if backend == "batch":
+        if device != "cpu":
+            raise ValueError(f"the batch backend steps on CPU threads; got device {device!r}: use device 'cpu', "
+                             "or backend 'warp' for a GPU")
+        from hgap_mj.sim.world import BatchedWorld
+
+        return BatchedWorld(arena, num_envs, sim, nthread)
+    if backend == "warp":
+        from hgap_mj.sim.warp_world import WarpWorld
+
+        return WarpWorld(arena, num_envs, sim, device)
+    raise ValueError(f"unknown physics backend {backend!r}; choose one of: {', '.join(BACKENDS)}")

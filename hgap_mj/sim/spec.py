@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import re
 from typing import Literal
 
 from hgap_mj.sim.units import get_unit
@@ -130,3 +131,25 @@ class SimConfig:
     def __post_init__(self) -> None:
         if self.timestep <= 0 or self.substeps < 1:
             raise ValueError(f"need timestep > 0 and substeps >= 1, got {self.timestep}, {self.substeps}")
+
+
+@dataclasses.dataclass(frozen=True)
+class BackendConfig:
+    """Which physics engine steps the arenas (``task.sim.backend=warp task.sim.device=cuda``).
+
+    Attributes:
+        backend: "batch" (`mujoco.batch` on CPU threads, the default) or "warp" (MuJoCo Warp, the `warp` extra).
+        device: where the warp backend runs: "cpu", "cuda" or "cuda:<index>" (the batch backend: "cpu" only).
+    """
+
+    backend: Literal["batch", "warp"] = "batch"
+    device: str = "cpu"
+
+    def __post_init__(self) -> None:
+        if self.backend not in ("batch", "warp"):
+            raise ValueError(f"task key 'sim.backend' must be 'batch' or 'warp', got {self.backend!r}")
+        if not isinstance(self.device, str) or not (self.device == "cpu" or re.fullmatch(r"cuda(:\d+)?", self.device)):
+            raise ValueError(f"task key 'sim.device' must be 'cpu', 'cuda' or 'cuda:<index>', got {self.device!r}")
+        if self.backend == "batch" and self.device != "cpu":
+            raise ValueError(f"task.sim.device={self.device!r} needs task.sim.backend=warp: the batch backend steps "
+                             "on CPU threads")

@@ -26,7 +26,7 @@ class Battle(Scenario):
         alive_before = env.alive
         self._enemy_health_before = env.health[:, N:].copy()
         env.health, fired, invalid = resolve(engage, mask, env.health, env.stats, env.slots)
-        env.cooldown_left = np.where(fired, env.stats.cooldown, env.cooldown_left - env.task.sim.control_dt)
+        env.cooldown_left = np.where(fired, env.stats.cooldown, env.cooldown_left - env.task.physics.control_dt)
         env.world.disable(alive_before & (env.health <= 0))
         target = np.where(fired, env.slots[np.arange(env.num_robots), np.maximum(engage - 1, 0)], -1)
         return fired, invalid, target

@@ -1,0 +1,97 @@
+"""The two physics backends side by side: MuJoCo Warp (float32, here on its CPU device) against mujoco.batch
+(float64) on the same task, seed and commands. The env and world contract tests run on both backends through
+the `backend` fixture (test_env.py, test_physics.py); this file compares them with each other."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import hgap_mj
+from conftest import needs_warp
+from hgap_mj.sim.backend import make_world
+
+LIVING_XY_TOLERANCE = 1e-4
+"""Metres. Measured: at most 2.4e-6 over this test's 100 steps."""
+
+
+@needs_warp
+def test_warp_and_batch_agree_over_100_steps_of_arena_5v5():
+    """Learners drive at the (static) opponents with fixed wheel commands for 45 steps, stop in weapon range and
+    fire at the first engageable row; episodes end at 100 steps. Poses agree within LIVING_XY_TOLERANCE, and the
+    sensing masks, engagements, health and episode ends agree exactly, at every step.
+
+    Scope: robots here never touch each other. A chassis-on-chassis contact is a side-on contact of two
+    parallel cylinders, whose contact point is not unique; the two engines' convex collision picks different
+    points, which gives about 1 mm and 1e-2 rad within three steps of a collision, and a pushing contest
+    amplifies that (arena_5v5 with scripted opponents: first mask difference at step 46, seed 0)."""
+    B, N, steps = 4, 5, 100
+    envs = [hgap_mj.make_vec_env("arena_5v5", B, nthread=1, seed=0, opponent="static", episode_limit=steps,
+                                 sim={"backend": b}) for b in ("batch", "warp")]
+    obs = [env.reset(0)[0] for env in envs]
+    ahead = 0.8 + np.random.default_rng(0).uniform(-0.03, 0.03, (B, N, 2))
+    engagements = wreck_steps = ends = 0
+    for t in range(steps):
+        move = np.where((envs[0].steps < 45)[:, None, None], ahead, 0.0)
+        mask = obs[0]["engage_mask"][..., 1:]
+        engage = np.where(mask.any(-1), mask.argmax(-1) + 1, 0)
+        out = [env.step(move, engage) for env in envs]
+        (o0, _, te0, tr0, i0), (o1, _, te1, tr1, i1) = out
+        obs = [o0, o1]
+        for key in ("entity_mask", "engage_mask"):
+            assert np.array_equal(o0[key], o1[key]), (t, key)
+        assert np.array_equal(i0["engaged"], i1["engaged"]), t
+        assert np.array_equal(envs[0].health, envs[1].health), t
+        assert np.array_equal(te0, te1) and np.array_equal(tr0, tr1), t
+        assert np.array_equal(i0["episode_done"], i1["episode_done"]), t
+        alive = envs[0].alive
+        gap = np.abs(envs[0].robot_poses()[..., :2] - envs[1].robot_poses()[..., :2]).max(-1)
+        assert gap[alive].max() < LIVING_XY_TOLERANCE, (t, gap.max())
+        engagements += int(i0["engaged"].sum())
+        wreck_steps += int((~alive).any())
+        ends += int(i0["episode_done"].sum())
+    # the scenario exercises what it claims: shots, wrecks, and the episode ends with their resets
+    assert engagements > 20 and wreck_steps > 10 and ends == B
+
+
+@needs_warp
+def test_warp_world_rays_match_the_batch_world_ones():
+    """Lidar-like rays from robots' sensors, in all arenas and in a subset, with wrecks (opaque) and a living
+    robot in the way (transparent); a wreck's own rays start inside its chassis and ignore it."""
+    task = hgap_mj.load_task("arena_5v5_obstacles")
+    arena = task.build_arena()
+    worlds = [make_world(arena, 3, task.physics, 1, b) for b in ("batch", "warp")]
+    wrecks = np.zeros((3, 10), dtype=bool)
+    wrecks[0, [1, 6]] = wrecks[2, 3] = True
+    angles = np.random.default_rng(1).uniform(-np.pi, np.pi, (3, 40))
+    vectors = np.stack([np.cos(angles), np.sin(angles), np.zeros_like(angles)], -1) * 6.0
+    robots = np.broadcast_to(np.arange(40) % 10, (3, 40))
+    for w in worlds:
+        w.disable(wrecks)
+    every = [w.ray_from_robots(robots, vectors) for w in worlds]
+    some = [w.ray_from_robots(robots[:2], vectors[:2], np.array([0, 2])) for w in worlds]
+    for a, b in (every, some):
+        np.testing.assert_array_equal(a < 0, b < 0)
+        np.testing.assert_allclose(a, b, atol=1e-5)
+    i, j = np.triu_indices(10, 1)
+    np.testing.assert_array_equal(*(w.line_of_sight(i, j) for w in worlds))
+
+
+def test_an_unknown_backend_or_a_device_it_cannot_use_is_named():
+    task = hgap_mj.load_task("arena_3v3")
+    arena = task.build_arena()
+    with pytest.raises(ValueError, match="unknown physics backend 'jax'; choose one of: batch, warp"):
+        make_world(arena, 1, task.physics, backend="jax")
+    with pytest.raises(ValueError, match="the batch backend steps on CPU threads; got device 'cuda'"):
+        make_world(arena, 1, task.physics, device="cuda")
+
+
+@needs_warp
+def test_a_warp_device_that_is_not_there_is_named():
+    import warp as wp
+
+    if wp.is_cuda_available():
+        pytest.skip("this machine has a CUDA device")
+    task = hgap_mj.load_task("arena_3v3")
+    with pytest.raises(ValueError, match="warp device 'cuda:0' is not available"):
+        make_world(task.build_arena(), 1, task.physics, backend="warp", device="cuda:0")
