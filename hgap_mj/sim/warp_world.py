@@ -130,34 +130,12 @@ class WarpWorld(ArenaWorld):
         state.update(disabled=self.disabled.copy(), units=self.units.copy())
         return state
 
-    def set_state(self, state: dict[str, np.ndarray]) -> None:
-        """Restores a ``get_state()`` of a world of the same arena and size.
-
-        Raises:
-            ValueError: If a key is missing or an array has the wrong shape.
-        """
-        for key, now in self.get_state().items():
-            if key not in state or np.shape(state[key]) != now.shape:
-                raise ValueError(f"world state {key!r}: expected shape {now.shape}, got "
-                                 f"{np.shape(state[key]) if key in state else 'nothing'}")
-        ids = np.arange(self.num_envs)
-        if not np.array_equal(state["units"], self.units):
-            self.set_units(ids, state["units"])
-        self._set_disabled(ids, np.asarray(state["disabled"], dtype=bool))
+    def _restore_physics(self, state: dict[str, np.ndarray]) -> None:
         with wp.ScopedDevice(self.device):
             for f in WARP_STATE_FIELDS:
                 getattr(self.data, f).assign(state[f"physics/{f}"])
             mjw.forward(self.model, self.data)
         self._sync()
-
-    def disable(self, mask: np.ndarray) -> None:
-        """Turn robots (B, R) bool into wrecks: wheels braked, casters dragging, chassis opaque to sight."""
-        mask = np.asarray(mask, dtype=bool)
-        if mask.shape != self.disabled.shape:
-            raise ValueError(f"mask shape: expected {self.disabled.shape}, got {mask.shape}")
-        ids = np.flatnonzero((mask & ~self.disabled).any(axis=1))
-        if ids.size:
-            self._set_disabled(ids, self.disabled[ids] | mask[ids])
 
     def _set_disabled(self, ids: np.ndarray, disabled: np.ndarray) -> None:
         self.disabled[ids] = disabled

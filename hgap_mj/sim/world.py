@@ -168,6 +168,55 @@ class ArenaWorld(abc.ABC):
         return np.where(self.disabled[..., None], 0.0, commands) * self._wheel_speed_b[..., None]
 
     # ---------------------------------------------------------------- readout
+    def set_state(self, state: dict[str, np.ndarray]) -> None:
+        """Restores a ``get_state()`` of a world of the same arena and size; the next steps are bit-identical.
+
+        Raises:
+            ValueError: If a key is missing or an array has the wrong shape.
+        """
+        for key, now in self.get_state().items():
+            if key not in state or np.shape(state[key]) != now.shape:
+                raise ValueError(f"world state {key!r}: expected shape {now.shape}, got "
+                                 f"{np.shape(state[key]) if key in state else 'nothing'}")
+        ids = np.arange(self.num_envs)
+        if self._units_were_set() or not np.array_equal(state["units"], self.units):
+            self.set_units(ids, state["units"])
+        self._set_disabled(ids, np.asarray(state["disabled"], dtype=bool))
+        self._restore_physics(state)
+
+    def disable(self, mask: np.ndarray) -> None:
+        """Turn robots into wrecks: wheels braked, casters dragging, chassis opaque to sight.
+
+        Args:
+            mask: (B, R) bool, robots to disable (already-disabled ones stay so).
+        """
+        mask = np.asarray(mask, dtype=bool)
+        if mask.shape != self.disabled.shape:
+            raise ValueError(f"mask shape: expected {self.disabled.shape}, got {mask.shape}")
+        ids = np.flatnonzero((mask & ~self.disabled).any(axis=1))
+        if ids.size:
+            self._set_disabled(ids, self.disabled[ids] | mask[ids])
+
+    @abc.abstractmethod
+    def get_state(self) -> dict[str, np.ndarray]:
+        """Copies of everything that determines the future of every arena."""
+
+    @abc.abstractmethod
+    def set_units(self, ids: np.ndarray, units: np.ndarray) -> None:
+        """Give robots of arenas `ids` the unit types `units` (n, R); call before their reset."""
+
+    @abc.abstractmethod
+    def _set_disabled(self, ids: np.ndarray, disabled: np.ndarray) -> None:
+        """Make robots of arenas `ids` wrecks where `disabled` (n, R), alive elsewhere."""
+
+    @abc.abstractmethod
+    def _restore_physics(self, state: dict[str, np.ndarray]) -> None:
+        """The engine's part of `set_state`, after units and wrecks."""
+
+    def _units_were_set(self) -> bool:
+        """Whether `set_units` may have left per-arena fields that `set_state` must rewrite even for equal units."""
+        return False
+
     def robot_poses(self) -> np.ndarray:
         """(B, R, 3): x, y (metres) and yaw (radians) of every robot."""
         pos = self._qpos[:, self._root_pos[:, :2]]
@@ -333,36 +382,10 @@ class BatchedWorld(ArenaWorld):
         state.update(disabled=self.disabled.copy(), units=self.units.copy(), warnings_seen=self._warnings_seen.copy())
         return state
 
-    def set_state(self, state: dict[str, np.ndarray]) -> None:
-        """Restores a ``get_state()`` of a world of the same arena and size; the next steps are bit-identical.
-
-        Raises:
-            ValueError: If a key is missing or an array has the wrong shape.
-        """
-        for key, now in self.get_state().items():
-            if key not in state or np.shape(state[key]) != now.shape:
-                raise ValueError(f"world state {key!r}: expected shape {now.shape}, got "
-                                 f"{np.shape(state[key]) if key in state else 'nothing'}")
-        ids = np.arange(self.num_envs)
-        if self._unit_fields or not np.array_equal(state["units"], self.units):
-            self.set_units(ids, state["units"])
-        self._set_disabled(ids, np.asarray(state["disabled"], dtype=bool))
+    def _restore_physics(self, state: dict[str, np.ndarray]) -> None:
         for f in STATE_FIELDS:
             self.batch.bind(f)[...] = state[f"physics/{f}"]
         self._warnings_seen = np.array(state["warnings_seen"], dtype=np.int64)
-
-    def disable(self, mask: np.ndarray) -> None:
-        """Turn robots into wrecks: wheels braked, casters dragging, chassis opaque to sight.
-
-        Args:
-            mask: (B, R) bool, robots to disable (already-disabled ones stay so).
-        """
-        mask = np.asarray(mask, dtype=bool)
-        if mask.shape != self.disabled.shape:
-            raise ValueError(f"mask shape: expected {self.disabled.shape}, got {mask.shape}")
-        ids = np.flatnonzero((mask & ~self.disabled).any(axis=1))
-        if ids.size:
-            self._set_disabled(ids, self.disabled[ids] | mask[ids])
 
     def _set_disabled(self, ids: np.ndarray, disabled: np.ndarray) -> None:
         self.disabled[ids] = disabled
@@ -432,6 +455,9 @@ class BatchedWorld(ArenaWorld):
 
     def _sensor_values(self) -> np.ndarray:
         return self.batch.bind("sensordata")
+
+    def _units_were_set(self) -> bool:
+        return bool(self._unit_fields)
 
     def ray(self, origins: np.ndarray, vectors: np.ndarray, exclude_body: np.ndarray,
             ids: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
