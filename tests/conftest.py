@@ -9,11 +9,23 @@ HAS_WARP = importlib.util.find_spec("mujoco_warp") is not None
 needs_warp = pytest.mark.skipif(not HAS_WARP, reason="MuJoCo Warp is not installed: pip install -e '.[warp]'")
 
 
+def _warp_device() -> str:
+    """Where the warp backend's tests run: the GPU when there is one, else Warp's CPU device."""
+    if not HAS_WARP:
+        return "cpu"
+    import warp
+
+    return "cuda" if warp.is_cuda_available() else "cpu"
+
+
+WARP_DEVICE = _warp_device()
+
+
 @pytest.fixture(params=["batch", pytest.param("warp", marks=needs_warp)])
-def backend(request) -> str:
-    """Each physics backend in turn (`task.sim.backend`): the env and world contract holds on both. Warp runs
-    on its CPU device here, so the suite needs no GPU."""
-    return request.param
+def backend(request) -> dict[str, str]:
+    """Each physics backend in turn, as ``task.sim`` (backend and device): the env and world contract holds on
+    both. Warp runs on the GPU when there is one, else on its CPU device, so the suite needs no GPU."""
+    return {"backend": request.param, "device": WARP_DEVICE if request.param == "warp" else "cpu"}
 
 
 @pytest.fixture(autouse=True, scope="module")

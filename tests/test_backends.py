@@ -1,6 +1,6 @@
-"""The two physics backends side by side: MuJoCo Warp (float32, here on its CPU device) against mujoco.batch
-(float64) on the same task, seed and commands. The env and world contract tests run on both backends through
-the `backend` fixture (test_env.py, test_physics.py); this file compares them with each other."""
+"""The two physics backends side by side: MuJoCo Warp (float32; on the GPU if there is one, else on its CPU
+device) against mujoco.batch (float64) on the same task, seed and commands. The env and world contract tests
+run on both backends through the `backend` fixture (test_env.py, test_physics.py); this file compares them."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 import hgap_mj
-from conftest import needs_warp
+from conftest import WARP_DEVICE, needs_warp
 from hgap_mj.sim.backend import make_world
 
 LIVING_XY_TOLERANCE = 1e-4
@@ -27,7 +27,7 @@ def test_warp_and_batch_agree_over_100_steps_of_arena_5v5():
     amplifies that (arena_5v5 with scripted opponents: first mask difference at step 46, seed 0)."""
     B, N, steps = 4, 5, 100
     envs = [hgap_mj.make_vec_env("arena_5v5", B, nthread=1, seed=0, opponent="static", episode_limit=steps,
-                                 sim={"backend": b}) for b in ("batch", "warp")]
+                                 sim=sim) for sim in ({"backend": "batch"}, {"backend": "warp", "device": WARP_DEVICE})]
     obs = [env.reset(0)[0] for env in envs]
     ahead = 0.8 + np.random.default_rng(0).uniform(-0.03, 0.03, (B, N, 2))
     engagements = wreck_steps = ends = 0
@@ -60,7 +60,7 @@ def test_warp_world_rays_match_the_batch_world_ones():
     robot in the way (transparent); a wreck's own rays start inside its chassis and ignore it."""
     task = hgap_mj.load_task("arena_5v5_obstacles")
     arena = task.build_arena()
-    worlds = [make_world(arena, 3, task.physics, 1, b) for b in ("batch", "warp")]
+    worlds = [make_world(arena, 3, task.physics, 1), make_world(arena, 3, task.physics, 1, "warp", WARP_DEVICE)]
     wrecks = np.zeros((3, 10), dtype=bool)
     wrecks[0, [1, 6]] = wrecks[2, 3] = True
     angles = np.random.default_rng(1).uniform(-np.pi, np.pi, (3, 40))

@@ -35,8 +35,8 @@ def test_every_task_resets_and_steps_finite(task):
         assert np.isfinite(reward).all()
 
 
-def _rollout(task: str, seed: int, steps: int = 300, backend: str = "batch"):
-    env = hgap_mj.make_vec_env(task, 2, seed=seed, sim={"backend": backend})
+def _rollout(task: str, seed: int, steps: int = 300, backend: dict | None = None):
+    env = hgap_mj.make_vec_env(task, 2, seed=seed, sim=backend or {})
     obs, _ = env.reset(seed)
     trace = [obs]
     for _ in range(steps):
@@ -64,19 +64,19 @@ def test_set_state_of_get_state_continues_bit_identically(task, backend):
                         env.state()["entities"].copy()))
         return out
 
-    a = hgap_mj.make_vec_env(task, 4, seed=3, episode_limit=60, sim={"backend": backend})
+    a = hgap_mj.make_vec_env(task, 4, seed=3, episode_limit=60, sim=backend)
     a.reset(seed=3)
     run(a, 37, 1)
     state = a.get_state()
     ref = run(a, 200, 2)
     assert sum(int(r[4]["episode_done"].sum()) for r in ref) >= 8, "episodes must end and reset in between"
-    b = hgap_mj.make_vec_env(task, 4, seed=99, episode_limit=60, sim={"backend": backend})
+    b = hgap_mj.make_vec_env(task, 4, seed=99, episode_limit=60, sim=backend)
     b.reset(seed=5)
     run(b, 11, 7)
     b.set_state(state)
     assert tree_equal(run(b, 200, 2), ref)
     with pytest.raises(ValueError, match="expected shape"):
-        hgap_mj.make_vec_env(task, 3, seed=0, episode_limit=60, sim={"backend": backend}).set_state(state)
+        hgap_mj.make_vec_env(task, 3, seed=0, episode_limit=60, sim=backend).set_state(state)
 
 
 def test_different_seed_different_spawns():
@@ -89,9 +89,9 @@ def test_different_seed_different_spawns():
 
 
 # ---------------------------------------------------------------- sensing
-def _scene(learners, opponents, poses, backend="batch", **overrides) -> VecEnv:
+def _scene(learners, opponents, poses, backend=None, **overrides) -> VecEnv:
     task = load_task("arena_5v5", learner_units=learners, opponent_units=opponents, opponent="static",
-                     sim={"backend": backend}, **overrides)
+                     sim=backend or {}, **overrides)
     env = VecEnv(task, 1, 1)
     env.reset(0)
     env.reset_to(np.asarray(poses, float)[None])
@@ -213,8 +213,8 @@ def test_medic_heals_damaged_ally_only():
 
 # ---------------------------------------------------------------- faults
 def test_blow_up_resets_only_that_arena(backend):
-    env = hgap_mj.make_vec_env("arena_5v5", 3, seed=0, opponent="static", sim={"backend": backend})
-    ref = hgap_mj.make_vec_env("arena_5v5", 3, seed=0, opponent="static", sim={"backend": backend})
+    env = hgap_mj.make_vec_env("arena_5v5", 3, seed=0, opponent="static", sim=backend)
+    ref = hgap_mj.make_vec_env("arena_5v5", 3, seed=0, opponent="static", sim=backend)
     env.reset(0)
     ref.reset(0)
     move = np.full((3, 5, 2), 0.5)
@@ -222,7 +222,7 @@ def test_blow_up_resets_only_that_arena(backend):
     for _ in range(5):
         env.step(move, engage)
         ref.step(move, engage)
-    if backend == "batch":  # inject a blow-up in arena 1
+    if backend["backend"] == "batch":  # inject a blow-up in arena 1
         env.world.batch.bind("qvel")[1, 0] = np.nan
     else:
         qvel = env.world.data.qvel.numpy()
@@ -327,7 +327,7 @@ def test_a_perfect_episode_never_exceeds_the_reward_scale():
 
 
 def test_final_state_matches_final_obs(backend):
-    env = hgap_mj.make_vec_env("arena_3v3", 2, seed=0, episode_limit=3, sim={"backend": backend})
+    env = hgap_mj.make_vec_env("arena_3v3", 2, seed=0, episode_limit=3, sim=backend)
     env.reset(0)
     for _ in range(3):
         *_, info = env.step(np.full((2, 3, 2), 0.5), np.zeros((2, 3), dtype=np.int64))
@@ -457,7 +457,7 @@ def test_vec_env_uses_only_the_world_interface(task, overrides, backend, monkeyp
 
     make = vec_env.make_world
     monkeypatch.setattr(vec_env, "make_world", lambda *a, **k: _InterfaceOnly(make(*a, **k)))
-    env = hgap_mj.make_vec_env(task, 4, seed=0, episode_limit=15, sim={"backend": backend}, **overrides)
+    env = hgap_mj.make_vec_env(task, 4, seed=0, episode_limit=15, sim=backend, **overrides)
     assert isinstance(env.world, _InterfaceOnly)
     env.reset(0)
     for _ in range(40):  # two auto-resets of every arena
@@ -470,7 +470,7 @@ def test_each_backend_implements_the_world_interface(backend):
 
     from hgap_mj.sim.backend import World
 
-    world = hgap_mj.make_vec_env("arena_3v3", 2, seed=0, sim={"backend": backend}).world
+    world = hgap_mj.make_vec_env("arena_3v3", 2, seed=0, sim=backend).world
     for name in _world_members() - set(World.__annotations__):
         want, have = getattr(World, name), getattr(type(world), name)
         if callable(want):

@@ -15,9 +15,9 @@ from hgap_mj.sim.units import WHEEL_RADIUS
 SIM = SimConfig()
 
 
-def world(robots, num_envs=1, obstacles=(), size=(12.0, 12.0), nthread=1, backend="batch") -> World:
+def world(robots, num_envs=1, obstacles=(), size=(12.0, 12.0), nthread=1, backend=None) -> World:
     spec = ArenaSpec(size[0], size[1], tuple(robots), tuple(obstacles))
-    return make_world(build_arena(spec, SIM), num_envs, SIM, nthread, backend)
+    return make_world(build_arena(spec, SIM), num_envs, SIM, nthread, **(backend or {}))
 
 
 def drive(w: World, command, seconds: float) -> list[np.ndarray]:
@@ -115,10 +115,10 @@ def _random_commands(seed: int, steps: int, shape) -> np.ndarray:
     return np.random.default_rng(seed).uniform(-1, 1, (steps, *shape))
 
 
-def _5v5(num_envs: int, nthread: int, backend: str = "batch") -> World:
+def _5v5(num_envs: int, nthread: int, backend: dict | None = None) -> World:
     robots = [RobotSpec(t, "trooper", -2.0 if t == 0 else 2.0, -2.0 + i, 0.0 if t == 0 else math.pi)
               for t in (0, 1) for i in range(5)]
-    return make_world(build_arena(ArenaSpec(8.0, 6.0, tuple(robots)), SIM), num_envs, SIM, nthread, backend)
+    return make_world(build_arena(ArenaSpec(8.0, 6.0, tuple(robots)), SIM), num_envs, SIM, nthread, **(backend or {}))
 
 
 def test_determinism_across_runs_and_threads():
@@ -224,7 +224,7 @@ def test_set_units_matches_a_model_built_with_those_units(backend):
     built = world([dataclasses.replace(r, unit=u) for r, u in zip(robots, mix)], backend=backend)
     # Warp recomputes the derived constants in float32, last bits off the compiler's float64 ones, and random
     # driving amplifies that (2e-6 rad at 16 steps, 1e-4 at 32, 0.1 at 150): it is held to 1e-4 over 20 steps.
-    steps, atol = (150, 1e-6) if backend == "batch" else (20, 1e-4)
+    steps, atol = (150, 1e-6) if backend["backend"] == "batch" else (20, 1e-4)
     cmds = _random_commands(4, steps, (2, 4, 2))
     for c in cmds:
         swapped.step(c)
