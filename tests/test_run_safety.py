@@ -12,7 +12,7 @@ import torch
 
 import hgap_mj
 from hgap_mj.algos.checkpoint import MAX_ARCH_SIZE, CheckpointError, load_checkpoint, save_checkpoint
-from hgap_mj.algos.experiment import find_run_to_resume, train, transfer_weights
+from hgap_mj.algos.experiment import check_resume, find_run_to_resume, train, transfer_weights
 from hgap_mj.algos.mappo import MAPPO, MAPPOConfig
 from hgap_mj.atomic import atomic_path, atomic_write_text
 from test_mappo import tiny_config
@@ -119,6 +119,23 @@ def test_task_mismatch_on_resume_names_the_differing_keys(finished_run: Path, tm
     with pytest.raises(CheckpointError, match="task.episode_limit: 15 \\(run\\) vs 20 \\(now\\)") as err:
         train(MAPPO, cfg)
     assert "sight_radius" not in str(err.value)  # only the keys that differ, not the whole task
+
+
+def test_a_run_from_before_a_task_key_existed_resumes_at_its_default_and_refuses_another(finished_run: Path,
+                                                                                         tmp_path: Path) -> None:
+    """A checkpoint written before TaskSpec had ``sim`` (its config lacks task.sim) resumes with the default
+    backend; asking for another backend is a config change, named."""
+    run = _copy_run(finished_run, tmp_path / "run")
+    last = run / "checkpoints" / "last.pt"
+    ckpt = load_checkpoint(last)
+    del ckpt["config"]["task"]["sim"]
+    save_checkpoint(last, ckpt)
+    train(MAPPO, tiny_config(run, resume=True, total_steps=200))
+    assert load_checkpoint(last)["progress"]["env_steps"] >= 200
+    now = load_checkpoint(last)["config"]
+    now["task"]["sim"] = {"backend": "warp", "device": "cpu"}
+    with pytest.raises(CheckpointError, match=r"task.sim: None \(run\) vs \{'backend': 'warp', 'device': 'cpu'\}"):
+        check_resume(ckpt["config"], now, last)
 
 
 def test_flipped_bytes_in_a_weight_are_refused(finished_run: Path, tmp_path: Path) -> None:

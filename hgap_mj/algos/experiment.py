@@ -322,8 +322,14 @@ def find_run_to_resume(task: str, algo: str, model: str, seed: int) -> Path:
     return runs[-1]
 
 
+TASK_DEFAULTS = to_plain(dataclasses.asdict(TaskSpec()))
+"""Every task key's default: a key that TaskSpec gained after a run started (``task.sim``) is absent from the run's
+config, and resuming it at its default continues the same run."""
+
+
 def check_resume(saved: dict[str, Any], now: dict[str, Any], path: Path) -> None:
-    """Raises unless ``now`` equals the checkpoint's config up to ``RESUME_MAY_CHANGE`` keys.
+    """Raises unless ``now`` equals the checkpoint's config up to ``RESUME_MAY_CHANGE`` keys, and task keys newer
+    than the run at their defaults (``TASK_DEFAULTS``).
 
     Differences inside a group (``task``, ``model``, ``critic``) are named key by key (``task.sight_radius``).
     """
@@ -334,7 +340,8 @@ def check_resume(saved: dict[str, Any], now: dict[str, Any], path: Path) -> None
             continue
         if isinstance(a, dict) and isinstance(b, dict):
             diff += [f"{k}.{sub}: {a.get(sub)!r} (run) vs {b.get(sub)!r} (now)"
-                     for sub in sorted(set(a) | set(b)) if a.get(sub) != b.get(sub)]
+                     for sub in sorted(set(a) | set(b)) if a.get(sub) != b.get(sub)
+                     and not (k == "task" and sub not in a and b.get(sub) == TASK_DEFAULTS.get(sub))]
         else:
             diff.append(f"{k}: {a!r} (run) vs {b!r} (now)")
     if diff:
