@@ -95,3 +95,26 @@ def test_a_warp_device_that_is_not_there_is_named():
     task = hgap_mj.load_task("arena_3v3")
     with pytest.raises(ValueError, match="warp device 'cuda:0' is not available"):
         make_world(task.build_arena(), 1, task.physics, backend="warp", device="cuda:0")
+
+
+@needs_warp
+def test_a_warp_wreck_drags_with_half_the_weight_of_its_own_unit():
+    """A wreck's dry friction follows its unit type after a redraw (the masses that set_const recomputes)."""
+    from hgap_mj.sim import UNIT_NAMES
+    from hgap_mj.sim.warp_world import WRECK_FRICTION
+
+    task = hgap_mj.load_task("arena_3v3")
+    arena = task.build_arena()
+    world = make_world(arena, 2, task.physics, backend="warp", device=WARP_DEVICE)
+    units = world.units.copy()
+    units[1, 0] = UNIT_NAMES.index("tank")
+    world.set_units(np.array([1]), units[1:])
+    world.reset()
+    wrecks = np.zeros((2, world.num_robots), dtype=bool)
+    wrecks[:, 0] = True
+    world.disable(wrecks)
+    friction = world.model.dof_frictionloss.numpy()[:, arena.qvel_adr[0]]  # robot 0's x translation
+    tank = hgap_mj.load_task("arena_3v3", learner_units=("tank", "trooper", "trooper")).build_arena()
+    mass = [arena.model.body_subtreemass[arena.chassis_body[0]], tank.model.body_subtreemass[tank.chassis_body[0]]]
+    assert mass[1] > 1.5 * mass[0]
+    np.testing.assert_allclose(friction, WRECK_FRICTION * np.array(mass) * -arena.model.opt.gravity[2], rtol=1e-5)

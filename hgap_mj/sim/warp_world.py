@@ -82,8 +82,9 @@ class WarpWorld(ArenaWorld):
             self.model = mjw.put_model(self.mjmodel, batch_sizes={f: num_envs for f in batched})
             self.data = mjw.put_data(self.mjmodel, mujoco.MjData(self.mjmodel), nworld=num_envs,
                                      nconmax=16 + 8 * R, njmax=self._njmax)
-        # host copies of the per-world fields this world edits, written back whole after each edit
-        self._fields = {f: getattr(self.model, f).numpy() for f in batched}
+        # host versions of the per-world fields this world edits, written back whole after each edit (on the CPU
+        # device, views of the model's own arrays)
+        self._fields = {f: getattr(self.model, f).numpy() for f in batched if f not in _DERIVED_FIELDS}
         # a free joint's dofs: x, y, z in the world frame, then rotations about the body's x, y, z
         self._drag_dofs = np.stack([arena.qvel_adr, arena.qvel_adr + 1, arena.qvel_adr + 5], axis=-1)  # (R, 3)
         self._ray_groups = tuple(int(g in (SIGHT_GROUP, LIVE_GROUP)) for g in range(6))
@@ -145,7 +146,8 @@ class WarpWorld(ArenaWorld):
         dofs = arena.wheel_dofs.reshape(-1)
         default = self.mjmodel.dof_damping[dofs].reshape(1, -1, 2)
         f["dof_damping"][np.ix_(ids, dofs)] = np.where(d, WRECK_BRAKE, default).reshape(len(ids), -1)
-        weight = f["body_subtreemass"][ids[:, None], arena.chassis_body] * -self.mjmodel.opt.gravity[2]  # (n, R)
+        mass = self.model.body_subtreemass.numpy()[ids[:, None], arena.chassis_body]  # set_const's, on the device
+        weight = mass * -self.mjmodel.opt.gravity[2]  # (n, R)
         drag = np.where(d, WRECK_FRICTION * weight[..., None] * [1.0, 1.0, CASTER_ARM], 0.0)  # (n, R, 3)
         f["dof_frictionloss"][ids[:, None], self._drag_dofs.reshape(-1)] = drag.reshape(len(ids), -1)
         self._push("geom_rgba", "dof_damping", "dof_frictionloss")
