@@ -167,7 +167,7 @@ class ArenaWorld(abc.ABC):
             raise ValueError(f"wheel commands must lie in [-1, 1]; got max |command| {np.abs(commands).max():.4g}")
         return np.where(self.disabled[..., None], 0.0, commands) * self._wheel_speed_b[..., None]
 
-    # ---------------------------------------------------------------- readout
+    # ------------------------------------------------------------------ state
     def set_state(self, state: dict[str, np.ndarray]) -> None:
         """Restores a ``get_state()`` of a world of the same arena and size; the next steps are bit-identical.
 
@@ -217,6 +217,7 @@ class ArenaWorld(abc.ABC):
         """Whether `set_units` may have left per-arena fields that `set_state` must rewrite even for equal units."""
         return False
 
+    # ---------------------------------------------------------------- readout
     def robot_poses(self) -> np.ndarray:
         """(B, R, 3): x, y (metres) and yaw (radians) of every robot."""
         pos = self._qpos[:, self._root_pos[:, :2]]
