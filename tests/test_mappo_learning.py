@@ -1,11 +1,16 @@
-"""Bounded learning check: HGAP-MAPPO learns to beat the static opponent on arena_3v3 (slow: ~1.5 minutes).
+"""Bounded learning check: HGAP-MAPPO learns to beat the static opponent on arena_3v3 (slow: ~4.5 minutes).
 
-    pytest -m slow tests/test_mappo_learning.py -s      # -s prints the curve
+    pytest -m slow tests/test_mappo_learning.py -s      # -s prints the curves
 
 The learners spawn 2.4 m from the opponents, just beyond weapon range (2 m): a policy that does not
 drive at them, face them and fire never wins, and the initial policy wins 0%. The asserted win rate
 is the **deterministic** one (the distribution's mode, what ``train.evaluate`` reports) on 100
 fixed-seed episodes; the sampled policy's training win rate is printed beside it.
+
+Three seeds, and the median must reach the bar: the budget ends just after the jump in the curve, where a
+single seed's outcome turns on the last bits of float arithmetic. Seed 0 reached 95% on one machine and 81%
+(sampled: 100%) on a machine whose CPU has no AVX-512 (torch runs other kernels there); seeds 1 and 2 reached
+98% on the latter.
 """
 
 from __future__ import annotations
@@ -34,18 +39,37 @@ CONFIG = {
 }
 
 
-@pytest.mark.slow
-def test_hgap_mappo_learns_arena_3v3_vs_static(tmp_path: Path) -> None:
-    out = train(MAPPO, {**CONFIG, "run_dir": str(tmp_path / "run")})
-    with (Path(out["run_dir"]) / "metrics.csv").open() as f:
+SEEDS = (0, 1, 2)
+
+
+def learning_curve(run_dir: Path) -> tuple[list[tuple[int, float, float, float]], list[tuple[int, float]]]:
+    """A run's deterministic evaluations ``(env steps, win rate, return, wall s)`` and sampled training win rates."""
+    with (run_dir / "metrics.csv").open() as f:
         rows = list(csv.DictReader(f))
     curve = [(int(r["env_steps"]), float(r["eval/win_rate"]), float(r["eval/return"]), float(r["wall_time"]))
              for r in rows if r["eval/win_rate"] != ""]
     sampled = [(int(r["env_steps"]), round(float(r["train/win_rate"]), 2)) for r in rows if r["train/win_rate"] != ""]
-    print("\nenv steps | deterministic eval win rate | eval return | wall s")
-    for steps, win, ret, wall in curve:
-        print(f"{steps:>9} | {win:6.2f} | {ret:6.2f} | {wall:6.0f}")
-    print("sampled (training-episode) win rate per iteration:", sampled)
-    assert curve[0][0] == 0 and curve[0][1] <= 0.1, f"the initial policy should (almost) never win: {curve}"
-    assert not math.isnan(out["eval"]["win_rate"])
-    assert out["eval"]["win_rate"] >= 0.9, f"final deterministic win rate {out['eval']['win_rate']:.2f} < 0.9; {curve}"
+    return curve, sampled
+
+
+def check_learns(finals: dict[int, float], curves: dict[int, list]) -> None:
+    """The initial policy (almost) never wins, and the median seed ends at >= 90% deterministic wins."""
+    for seed, curve in curves.items():
+        assert curve[0][0] == 0 and curve[0][1] <= 0.1, f"seed {seed}: the initial policy should (almost) never win"
+    assert not any(math.isnan(w) for w in finals.values())
+    median = sorted(finals.values())[len(finals) // 2]
+    assert median >= 0.9, f"median final deterministic win rate {median:.2f} < 0.9 over seeds: {finals}"
+
+
+@pytest.mark.slow
+def test_hgap_mappo_learns_arena_3v3_vs_static(tmp_path: Path) -> None:
+    finals, curves = {}, {}
+    for seed in SEEDS:
+        out = train(MAPPO, {**CONFIG, "seed": seed, "run_dir": str(tmp_path / f"seed{seed}")})
+        curves[seed], sampled = learning_curve(Path(out["run_dir"]))
+        finals[seed] = out["eval"]["win_rate"]
+        print(f"\nseed {seed}: env steps | deterministic eval win rate | eval return | wall s")
+        for steps, win, ret, wall in curves[seed]:
+            print(f"{steps:>9} | {win:6.2f} | {ret:6.2f} | {wall:6.0f}")
+        print("sampled (training-episode) win rate per iteration:", sampled)
+    check_learns(finals, curves)
