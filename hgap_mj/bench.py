@@ -1,9 +1,10 @@
 """Benchmark: raw MuJoCo batch stepping vs the project's world and env on the same model.
 
     python -m hgap_mj.bench [--envs 1 16 64] [--seconds 3] [--json bench.json] [--peer vmas]
-    python -m hgap_mj.bench --train [--algo mappo|maddpg] [--train-iterations 6] [--json bench.json]
+    python -m hgap_mj.bench --train [--algo mappo|maddpg] [--train-iterations 6] [--learner-device cuda] [--json bench.json]
     python -m hgap_mj.bench --soak [--soak-episodes 10000] | --soak-train 40
     python -m hgap_mj.bench --backend warp [--device cuda] [--envs 1024 4096 16384] [--train]
+    python -m hgap_mj.bench --ray [--ray-workers 1 2] [--ray-rounds 3] [--json bench.json]
 
 All figures of one run come from the same process, model and thread count, so their ratios are
 meaningful; absolute rates depend on the machine. Per arena count B it reports:
@@ -25,12 +26,18 @@ With --train it instead runs the default config of ``--algo`` (MAPPO unless told
 no overrides but the budget) for a fixed number of iterations and reports, the first iteration left out as
 warm-up (for MADDPG all of them up to its first updates): train_agent_steps_per_s (end to end), train_env_s /
 train_inference_s / train_learn_s (per iteration), env_random_agent_steps_per_s (the same env, the learners acting
-with the random controller, timed in the same run) and train_over_env, their ratio.
+with the random controller, timed in the same run) and train_over_env, their ratio. ``--learner-device cuda`` puts
+the learner on a GPU (the trainers' ``device=cuda``).
 
 --backend warp measures MuJoCo Warp on --device (``cpu``, or ``cuda`` on a GPU machine) instead, per B: raw
 ``mujoco_warp.step`` (raw_physics_steps_per_s), ``WarpWorld.step`` with its host copies of the state
 (world_physics_steps_per_s), and env_steps_per_s / env_over_physics of the env on it; with --train, the
 training loop with ``task.sim.backend=warp``.
+
+--ray times MAPPO's rollouts (the default config's 64 arenas, 100 steps each, a fresh policy) on 1 and on 2 Ray
+workers (``distributed=ray``), in interleaved rounds: ray_rollout_agent_steps_per_s per worker count (the best
+round, and every round's), and ray_speedup_<K>_over_1. Each worker takes one CPU, so K workers can only beat one
+where the machine has K free cores.
 
 --soak runs at least ``--soak-episodes`` episodes of the task at B = 64, half with random and half with
 scripted learners, and reports the resident memory (RSS) after warm-up and at the end: growth must stay
@@ -176,13 +183,21 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument("--soak", action="store_true", help="memory soak: many episodes, RSS growth")
     parser.add_argument("--soak-episodes", type=int, default=10_000, help="episodes with --soak")
     parser.add_argument("--soak-train", type=int, metavar="N", help="memory soak of N training iterations")
+    parser.add_argument("--ray", action="store_true", help="time MAPPO's rollouts on Ray workers instead")
+    parser.add_argument("--ray-workers", type=int, nargs="+", default=[1, 2], help="worker counts with --ray")
+    parser.add_argument("--ray-rounds", type=int, default=3, help="interleaved timing rounds with --ray")
     parser.add_argument("--backend", choices=["batch", "warp"], default="batch",
                         help="physics backend to measure (task.sim.backend); warp needs the warp extra")
     parser.add_argument("--device", default="cpu", help="Warp device with --backend warp: cpu, cuda or cuda:<index>")
+    parser.add_argument("--learner-device", default="cpu",
+                        help="torch device of the learner with --train (the trainers' device=): cpu, cuda or cuda:<index>")
     args = parser.parse_args(argv)
     sim = {"backend": args.backend, "device": args.device}
     if args.train:
-        return _report(bench_train(args.task, args.train_iterations, args.seconds, args.algo, sim), args.json)
+        return _report(bench_train(args.task, args.train_iterations, args.seconds, args.algo, sim,
+                                   args.learner_device), args.json)
+    if args.ray:
+        return _report(bench_ray(args.task, args.ray_workers, args.ray_rounds), args.json)
     if args.soak:
         return _report(bench_soak(args.task, args.soak_episodes), args.json)
     if args.soak_train:
@@ -223,9 +238,11 @@ def _report(flat: dict, path: str | None, results: dict | None = None) -> dict:
     return results
 
 
-def bench_train(task: str, iterations: int, seconds: float, algo: str = "mappo", sim: dict | None = None) -> dict:
+def bench_train(task: str, iterations: int, seconds: float, algo: str = "mappo", sim: dict | None = None,
+                learner_device: str = "cpu") -> dict:
     """The default config of ``algo`` for ``iterations`` timed iterations, and the same env under random actions
-    (``sim``: the task's physics backend and device, default the batch backend)."""
+    (``sim``: the task's physics backend and device, default the batch backend; ``learner_device``: the trainer's
+    ``device``)."""
     import math
     import tempfile
 
@@ -242,7 +259,8 @@ def bench_train(task: str, iterations: int, seconds: float, algo: str = "mappo",
     warmup = 1 if algorithm is MAPPO else max(1, math.ceil(cfg.learning_starts / cfg.num_envs))
     rows: list[dict] = []
     with tempfile.TemporaryDirectory() as tmp:
-        train(algorithm, {"task": {"name": task, "sim": sim}, "total_steps": (warmup + iterations) * env_steps,
+        train(algorithm, {"task": {"name": task, "sim": sim}, "device": learner_device,
+                          "total_steps": (warmup + iterations) * env_steps,
                           "run_dir": f"{tmp}/run", "progress": False, "tensorboard": False,
                           "eval": {"at_start": False, "every": 0, "episodes": 1, "num_envs": 1}},
               callback=lambda _i, m: rows.append({**m, "t": time.perf_counter()}))
@@ -259,7 +277,8 @@ def bench_train(task: str, iterations: int, seconds: float, algo: str = "mappo",
     env_rate = _rate(random_step, seconds) * cfg.num_envs * env.num_agents
     train_rate = per_iter_agent_steps / wall
     return {
-        "task": task, "algo": algo, **sim, "cores": os.cpu_count(), "load_average_at_start": load_at_start,
+        "task": task, "algo": algo, **sim, "learner_device": learner_device, "cores": os.cpu_count(),
+        "load_average_at_start": load_at_start,
         "iterations_timed": len(timed), "agent_steps_per_iteration": per_iter_agent_steps,
         "train_agent_steps_per_s": train_rate,
         "train_env_s": float(np.mean([r["perf/env_s"] for r in timed])),
@@ -269,6 +288,46 @@ def bench_train(task: str, iterations: int, seconds: float, algo: str = "mappo",
         "env_random_agent_steps_per_s": env_rate,
         "train_over_env": train_rate / env_rate,
     }
+
+
+def bench_ray(task: str, workers: list[int], rounds: int, rollout_length: int = 100, num_envs: int = 64) -> dict:
+    """MAPPO's rollouts (default config, ``num_envs`` arenas, ``rollout_length`` steps) on Ray workers, per worker
+    count, interleaved."""
+    import hgap_mj
+    from hgap_mj.algos.buffers import Rollout
+    from hgap_mj.algos.distributed import ensure_ray
+    from hgap_mj.algos.mappo import MAPPOConfig, RayRollouts, build_nets
+
+    load_at_start = os.getloadavg()
+    print(f"{os.cpu_count()} cores, load average {load_at_start[0]:.2f} (1 min): figures taken beside other jobs "
+          "are not measurements")
+    base = {"task": {"name": task}, "rollout_length": rollout_length, "num_envs": num_envs, "distributed": "ray"}
+    cfg = {k: MAPPOConfig.from_any({**base, "num_workers": k}) for k in workers}
+    env = hgap_mj.make_vec_env(task, cfg[workers[0]].num_envs, seed=0)
+    actor = build_nets(cfg[workers[0]], env)[0]
+    buf = Rollout.allocate(rollout_length, env.num_envs, env.num_agents, env.num_entities, env.own_dim,
+                           env.entity_dim, actor.hidden_dim)
+    ensure_ray(None, sum(workers))  # every pool stays up, so that the rounds interleave
+    pools = {k: RayRollouts(c, env.num_envs) for k, c in cfg.items()}
+    agent_steps = rollout_length * env.num_envs * env.num_agents
+    times: dict[int, list[float]] = {k: [] for k in workers}
+    for k in workers:  # warm-up: first resets, allocator pools
+        pools[k].collect(actor, buf)
+    for _ in range(rounds):
+        for k in workers:
+            t0 = time.perf_counter()
+            pools[k].collect(actor, buf)
+            times[k].append(time.perf_counter() - t0)
+    rates = {k: [agent_steps / t for t in ts] for k, ts in times.items()}
+    out: dict = {"task": task, "cores": os.cpu_count(), "load_average_at_start": list(load_at_start),
+                 "num_envs": env.num_envs, "rollout_length": rollout_length}
+    for k in workers:
+        out[f"ray_rollout_agent_steps_per_s_{k}_workers"] = max(rates[k])
+        out[f"ray_rollout_agent_steps_per_s_{k}_workers_rounds"] = rates[k]
+    for k in workers:
+        if k != 1 and 1 in rates:
+            out[f"ray_speedup_{k}_over_1"] = max(rates[k]) / max(rates[1])
+    return out
 
 
 def rss_mib() -> float:

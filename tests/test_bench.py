@@ -28,3 +28,17 @@ def test_bench_peer_reports_both_rates_and_sim_time():
     assert peer["ours_over_vmas"] == pytest.approx(peer["ours_env_steps_per_s"] / peer["vmas_env_steps_per_s"])
     assert peer["ours_over_vmas_sim_time"] == pytest.approx(
         peer["ours_over_vmas"] * peer["ours_control_dt_s"] / peer["vmas_dt_s"])
+
+
+def test_bench_ray_reports_rollout_rates_per_worker_count_and_the_speedup():
+    ray = pytest.importorskip("ray")
+    ray.shutdown()  # the bench starts its own instance, with a CPU for each of its 3 workers
+    try:
+        out = bench.bench_ray("arena_3v3", [1, 2], rounds=2, rollout_length=10, num_envs=4)
+    finally:
+        ray.shutdown()
+    for k in (1, 2):
+        assert out[f"ray_rollout_agent_steps_per_s_{k}_workers"] == max(out[f"ray_rollout_agent_steps_per_s_{k}_workers_rounds"])
+        assert len(out[f"ray_rollout_agent_steps_per_s_{k}_workers_rounds"]) == 2
+    assert out["ray_speedup_2_over_1"] == pytest.approx(out["ray_rollout_agent_steps_per_s_2_workers"]
+                                                        / out["ray_rollout_agent_steps_per_s_1_workers"])

@@ -46,7 +46,7 @@ class Policy:
             self.actor.eval()
             self._hidden = self.actor.initial_state(env.num_envs * env.num_agents)
             self.last_out = None
-            self._gen = torch.Generator().manual_seed(seed)
+            self._gen = torch.Generator(next(self.actor.parameters()).device).manual_seed(seed)
 
     def act(self, env: Any, obs: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
         """``move (B, N, 2)`` in [-1, 1] and ``engage (B, N)`` for the current observation."""
@@ -54,13 +54,13 @@ class Policy:
             return env.team_actions(0, self.controller)
         import torch
 
-        from hgap_mj.algos.acting import act, obs_tensors
+        from hgap_mj.algos.acting import act, net_device, obs_tensors
 
         B, N = env.num_envs, env.num_agents
         with torch.inference_mode():
-            step = act(self.actor, obs_tensors(obs), self._hidden, self.deterministic, self._gen)
+            step = act(self.actor, obs_tensors(obs, net_device(self.actor)), self._hidden, self.deterministic, self._gen)
         self._hidden, self.last_out = step.out.hidden, step.out
-        return step.action.move.view(B, N, 2).numpy(), step.action.engage.view(B, N).numpy()
+        return step.action.move.view(B, N, 2).cpu().numpy(), step.action.engage.view(B, N).cpu().numpy()
 
     def episode_done(self, done: np.ndarray, num_agents: int) -> None:
         """Reset the recurrent state of arenas whose episode ended (``done (B,)``)."""

@@ -28,9 +28,19 @@ class Acted:
     action: HybridAction
 
 
-def obs_tensors(obs: dict[str, np.ndarray]) -> dict[str, Tensor]:
-    """The VecEnv's ``(B, N, ...)`` arrays as ``(B*N, ...)`` tensors (no copy)."""
-    return {k: torch.from_numpy(v).flatten(0, 1) for k, v in obs.items()}
+def net_device(net: torch.nn.Module) -> torch.device:
+    """The device of ``net``'s parameters (where its inputs must be)."""
+    return next(net.parameters()).device
+
+
+def on_device(x: np.ndarray, device: torch.device) -> Tensor:
+    """A host array as a tensor on ``device`` (on the CPU: the array itself, no copy)."""
+    return torch.from_numpy(x).to(device)
+
+
+def obs_tensors(obs: dict[str, np.ndarray], device: torch.device) -> dict[str, Tensor]:
+    """The VecEnv's ``(B, N, ...)`` arrays as ``(B*N, ...)`` tensors on ``device`` (no copy on the CPU)."""
+    return {k: on_device(v, device).flatten(0, 1) for k, v in obs.items()}
 
 
 def act(actor: AgentNet, obs: dict[str, Tensor], hidden: Tensor, deterministic: bool,
@@ -47,7 +57,7 @@ def act(actor: AgentNet, obs: dict[str, Tensor], hidden: Tensor, deterministic: 
 
 def reset_hidden(hidden: Tensor, done: np.ndarray, num_agents: int) -> Tensor:
     """Zeroes the ``(B*N, H)`` recurrent state of the arenas whose episode ended (``done (B,)``)."""
-    return hidden * episode_keep(torch.from_numpy(done), num_agents, hidden.dtype)
+    return hidden * episode_keep(on_device(done, hidden.device), num_agents, hidden.dtype)
 
 
 @dataclass
@@ -82,6 +92,24 @@ class RolloutStats:
         for key, values in self.scenario_info.items():
             values += info[key][ids].tolist()
 
+    @classmethod
+    def joined(cls, parts: list[RolloutStats], offsets: list[int]) -> RolloutStats:
+        """The statistics of one rollout whose arenas were stepped in shards: ``parts[k]`` covers the arenas from
+        ``offsets[k]`` on (its arena ids are shifted by that); the time splits are the slowest shard's."""
+        out = cls(scenario_info={k: [] for k in parts[0].scenario_info})
+        for part, b0 in zip(parts, offsets, strict=True):
+            out.wins += part.wins
+            out.returns += part.returns
+            out.lengths += part.lengths
+            out.invalid_engagements += part.invalid_engagements
+            out.physics_faults += part.physics_faults
+            out.env_s, out.inference_s = max(out.env_s, part.env_s), max(out.inference_s, part.inference_s)
+            out.finals += [(t, ids + b0, own, ents) for t, ids, own, ents in part.finals]
+            out.faults += [(t, ids + b0) for t, ids in part.faults]
+            for k, v in part.scenario_info.items():
+                out.scenario_info[k] += v
+        return out
+
     def episode_metrics(self) -> dict[str, float]:
         """The training episodes' win rate, return, length and scenario numbers (``train/coverage``), over every
         episode that ended in the rollout."""
@@ -95,7 +123,8 @@ class RolloutStats:
 @dataclass
 class Runner:
     """What a rollout continues from: the env (with its running episodes), the last observation,
-    the actors' hidden states, which arenas start an episode, and the action-sampling RNG."""
+    the actors' hidden states, which arenas start an episode, and the action-sampling RNG (the last two on the
+    learner's device)."""
 
     env: VecEnv
     obs: dict[str, np.ndarray]
@@ -105,13 +134,14 @@ class Runner:
 
     @classmethod
     def start(cls, env: VecEnv, actor: AgentNet, seed: int) -> Runner:
-        """A run's first state: ``env`` reset and the action RNG seeded, both from streams derived from ``seed``."""
+        """A run's first state: ``env`` reset and the action RNG (on ``actor``'s device) seeded, both from streams
+        derived from ``seed``."""
         env_ss, act_ss = np.random.SeedSequence([seed, 0]).spawn(2)
         env_seed = int(env_ss.generate_state(1, np.uint32)[0])
         act_seed = int(act_ss.generate_state(1, np.uint64)[0] >> np.uint64(1))
         B, N = env.num_envs, env.num_agents
         return cls(env, env.reset(seed=env_seed)[0], actor.initial_state(B * N), np.ones(B, dtype=bool),
-                   torch.Generator().manual_seed(act_seed))
+                   torch.Generator(net_device(actor)).manual_seed(act_seed))
 
     def state_dict(self) -> dict[str, Any]:
         """Everything a checkpoint needs to continue exactly (tensors and plain data)."""
@@ -120,7 +150,7 @@ class Runner:
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         self.obs = self.env.set_state(from_tensors(state["env"]))
-        self.hidden = state["hidden"].clone()
+        self.hidden = state["hidden"].to(self.hidden.device, copy=True)
         self.starts = state["starts"].numpy().copy()
         self.gen.set_state(state["gen"])
 

@@ -66,29 +66,31 @@ class Rollout:
     returns: Tensor
 
     @classmethod
-    def allocate(cls, T: int, B: int, N: int, M: int, own_dim: int, entity_dim: int, hidden_dim: int) -> Rollout:
-        """Zero-filled storage for ``T`` steps of ``B`` arenas."""
+    def allocate(cls, T: int, B: int, N: int, M: int, own_dim: int, entity_dim: int, hidden_dim: int,
+                 device: torch.device | str = "cpu") -> Rollout:
+        """Zero-filled storage for ``T`` steps of ``B`` arenas on ``device``."""
         f32, b = torch.float32, torch.bool
-        return cls(
-            own=torch.zeros(T, B, N, own_dim, dtype=f32),
-            entities=torch.zeros(T, B, N, M, entity_dim, dtype=f32),
-            entity_mask=torch.zeros(T, B, N, M, dtype=b),
-            engage_mask=torch.zeros(T, B, N, M + 1, dtype=b),
-            active=torch.zeros(T, B, N, dtype=b),
-            starts=torch.zeros(T, B, dtype=b),
-            hidden=torch.zeros(T, B, N, hidden_dim, dtype=f32),
-            move=torch.zeros(T, B, N, 2, dtype=f32),
-            engage=torch.zeros(T, B, N, dtype=torch.int64),
-            logp=torch.zeros(T, B, N, dtype=f32),
-            reward=torch.zeros(T, B, N, dtype=f32),
-            done=torch.zeros(T, B, dtype=b),
-            terminated=torch.zeros(T, B, dtype=b),
-            state_own=torch.zeros(T + 1, B, N, own_dim, dtype=f32),
-            state_entities=torch.zeros(T + 1, B, N, M, entity_dim, dtype=f32),
-            values=torch.zeros(T, B, N, dtype=f32),
-            advantages=torch.zeros(T, B, N, dtype=f32),
-            returns=torch.zeros(T, B, N, dtype=f32),
-        )
+        with torch.device(device):  # the default device of the factories below
+            return cls(
+                own=torch.zeros(T, B, N, own_dim, dtype=f32),
+                entities=torch.zeros(T, B, N, M, entity_dim, dtype=f32),
+                entity_mask=torch.zeros(T, B, N, M, dtype=b),
+                engage_mask=torch.zeros(T, B, N, M + 1, dtype=b),
+                active=torch.zeros(T, B, N, dtype=b),
+                starts=torch.zeros(T, B, dtype=b),
+                hidden=torch.zeros(T, B, N, hidden_dim, dtype=f32),
+                move=torch.zeros(T, B, N, 2, dtype=f32),
+                engage=torch.zeros(T, B, N, dtype=torch.int64),
+                logp=torch.zeros(T, B, N, dtype=f32),
+                reward=torch.zeros(T, B, N, dtype=f32),
+                done=torch.zeros(T, B, dtype=b),
+                terminated=torch.zeros(T, B, dtype=b),
+                state_own=torch.zeros(T + 1, B, N, own_dim, dtype=f32),
+                state_entities=torch.zeros(T + 1, B, N, M, entity_dim, dtype=f32),
+                values=torch.zeros(T, B, N, dtype=f32),
+                advantages=torch.zeros(T, B, N, dtype=f32),
+                returns=torch.zeros(T, B, N, dtype=f32),
+            )
 
     @property
     def length(self) -> int:

@@ -21,7 +21,7 @@ import numpy as np
 import torch
 
 from hgap_mj.env import VecEnv
-from hgap_mj.algos.acting import act, obs_tensors, reset_hidden
+from hgap_mj.algos.acting import act, net_device, obs_tensors, reset_hidden
 from hgap_mj.nets import AgentNet, AgentOut
 
 # two-sided 95% quantiles of Student's t for 1..4 degrees of freedom (the expansion below is used beyond)
@@ -135,7 +135,7 @@ def evaluate_policy(actor: AgentNet, env: VecEnv, episodes: int, seed: int, dete
     """Runs ``actor`` for ``episodes`` episodes on ``env`` and summarises them.
 
     Args:
-        actor: The agent network (shared by all learners).
+        actor: The agent network (shared by all learners); it acts on its parameters' device.
         env: The evaluation VecEnv; it is reset with ``seed``, so the same seed replays the same
             spawns and opponent noise (common random numbers across evaluations).
         episodes: Number of episodes to report.
@@ -145,7 +145,8 @@ def evaluate_policy(actor: AgentNet, env: VecEnv, episodes: int, seed: int, dete
     """
     B, N = env.num_envs, env.num_agents
     per_env = math.ceil(episodes / B)
-    gen = torch.Generator().manual_seed(seed)
+    device = net_device(actor)
+    gen = torch.Generator(device).manual_seed(seed)
     obs, _ = env.reset(seed=seed)
     if observer is not None:
         observer.on_reset(obs, seed=seed)
@@ -157,9 +158,10 @@ def evaluate_policy(actor: AgentNet, env: VecEnv, episodes: int, seed: int, dete
     actor.eval()
     try:
         while (finished < per_env).any():
-            step = act(actor, obs_tensors(obs), hidden, deterministic, gen)
+            step = act(actor, obs_tensors(obs, device), hidden, deterministic, gen)
             action = step.action
-            obs, reward, _, _, info = env.step(action.move.view(B, N, 2).numpy(), action.engage.view(B, N).numpy())
+            obs, reward, _, _, info = env.step(action.move.view(B, N, 2).cpu().numpy(),
+                                               action.engage.view(B, N).cpu().numpy())
             if observer is not None:
                 observer.on_step(obs, reward, info, actor_out=step.out)
             done = info["episode_done"]

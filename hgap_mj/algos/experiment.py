@@ -29,6 +29,7 @@ import contextlib
 import copy
 import dataclasses
 import datetime as _dt
+import importlib.util
 import math
 import os
 import signal
@@ -93,6 +94,15 @@ class RecordConfig:
 
 
 @dataclass
+class RayConfig:
+    """Where ``distributed=ray`` runs its rollout workers."""
+
+    address: str | None = None
+    """Ray cluster to join (``ray.init(address=...)``, e.g. ``auto`` or ``ray://<head>:10001``); None starts a local
+    Ray instance on this machine."""
+
+
+@dataclass
 class ExperimentConfig:
     """The fields every trainer shares; an algorithm's config extends it with its hyperparameters.
 
@@ -113,6 +123,20 @@ class ExperimentConfig:
     """Training budget in env steps (one per arena per control step; agent steps are N times more)."""
     num_envs: int = 64
     """B, arenas stepped together."""
+    distributed: str = "none"
+    """``none``: the learner's process steps the arenas; ``ray``: ``num_workers`` Ray actors step a shard of the
+    ``num_envs`` arenas each and return their rollouts, while the learner updates and sends them its weights
+    (MAPPO)."""
+    num_workers: int = 1
+    """Rollout workers with ``distributed=ray`` (one CPU each). Worker 0's arenas and sampling are seeded as the
+    plain run's, so one worker reproduces the plain run exactly; each further worker draws from its own stream."""
+    ray: RayConfig = field(default_factory=RayConfig)
+    """Ray settings of ``distributed=ray``."""
+    device: str = "cpu"
+    """torch device of the learner (``cpu``, ``cuda``, ``cuda:<i>``): the nets, the optimisers' state, the
+    rollout and replay buffers and the action-sampling generator live there; the env stays with its physics backend
+    (``task.sim``) and its arrays cross once per step. Results depend on it (other kernels, another generator's
+    stream), so a resume must keep it; checkpoints are written on the CPU and load on any device."""
 
     eval: EvalConfig = field(default_factory=EvalConfig)
     """Evaluation settings."""
@@ -159,6 +183,7 @@ class ExperimentConfig:
         plain = OmegaConf.to_container(merged, resolve=True)
         plain["eval"] = EvalConfig(**plain["eval"])
         plain["record"] = RecordConfig(**plain["record"])
+        plain["ray"] = RayConfig(**plain["ray"])
         for key in ("task", "model", "critic"):
             if not isinstance(plain[key], dict) or "name" not in plain[key]:
                 raise ValueError(f"config {key!r} must be a mapping with a 'name' key, got {plain[key]!r}")
@@ -193,14 +218,43 @@ class ExperimentConfig:
         need(self.eval.episodes >= 1 and self.eval.num_envs >= 1, "eval.episodes and eval.num_envs must be >= 1")
         need(self.record.every >= 0 and self.record.episodes >= 1, "record.every must be >= 0 and record.episodes >= 1")
         need(self.torch_threads >= 0 and self.env_threads >= 0, "torch_threads and env_threads must be >= 0")
+        need(self.distributed in ("none", "ray"), f"distributed must be none or ray, got {self.distributed!r}")
+        need(self.num_workers >= 1, f"num_workers must be >= 1, got {self.num_workers}")
+        need(self.distributed == "ray" or self.num_workers == 1,
+             f"num_workers={self.num_workers} needs distributed=ray (rollout workers are Ray actors)")
+        need(self.distributed != "ray" or importlib.util.find_spec("ray") is not None,
+             'distributed=ray needs Ray: pip install -e ".[ray]" (or pip install ray==2.61.0)')
+        need(self.num_workers <= self.num_envs,
+             f"num_workers ({self.num_workers}) must be at most num_envs ({self.num_envs}): each worker steps a shard")
+        problem = device_problem(self.device)
+        need(problem is None, problem or "")
         need(not (self.resume and self.init_from), "resume=true continues a run from its own last.pt; drop init_from")
 
 
+def device_problem(name: str) -> str | None:
+    """Why ``name`` is not a torch device this machine can train on (None: it is one)."""
+    try:
+        dev = torch.device(name)
+    except (RuntimeError, TypeError):
+        return f"device must be a torch device (cpu, cuda, cuda:<i>), got {name!r}"
+    if dev.type == "cuda":
+        count = torch.cuda.device_count()
+        if count == 0:
+            return (f"device={name}, but torch sees no CUDA GPU (torch {torch.__version__}: torch.cuda.is_available() "
+                    "is False). Install a CUDA build of torch on a GPU machine, or use device=cpu")
+        if dev.index is not None and dev.index >= count:
+            return f"device={name}, but torch sees {count} CUDA GPU(s): use cuda:0 .. cuda:{count - 1}"
+    elif dev.type != "cpu":  # mps has no float64, which the value normaliser keeps its moments in
+        return f"device={name!r}: the learner runs on cpu or cuda[:<i>]"
+    return None
+
+
 RESUME_MAY_CHANGE = ("resume", "run_dir", "init_from", "total_steps", "eval", "record", "checkpoint_every",
-                     "env_threads", "progress", "tensorboard")
+                     "env_threads", "progress", "tensorboard", "ray")
 """Config keys a resumed run may change; any other difference is an error (it would not be the same run).
 ``total_steps`` may grow to extend a run (an LR schedule then differs from the original one). The physics
-does not depend on ``env_threads``; torch's reductions do depend on ``torch_threads``, which must stay."""
+does not depend on ``env_threads``; torch's reductions do depend on ``torch_threads`` and ``device``, which must
+stay. ``ray`` says where the workers run (a run may move to another cluster); ``num_workers`` must stay."""
 
 EVAL_METRICS = ("eval/win_rate", "eval/win_ci_low", "eval/win_ci_high", "eval/return", "eval/return_ci_low",
                 "eval/return_ci_high", "eval/episode_length", "perf/eval_s")
@@ -283,9 +337,20 @@ def resolved_config(cfg: ExperimentConfig, task: TaskSpec, actor: AgentNet, crit
     return d
 
 
+def host_copy(x: Any) -> Any:
+    """A deep copy with every tensor on the CPU: checkpoints hold no device memory and load on any device."""
+    if isinstance(x, dict):
+        return {k: host_copy(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return type(x)(host_copy(v) for v in x)
+    if isinstance(x, torch.Tensor):
+        return x.detach().to("cpu", copy=True)
+    return copy.deepcopy(x)
+
+
 def make_checkpoint(resolved: dict[str, Any], env: VecEnv, algo: Algorithm, progress: dict[str, Any]) -> dict[str, Any]:
-    """A self-contained, deep-copied checkpoint dict (tensors and plain metadata only)."""
-    return copy.deepcopy({
+    """A self-contained checkpoint dict (tensors, all on the CPU, and plain metadata only)."""
+    return host_copy({
         "format": FORMAT, "version": VERSION, "algo": algo.name,
         "model": {"name": resolved["model"]["name"], "config": {k: v for k, v in resolved["model"].items() if k != "name"}},
         "critic": {"name": resolved["critic"]["name"], "config": {k: v for k, v in resolved["critic"].items() if k != "name"}},
@@ -325,18 +390,20 @@ def find_run_to_resume(task: str, algo: str, model: str, seed: int) -> Path:
 TASK_DEFAULTS = to_plain(dataclasses.asdict(TaskSpec()))
 """Every task key's default: a key that TaskSpec gained after a run started (``task.sim``) is absent from the run's
 config, and resuming it at its default continues the same run."""
+NEWER_DEFAULTS = {"device": "cpu", "distributed": "none", "num_workers": 1}
+"""Config keys added after runs were started, with the value those runs had: such a run resumes at that value."""
 
 
 def check_resume(saved: dict[str, Any], now: dict[str, Any], path: Path) -> None:
-    """Raises unless ``now`` equals the checkpoint's config up to ``RESUME_MAY_CHANGE`` keys, and task keys newer
-    than the run at their defaults (``TASK_DEFAULTS``).
+    """Raises unless ``now`` equals the checkpoint's config up to ``RESUME_MAY_CHANGE`` keys, and keys newer than the
+    run at their defaults (``TASK_DEFAULTS``, ``NEWER_DEFAULTS``).
 
     Differences inside a group (``task``, ``model``, ``critic``) are named key by key (``task.sight_radius``).
     """
     diff = []
     for k in sorted(set(saved) | set(now)):
         a, b = saved.get(k), now.get(k)
-        if k in RESUME_MAY_CHANGE or a == b:
+        if k in RESUME_MAY_CHANGE or a == b or (k not in saved and k in NEWER_DEFAULTS and b == NEWER_DEFAULTS[k]):
             continue
         if isinstance(a, dict) and isinstance(b, dict):
             diff += [f"{k}.{sub}: {a.get(sub)!r} (run) vs {b.get(sub)!r} (now)"

@@ -57,7 +57,7 @@ import torch
 from torch import Tensor
 from torch.nn import functional as F
 
-from hgap_mj.algos.acting import RolloutStats, Runner, act, obs_tensors, reset_hidden
+from hgap_mj.algos.acting import RolloutStats, Runner, act, obs_tensors, on_device, reset_hidden
 from hgap_mj.algos.checkpoint import load_weights, observation_space, restoring
 from hgap_mj.algos.experiment import ExperimentConfig
 from hgap_mj.algos.normalizers import masked_mean
@@ -128,6 +128,8 @@ class MADDPGConfig(ExperimentConfig):
         """
         super().validate()
         need = self.require
+        need(self.distributed == "none", "distributed=ray runs MAPPO's rollouts on Ray workers; MADDPG collects in "
+             "the learner's process: drop distributed (and num_workers)")
         for name in ("n_step", "sequence_length", "buffer_size", "batch_size", "updates_per_iteration",
                      "learning_starts", "noise_decay_steps"):
             need(getattr(self, name) >= 1, f"{name} must be >= 1, got {getattr(self, name)}")
@@ -167,12 +169,15 @@ class Nets:
 
 
 def build_nets(cfg: MADDPGConfig, env: VecEnv) -> Nets:
-    """Actor (``cfg.model``), joint-action critic (``cfg.critic``) and copies of both as targets."""
+    """Actor (``cfg.model``), joint-action critic (``cfg.critic``) and copies of both as targets, on ``cfg.device``
+    (initialised on the CPU, so every device starts from the same weights)."""
     space = observation_space(env.own_dim, env.num_entities, env.entity_dim)
     model = {k: v for k, v in cfg.model.items() if k != "name"}
     crit = {k: v for k, v in cfg.critic.items() if k != "name"}
     actor = build_agent(cfg.model["name"], space, feature_names=env.feature_names(), **model)
     critic = build_joint_q_critic(cfg.critic["name"], space, feature_names=env.feature_names(), **crit)
+    device = torch.device(cfg.device)
+    actor, critic = actor.to(device), critic.to(device)
     target_actor, target_critic = copy.deepcopy(actor), copy.deepcopy(critic)
     for net in (target_actor, target_critic):
         net.requires_grad_(False)
@@ -261,18 +266,20 @@ class Sequences:
     truncated: Tensor
 
     @classmethod
-    def allocate(cls, C: int, S: int, N: int, M: int, own_dim: int, entity_dim: int, hidden_dim: int) -> Sequences:
-        """Zero-filled storage."""
+    def allocate(cls, C: int, S: int, N: int, M: int, own_dim: int, entity_dim: int, hidden_dim: int,
+                 device: torch.device | str = "cpu") -> Sequences:
+        """Zero-filled storage on ``device``."""
         f32, b = torch.float32, torch.bool
-        return cls(
-            own=torch.zeros(C, S + 1, N, own_dim, dtype=f32),
-            entities=torch.zeros(C, S + 1, N, M, entity_dim, dtype=f32),
-            entity_mask=torch.zeros(C, S + 1, N, M, dtype=b), engage_mask=torch.zeros(C, S + 1, N, M + 1, dtype=b),
-            starts=torch.zeros(C, S + 1, dtype=b), hidden=torch.zeros(C, S + 1, N, hidden_dim, dtype=f32),
-            active=torch.zeros(C, S + 1, N, dtype=b), move=torch.zeros(C, S, N, 2, dtype=f32),
-            engage=torch.zeros(C, S, N, dtype=torch.int64), reward=torch.zeros(C, S, dtype=f32),
-            terminated=torch.zeros(C, S, dtype=b), truncated=torch.zeros(C, S, dtype=b),
-        )
+        with torch.device(device):  # the default device of the factories below
+            return cls(
+                own=torch.zeros(C, S + 1, N, own_dim, dtype=f32),
+                entities=torch.zeros(C, S + 1, N, M, entity_dim, dtype=f32),
+                entity_mask=torch.zeros(C, S + 1, N, M, dtype=b), engage_mask=torch.zeros(C, S + 1, N, M + 1, dtype=b),
+                starts=torch.zeros(C, S + 1, dtype=b), hidden=torch.zeros(C, S + 1, N, hidden_dim, dtype=f32),
+                active=torch.zeros(C, S + 1, N, dtype=b), move=torch.zeros(C, S, N, 2, dtype=f32),
+                engage=torch.zeros(C, S, N, dtype=torch.int64), reward=torch.zeros(C, S, dtype=f32),
+                terminated=torch.zeros(C, S, dtype=b), truncated=torch.zeros(C, S, dtype=b),
+            )
 
     def tensors(self) -> dict[str, Tensor]:
         """The fields by name."""
@@ -291,7 +298,7 @@ class Sequences:
 
 
 class SequenceReplay:
-    """A ring buffer of ``capacity`` sequences (``Sequences`` layout), sampled uniformly.
+    """A ring buffer of ``capacity`` sequences (``Sequences`` layout), sampled uniformly, on ``like``'s device.
 
     Args:
         capacity: Sequences held; the oldest are overwritten.
@@ -305,7 +312,7 @@ class SequenceReplay:
     def add(self, seqs: Sequences) -> None:
         """Copies ``seqs`` (all ``B``) in, overwriting the oldest."""
         n = seqs.own.shape[0]
-        idx = (self.next + torch.arange(n)) % self.capacity
+        idx = (self.next + torch.arange(n, device=self.data.own.device)) % self.capacity
         for k, v in seqs.tensors().items():
             getattr(self.data, k)[idx] = v
         self.next = (self.next + n) % self.capacity
@@ -313,7 +320,7 @@ class SequenceReplay:
 
     def sample(self, batch: int, rng: np.random.Generator) -> dict[str, Tensor]:
         """``batch`` sequences drawn uniformly with replacement, as a dict of ``(batch, ...)`` tensors."""
-        idx = torch.from_numpy(rng.integers(0, self.size, batch))
+        idx = on_device(rng.integers(0, self.size, batch), self.data.own.device)
         return {k: v[idx] for k, v in self.data.tensors().items()}
 
 
@@ -329,6 +336,7 @@ def collect(runner: Runner, actor: AgentNet, seqs: Sequences, burn_in: int, std:
     S -= 1
     stats = RolloutStats.for_env(env)
     obs, hidden, starts = runner.obs, runner.hidden, runner.starts
+    dev = seqs.own.device  # the learner's: the env's host arrays cross to it once per step, the actions back
 
     def record(t: int) -> None:
         state = env.state()
@@ -348,22 +356,22 @@ def collect(runner: Runner, actor: AgentNet, seqs: Sequences, burn_in: int, std:
     for t in range(burn_in, S):
         t0 = time.perf_counter()
         record(t)
-        step = act(actor, obs_tensors(obs), hidden, deterministic=True)
-        eps = torch.randn(noise.shape, generator=runner.gen)
+        step = act(actor, obs_tensors(obs, dev), hidden, deterministic=True)
+        eps = torch.randn(noise.shape, generator=runner.gen, device=dev)
         noise.mul_(correlation).add_(math.sqrt(1.0 - correlation**2) * eps)
         move = (step.action.move + std * noise).clamp(-1.0, 1.0)
         engage = step.dist.sample(runner.gen).engage  # the masked categorical, which Gumbel-max also samples
         seqs.move[:, t] = move.view(B, N, -1)
         seqs.engage[:, t] = engage.view(B, N)
         t1 = time.perf_counter()
-        obs, reward, terminated, _, info = env.step(seqs.move[:, t].numpy(), seqs.engage[:, t].numpy())
+        obs, reward, terminated, _, info = env.step(seqs.move[:, t].cpu().numpy(), seqs.engage[:, t].cpu().numpy())
         stats.env_s += time.perf_counter() - t1
         stats.inference_s += t1 - t0
         done, faulted = info["episode_done"], info["physics_faults"]
         seqs.reward[:, t] = torch.from_numpy(reward[:, 0])
         seqs.terminated[:, t] = torch.from_numpy(terminated[:, 0] & done)
         seqs.truncated[:, t] = torch.from_numpy(done & ~terminated[:, 0])
-        seqs.active[torch.from_numpy(faulted), t] = False
+        seqs.active[on_device(faulted, dev), t] = False
         stats.invalid_engagements += int(info["invalid_engagements"].sum())
         stats.physics_faults += int(faulted.sum())
         if done.any():
@@ -404,7 +412,7 @@ def q_values(critic: JointQCritic, batch: dict[str, Tensor], steps: slice, move:
     U, l, N = own.shape[:3]
     move = move * batch["active"][:, steps].unsqueeze(-1).to(move.dtype).view(U, l, *([1] * (move.ndim - 4)), N, 1)
     entities = batch["entities"][:, steps].flatten(0, 1)
-    return critic(own.flatten(0, 1), entities, torch.ones(entities.shape[:3], dtype=torch.bool),
+    return critic(own.flatten(0, 1), entities, torch.ones(entities.shape[:3], dtype=torch.bool, device=own.device),
                   move.flatten(0, 1), engage.flatten(0, 1)).view(U, l, N)
 
 
@@ -425,7 +433,7 @@ def n_step_targets(reward: Tensor, terminated: Tensor, truncated: Tensor, q_next
         ``targets (U, l, N)`` and ``valid (U, l)``: false where step ``t`` itself is truncated (no target).
     """
     U, l = reward.shape
-    steps = torch.arange(l)
+    steps = torch.arange(l, device=reward.device)
     ret = torch.zeros_like(reward)
     discount = torch.ones_like(reward)
     running = torch.ones_like(terminated)  # the window of t is still open at offset j
@@ -514,9 +522,10 @@ class MADDPG:
         self.runner = Runner.start(env, self.actor, cfg.seed)
         # the sequences being collected; their burn-in is the previous rollout's last steps
         self.pending = Sequences.allocate(env.num_envs, cfg.burn_in + cfg.sequence_length, env.num_agents,
-                                          env.num_entities, env.own_dim, env.entity_dim, self.actor.hidden_dim)
+                                          env.num_entities, env.own_dim, env.entity_dim, self.actor.hidden_dim,
+                                          cfg.device)
         self.replay = SequenceReplay(cfg.buffer_size, self.pending)
-        self.noise = torch.randn(env.num_envs * env.num_agents, 2, generator=self.runner.gen)
+        self.noise = torch.randn(env.num_envs * env.num_agents, 2, generator=self.runner.gen, device=cfg.device)
         self.steps_per_iteration = cfg.sequence_length * env.num_envs
         per_seq = self.replay.data.nbytes / cfg.buffer_size
         print(f"maddpg replay buffer: {cfg.buffer_size} sequences of {cfg.burn_in}+{cfg.sequence_length} steps × "

@@ -36,14 +36,19 @@ Details, after the MAPPO reference implementation (``marlbenchmark/on-policy``):
 * **Optimisation**: separate Adam for actor and critic, gradient-norm clipping, linear LR annealing.
   Orthogonal initialisation is done by the networks themselves (``hgap_mj.nets.layers``).
 * **Exact resume**: ``state_dict`` holds the critic, both optimisers, the value normaliser and the
-  ``Runner`` (env state, hidden states, action RNG); minibatch shuffling is derived from ``(seed,
-  iteration)``.
+  ``Runner`` (env state, hidden states, action RNG; with Ray, every worker's); minibatch shuffling is derived
+  from ``(seed, iteration)``.
+* **Distributed rollouts** (``distributed=ray num_workers=K``): K Ray actors (``RolloutWorker``) step a shard of
+  the arenas each, with a CPU copy of the actor that takes the learner's weights before every rollout; their
+  rollouts fill the learner's buffer side by side, and everything after the rollout is unchanged. Worker 0 is
+  seeded as the plain run, so one worker reproduces the plain run exactly.
 """
 
 from __future__ import annotations
 
 import math
 import time
+import warnings
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -53,12 +58,13 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from hgap_mj.algos.acting import RolloutStats, Runner, act, obs_tensors, reset_hidden
+from hgap_mj.algos.acting import RolloutStats, Runner, act, on_device, reset_hidden
 from hgap_mj.algos.buffers import Rollout, compute_gae, minibatch_units
-from hgap_mj.algos.checkpoint import load_weights, observation_space, restoring
+from hgap_mj.algos.checkpoint import CheckpointError, load_weights, observation_space, restoring
+from hgap_mj.algos.distributed import import_ray, shard_sizes, start_workers, worker_seed
 from hgap_mj.algos.experiment import ExperimentConfig
 from hgap_mj.algos.normalizers import ValueNorm, masked_mean, normalize_advantages
-from hgap_mj.env import VecEnv
+from hgap_mj.env import VecEnv, load_task
 from hgap_mj.nets import AgentNet, HybridActionDist, ValueCritic, build_agent, build_critic
 from hgap_mj.nets.base import unroll_steps
 
@@ -184,7 +190,7 @@ def critic_values(critic: ValueCritic, own: Tensor, entities: Tensor, batch: int
     """Critic outputs for states ``own (..., d_own)``, ``entities (..., M, d_ent)`` in slices of ``batch``."""
     lead = own.shape[:-1]
     own, entities = own.reshape(-1, own.shape[-1]), entities.reshape(-1, *entities.shape[-2:])
-    mask = torch.ones(entities.shape[:2], dtype=torch.bool)
+    mask = torch.ones(entities.shape[:2], dtype=torch.bool, device=entities.device)
     out = [critic(own[i:i + batch], entities[i:i + batch], mask[i:i + batch]) for i in range(0, own.shape[0], batch)]
     return torch.cat(out).view(lead)
 
@@ -198,6 +204,7 @@ def collect_rollout(runner: Runner, actor: AgentNet, buf: Rollout,
     ``on_step(t)`` is called after every env step (the progress bar; tests inject faults with it).
     """
     env, T, B, N = runner.env, buf.length, runner.env.num_envs, runner.env.num_agents
+    dev = buf.own.device  # the learner's: the env's host arrays cross to it once per step, the actions back
     stats = RolloutStats.for_env(env)
     obs, hidden, starts = runner.obs, runner.hidden, runner.starts
     state = env.state()
@@ -210,13 +217,15 @@ def collect_rollout(runner: Runner, actor: AgentNet, buf: Rollout,
         buf.state_own[t] = torch.from_numpy(state["own"])
         buf.state_entities[t] = torch.from_numpy(state["entities"])
         buf.hidden[t] = hidden.view(B, N, -1)
-        step = act(actor, obs_tensors(obs), hidden, deterministic=False, generator=runner.gen)
+        acted_on = {k: getattr(buf, k)[t].flatten(0, 1) for k in ("own", "entities", "entity_mask", "engage_mask")}
+        step = act(actor, acted_on, hidden, deterministic=False, generator=runner.gen)  # one host-to-device copy
         action = step.action
         buf.logp[t] = step.dist.log_prob(action.move_raw, action.engage).total.view(B, N)
         buf.move[t] = action.move_raw.view(B, N, -1)
         buf.engage[t] = action.engage.view(B, N)
         t1 = time.perf_counter()
-        obs, reward, terminated, _, info = env.step(action.move.view(B, N, -1).numpy(), buf.engage[t].numpy())
+        obs, reward, terminated, _, info = env.step(action.move.view(B, N, -1).cpu().numpy(),
+                                                    buf.engage[t].cpu().numpy())
         state = env.state()
         stats.env_s += time.perf_counter() - t1
         stats.inference_s += t1 - t0
@@ -225,7 +234,7 @@ def collect_rollout(runner: Runner, actor: AgentNet, buf: Rollout,
         buf.done[t] = torch.from_numpy(done)
         buf.terminated[t] = torch.from_numpy(terminated[:, 0] & done)
         if faulted.any():  # the step's outcome is not physics: no advantage, no loss, no statistics
-            buf.active[t, torch.from_numpy(faulted)] = False
+            buf.active[t, on_device(faulted, dev)] = False
             stats.faults.append((t, np.flatnonzero(faulted)))
         stats.invalid_engagements += int(info["invalid_engagements"].sum())
         stats.physics_faults += int(faulted.sum())
@@ -234,8 +243,8 @@ def collect_rollout(runner: Runner, actor: AgentNet, buf: Rollout,
             truncated = np.flatnonzero(done & ~terminated[:, 0] & ~faulted)
             if truncated.size:
                 final = info["final_state"]
-                stats.finals.append((t, truncated, torch.from_numpy(final["own"][truncated]),
-                                     torch.from_numpy(final["entities"][truncated])))
+                stats.finals.append((t, truncated, on_device(final["own"][truncated], dev),
+                                     on_device(final["entities"][truncated], dev)))
             stats.add_ended(info, ids)
         hidden = reset_hidden(step.out.hidden, done, N)
         starts = done
@@ -245,6 +254,77 @@ def collect_rollout(runner: Runner, actor: AgentNet, buf: Rollout,
     buf.state_entities[T] = torch.from_numpy(state["entities"])
     runner.obs, runner.hidden, runner.starts = obs, hidden, starts
     return stats
+
+
+# ============================================================================ distributed rollouts (distributed=ray)
+WORKER_FIELDS = ("own", "entities", "entity_mask", "engage_mask", "active", "starts", "hidden", "move", "engage",
+                 "logp", "reward", "done", "terminated", "state_own", "state_entities")
+"""The rollout fields a worker fills; the learner computes the values, advantages and returns."""
+
+
+class RolloutWorker:
+    """A rollout worker of ``distributed=ray`` (a Ray actor on one CPU): a ``VecEnv`` of ``num_envs`` arenas, a CPU
+    copy of the actor and their ``Runner``, seeded by ``worker_seed``. Each iteration it takes the learner's
+    weights and runs ``collect_rollout`` on its arenas."""
+
+    def __init__(self, num_envs: int, worker: int, cfg: MAPPOConfig) -> None:
+        torch.set_num_threads(1)  # one CPU per worker
+        seed = worker_seed(cfg.seed, worker)
+        task = load_task(cfg.task["name"], **{k: v for k, v in cfg.task.items() if k != "name"})
+        env = VecEnv(task, num_envs, 1, seed=seed)
+        self.actor = build_nets(cfg, env)[0]  # its weights come from the learner before every rollout
+        self.runner = Runner.start(env, self.actor, seed)
+        self.buf = Rollout.allocate(cfg.rollout_length, num_envs, env.num_agents, env.num_entities, env.own_dim,
+                                    env.entity_dim, self.actor.hidden_dim)
+
+    def ready(self) -> bool:
+        return True
+
+    def collect(self, weights: dict[str, Tensor]) -> tuple[dict[str, np.ndarray], RolloutStats]:
+        """One rollout of this worker's arenas with ``weights``: the ``WORKER_FIELDS`` and its statistics."""
+        self.actor.load_state_dict(weights)
+        self.actor.eval()
+        stats = collect_rollout(self.runner, self.actor, self.buf)
+        return {k: getattr(self.buf, k).numpy() for k in WORKER_FIELDS}, stats
+
+    def state_dict(self) -> dict[str, Any]:
+        return self.runner.state_dict()
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        self.runner.load_state_dict(state)
+
+
+class RayRollouts:
+    """The learner's side of ``distributed=ray``: ``cfg.num_workers`` ``RolloutWorker``s, each stepping a shard of
+    the ``num_envs`` arenas, whose rollouts fill the learner's buffer side by side (worker k's arenas from
+    ``offsets[k]`` on)."""
+
+    def __init__(self, cfg: MAPPOConfig, num_envs: int) -> None:
+        shards = shard_sizes(num_envs, cfg.num_workers)
+        self.offsets = np.cumsum([0, *shards])[:-1].tolist()
+        self.workers = start_workers(RolloutWorker, cfg.ray.address, shards, cfg)
+
+    def collect(self, actor: AgentNet, buf: Rollout) -> RolloutStats:
+        """Sends ``actor``'s weights to every worker, runs their rollouts in parallel and fills ``buf``."""
+        ray = import_ray()
+        weights = ray.put({k: v.detach().cpu() for k, v in actor.state_dict().items()})
+        results = ray.get([w.collect.remote(weights) for w in self.workers])
+        with warnings.catch_warnings():  # Ray's arrays are read-only shared memory; they are only copied from
+            warnings.filterwarnings("ignore", "The given NumPy array is not writable")
+            for (fields, _), b0 in zip(results, self.offsets, strict=True):
+                for k, v in fields.items():
+                    x = getattr(buf, k)
+                    x[:, b0:b0 + v.shape[1]] = torch.from_numpy(v).to(x.device)
+        return RolloutStats.joined([stats for _, stats in results], self.offsets)
+
+    def state_dict(self) -> dict[str, Any]:
+        return {"workers": import_ray().get([w.state_dict.remote() for w in self.workers])}
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        if len(state["workers"]) != len(self.workers):
+            raise CheckpointError(f"the checkpoint holds {len(state['workers'])} rollout workers' state, this run "
+                                  f"has {len(self.workers)}; resume with num_workers={len(state['workers'])}")
+        import_ray().get([w.load_state_dict.remote(s) for w, s in zip(self.workers, state["workers"], strict=True)])
 
 
 # ============================================================================ targets
@@ -262,7 +342,7 @@ def compute_targets(buf: Rollout, stats: RolloutStats, critic: ValueCritic, valu
     Returns:
         The explained variance of the returns by the values (active agents).
     """
-    T = buf.length
+    T, dev = buf.length, buf.values.device
     denorm = value_norm.denormalize if value_norm is not None else (lambda x: x)
     v = critic_values(critic, buf.state_own, buf.state_entities)  # (T+1, B, N), normalised
     buf.values.copy_(v[:T])
@@ -270,12 +350,12 @@ def compute_targets(buf: Rollout, stats: RolloutStats, critic: ValueCritic, valu
     next_values = denorm(v[1:]).clone()
     next_values[buf.terminated] = 0.0
     for t, ids, own, ents in stats.finals:
-        next_values[t, torch.from_numpy(ids)] = denorm(critic_values(critic, own, ents))
+        next_values[t, on_device(ids, dev)] = denorm(critic_values(critic, own, ents))
     cuts = buf.done.clone()
     for t, ids in stats.faults:  # the faulted step is inactive; the episode is cut (and bootstrapped) before it
-        next_values[t, torch.from_numpy(ids)] = 0.0
+        next_values[t, on_device(ids, dev)] = 0.0
         if t > 0:
-            cuts[t - 1, torch.from_numpy(ids)] = True
+            cuts[t - 1, on_device(ids, dev)] = True
     adv, ret = compute_gae(buf.reward, values, next_values, cuts.unsqueeze(-1), cfg.gamma, cfg.gae_lambda)
     buf.returns.copy_(ret)
     buf.advantages.copy_(normalize_advantages(adv, buf.active) if cfg.norm_advantages else adv)
@@ -304,7 +384,7 @@ def ppo_update(actor: AgentNet, critic: ValueCritic, opt: Optimisers, value_norm
     stop = False
     for _epoch in range(cfg.epochs):
         for idx_np in minibatch_units(U, num_mb, rng):
-            idx = torch.from_numpy(idx_np)
+            idx = on_device(idx_np, buf.own.device)
             mb = {k: v[idx] for k, v in ch.items()}
             active = mb["active"]
 
@@ -385,21 +465,26 @@ class MAPPO:
 
     def __init__(self, cfg: MAPPOConfig, env: VecEnv) -> None:
         self.cfg = cfg
-        self.actor, self.critic = build_nets(cfg, env)
+        device = torch.device(cfg.device)
+        actor, critic = build_nets(cfg, env)  # initialised on the CPU, so every device starts from the same weights
+        self.actor, self.critic = actor.to(device), critic.to(device)
         self.opt = Optimisers(
             torch.optim.Adam(self.actor.parameters(), lr=cfg.lr_actor, eps=cfg.adam_eps, weight_decay=cfg.weight_decay),
             torch.optim.Adam(self.critic.parameters(), lr=cfg.lr_critic, eps=cfg.adam_eps, weight_decay=cfg.weight_decay),
         )
-        self.value_norm = ValueNorm() if cfg.value_norm else None
-        self.runner = Runner.start(env, self.actor, cfg.seed)
+        self.value_norm = ValueNorm(device=device) if cfg.value_norm else None
+        self.num_envs, self.num_agents, self.num_entities = env.num_envs, env.num_agents, env.num_entities
+        # the arenas are stepped here (runner), or by Ray workers (workers) that never touch ``env``
+        self.runner = Runner.start(env, self.actor, cfg.seed) if cfg.distributed == "none" else None
+        self.workers = RayRollouts(cfg, env.num_envs) if cfg.distributed == "ray" else None
         self.buf = Rollout.allocate(cfg.rollout_length, env.num_envs, env.num_agents, env.num_entities, env.own_dim,
-                                    env.entity_dim, self.actor.hidden_dim)
+                                    env.entity_dim, self.actor.hidden_dim, device)
         self.steps_per_iteration = cfg.rollout_length * env.num_envs
 
     def iteration(self, iteration: int, num_iterations: int, on_env_steps: Callable[[int], None]) -> dict[str, float]:
         """LR schedule, rollout, targets, PPO update; returns ``METRICS``."""
         cfg, actor, critic, opt, value_norm, buf = self.cfg, self.actor, self.critic, self.opt, self.value_norm, self.buf
-        T, B, N = buf.length, self.runner.env.num_envs, self.runner.env.num_agents
+        T, B, N = buf.length, self.num_envs, self.num_agents
         it_start = time.perf_counter()
         frac = 1.0 - (iteration - 1) / num_iterations if cfg.anneal_lr else 1.0
         for group, lr in ((opt.actor, cfg.lr_actor), (opt.critic, cfg.lr_critic)):
@@ -408,7 +493,11 @@ class MAPPO:
 
         # ---- rollout
         actor.eval(), critic.eval()
-        stats = collect_rollout(self.runner, actor, buf, on_step=lambda _t: on_env_steps(B))
+        if self.workers is None:
+            stats = collect_rollout(self.runner, actor, buf, on_step=lambda _t: on_env_steps(B))
+        else:
+            stats = self.workers.collect(actor, buf)
+            on_env_steps(T * B)
 
         # ---- values, bootstrap, GAE, normalisers
         t_values = time.perf_counter()
@@ -438,7 +527,7 @@ class MAPPO:
         return {"critic_state": self.critic.state_dict(),
                 "actor_optim": self.opt.actor.state_dict(), "critic_optim": self.opt.critic.state_dict(),
                 "value_norm": self.value_norm.state_dict() if self.value_norm is not None else {},
-                "runner": self.runner.state_dict()}
+                "runner": (self.workers or self.runner).state_dict()}
 
     def load_state_dict(self, state: dict[str, Any], path: Path) -> None:
         """Restores ``state_dict()`` from a checkpoint of this run.
@@ -452,7 +541,7 @@ class MAPPO:
             self.opt.critic.load_state_dict(state["critic_optim"])
             if self.value_norm is not None:
                 self.value_norm.load_state_dict(state["value_norm"])
-            self.runner.load_state_dict(state["runner"])
+            (self.workers or self.runner).load_state_dict(state["runner"])
 
     def transfer(self, ckpt: dict[str, Any], path: Path) -> str:
         """``init_from`` a MAPPO checkpoint: its critic and value normaliser when the critic's name and config match
@@ -460,7 +549,7 @@ class MAPPO:
         critic = self.critic
         mine = {"name": critic.name, "config": {k: v for k, v in critic.config.items() if k != "feature_names"}}
         if ckpt["critic"] == mine and (critic.name == "hgap"
-                                       or ckpt["obs_dims"]["num_entities"] == self.runner.env.num_entities):
+                                       or ckpt["obs_dims"]["num_entities"] == self.num_entities):
             load_weights(critic, ckpt["critic_state"], path, "critic")
             if self.value_norm is not None and ckpt["value_norm"]:
                 self.value_norm.load_state_dict(ckpt["value_norm"])

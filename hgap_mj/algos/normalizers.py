@@ -25,13 +25,15 @@ class ValueNorm:
         beta: EMA decay per update.
         epsilon: Floor of the debiasing term (guards the division before the first update).
         min_var: Floor of the variance (MAPPO: 1e-2), so rare near-constant targets do not blow up.
+        device: Where the moments live (the learner's device).
     """
 
-    def __init__(self, beta: float = 0.99999, epsilon: float = 1e-5, min_var: float = 1e-2) -> None:
+    def __init__(self, beta: float = 0.99999, epsilon: float = 1e-5, min_var: float = 1e-2,
+                 device: torch.device | str = "cpu") -> None:
         self.beta, self.epsilon, self.min_var = beta, epsilon, min_var
-        self.running_mean = torch.zeros((), dtype=torch.float64)
-        self.running_mean_sq = torch.zeros((), dtype=torch.float64)
-        self.debiasing_term = torch.zeros((), dtype=torch.float64)
+        self.running_mean = torch.zeros((), dtype=torch.float64, device=device)
+        self.running_mean_sq = torch.zeros((), dtype=torch.float64, device=device)
+        self.debiasing_term = torch.zeros((), dtype=torch.float64, device=device)
 
     def update(self, x: Tensor, mask: Tensor | None = None) -> None:
         """Folds in one batch of targets ``x (...)``; only entries where ``mask (...)`` is true count."""
@@ -78,10 +80,11 @@ class ValueNorm:
         }
 
     def load_state_dict(self, state: dict[str, Tensor]) -> None:
-        """Restores ``state_dict()``'s tensors."""
-        self.running_mean = state["running_mean"].to(torch.float64).clone()
-        self.running_mean_sq = state["running_mean_sq"].to(torch.float64).clone()
-        self.debiasing_term = state["debiasing_term"].to(torch.float64).clone()
+        """Restores ``state_dict()``'s tensors (from any device) onto this normaliser's device."""
+        dev = self.running_mean.device
+        self.running_mean = state["running_mean"].to(dev, torch.float64, copy=True)
+        self.running_mean_sq = state["running_mean_sq"].to(dev, torch.float64, copy=True)
+        self.debiasing_term = state["debiasing_term"].to(dev, torch.float64, copy=True)
 
 
 def masked_mean(x: Tensor, mask: Tensor) -> Tensor:
@@ -103,5 +106,5 @@ def normalize_advantages(adv: Tensor, mask: Tensor, eps: float = 1e-5) -> Tensor
     if active.numel() == 0:
         return torch.zeros_like(adv)
     mean = active.mean()
-    std = active.std(unbiased=False) if active.numel() > 1 else torch.zeros((), dtype=adv.dtype)
+    std = active.std(unbiased=False) if active.numel() > 1 else adv.new_zeros(())
     return torch.where(mask.to(torch.bool), (adv - mean) / (std + eps), torch.zeros_like(adv))
