@@ -38,7 +38,7 @@ def test_bench_ray_reports_rollout_rates_per_worker_count_and_the_speedup():
     finally:
         ray.shutdown()
     for k in (1, 2):
-        assert out[f"ray_rollout_agent_steps_per_s_{k}_workers"] == max(out[f"ray_rollout_agent_steps_per_s_{k}_workers_rounds"])
-        assert len(out[f"ray_rollout_agent_steps_per_s_{k}_workers_rounds"]) == 2
+        rounds = out[f"ray_rollout_agent_steps_per_s_{k}_workers_rounds"]
+        assert len(rounds) == 2 and out[f"ray_rollout_agent_steps_per_s_{k}_workers"] == max(rounds) > 0
     assert out["ray_speedup_2_over_1"] == pytest.approx(out["ray_rollout_agent_steps_per_s_2_workers"]
                                                         / out["ray_rollout_agent_steps_per_s_1_workers"])

@@ -6,16 +6,16 @@ two workers must resume exactly and learn as the plain run does (the bounded lea
 
 from __future__ import annotations
 
-import csv
 import importlib.util
 from pathlib import Path
 
 import pytest
 import torch
+from run_helpers import interrupt_at, metric_rows
 from test_mappo import tiny_config
 from test_mappo_learning import BUDGET, CONFIG, SEEDS, check_learns, learning_curve
 
-from hgap_mj.algos import MADDPG, MAPPO, experiment
+from hgap_mj.algos import MADDPG, MAPPO
 from hgap_mj.algos.checkpoint import CheckpointError, load_checkpoint
 from hgap_mj.algos.distributed import shard_sizes, worker_seed
 from hgap_mj.algos.experiment import train
@@ -34,10 +34,6 @@ def local_ray():
 
     ray.shutdown()
 
-
-def rows(run_dir: Path) -> list[dict[str, str]]:
-    with (Path(run_dir) / "metrics.csv").open() as f:
-        return [{k: v for k, v in r.items() if k not in experiment.TIMING_COLUMNS} for r in csv.DictReader(f)]
 
 
 def test_shards_cover_every_arena_and_workers_draw_their_own_streams() -> None:
@@ -66,7 +62,7 @@ def test_maddpg_refuses_ray_rollouts_with_the_fix() -> None:
 def test_one_worker_reproduces_the_plain_run_exactly(tmp_path: Path) -> None:
     plain = train(MAPPO, tiny_config(tmp_path / "plain", torch_threads=1))
     ray1 = train(MAPPO, tiny_config(tmp_path / "ray", torch_threads=1, distributed="ray", num_workers=1))
-    assert rows(plain["run_dir"]) == rows(ray1["run_dir"])
+    assert metric_rows(plain["run_dir"]) == metric_rows(ray1["run_dir"])
     a = load_checkpoint(Path(plain["run_dir"]) / "checkpoints" / "last.pt")
     b = load_checkpoint(Path(ray1["run_dir"]) / "checkpoints" / "last.pt")
     for key in a["actor"]:
@@ -77,19 +73,16 @@ def test_one_worker_reproduces_the_plain_run_exactly(tmp_path: Path) -> None:
 def test_two_workers_resume_exactly_and_refuse_another_worker_count(tmp_path: Path) -> None:
     config = {"torch_threads": 1, "distributed": "ray", "num_workers": 2}
     full = train(MAPPO, tiny_config(tmp_path / "full", **config))
-    assert rows(full["run_dir"]) != rows(train(MAPPO, tiny_config(tmp_path / "plain", torch_threads=1))["run_dir"])
-
-    def interrupt(iteration: int, _metrics: dict) -> None:
-        if iteration == 2:
-            raise KeyboardInterrupt
+    plain = train(MAPPO, tiny_config(tmp_path / "plain", torch_threads=1))
+    assert metric_rows(full["run_dir"]) != metric_rows(plain["run_dir"])  # worker 1 draws its own stream
 
     part = tmp_path / "part"
     with pytest.raises(KeyboardInterrupt):
-        train(MAPPO, tiny_config(part, **config), callback=interrupt)
+        train(MAPPO, tiny_config(part, **config), callback=interrupt_at(2))
     with pytest.raises(CheckpointError, match="num_workers: 2 \\(run\\) vs 1 \\(now\\)"):
         train(MAPPO, tiny_config(part, resume=True, **{**config, "num_workers": 1}))
     train(MAPPO, tiny_config(part, resume=True, **config))
-    assert rows(part) == rows(full["run_dir"])
+    assert metric_rows(part) == metric_rows(full["run_dir"])
 
 
 @pytest.mark.slow

@@ -5,21 +5,20 @@ The runs on ``cuda`` need a GPU and skip without one; the rest runs everywhere.
 
 from __future__ import annotations
 
-import csv
 from pathlib import Path
 
 import pytest
 import torch
+from run_helpers import interrupt_at, metric_rows
+from test_maddpg import tiny_config as maddpg_config
+from test_mappo import tiny_config as mappo_config
 
 import hgap_mj
-from hgap_mj.algos import MADDPG, MAPPO
-from hgap_mj.algos import experiment
+from hgap_mj.algos import MADDPG, MAPPO, experiment
 from hgap_mj.algos.checkpoint import CheckpointError, load_checkpoint, policy_from_checkpoint
 from hgap_mj.algos.evaluation import evaluate_policy
 from hgap_mj.algos.experiment import host_copy, train
 from hgap_mj.algos.mappo import MAPPOConfig
-from test_maddpg import tiny_config as maddpg_config
-from test_mappo import tiny_config as mappo_config
 
 needs_cuda = pytest.mark.skipif(not torch.cuda.is_available(), reason="needs a CUDA GPU")
 
@@ -32,10 +31,6 @@ def tensors(x) -> list[torch.Tensor]:
         return [t for v in x for t in tensors(v)]
     return [x] if isinstance(x, torch.Tensor) else []
 
-
-def rows(run_dir: Path) -> list[dict[str, str]]:
-    with (run_dir / "metrics.csv").open() as f:
-        return [{k: v for k, v in r.items() if k not in experiment.TIMING_COLUMNS} for r in csv.DictReader(f)]
 
 
 @pytest.mark.parametrize(("device", "error"), [
@@ -83,19 +78,15 @@ def test_run_on_a_device_resumes_there_exactly_and_its_checkpoint_acts_on_the_cp
     ckpt = load_checkpoint(full / "checkpoints" / "last.pt")
     assert all(t.device.type == "cpu" for t in tensors(ckpt))
 
-    def interrupt(iteration: int, _metrics: dict) -> None:
-        if iteration == 2:
-            raise KeyboardInterrupt
-
     part = tmp_path / "part"
     with pytest.raises(KeyboardInterrupt):
-        train(algo, config(part, device=device), callback=interrupt)
+        train(algo, config(part, device=device), callback=interrupt_at(2))
     if device != "cpu":
         with pytest.raises(CheckpointError, match=f"device: '{device}' \\(run\\) vs 'cpu' \\(now\\)"):
             train(algo, config(part, resume=True))
     train(algo, config(part, resume=True, device=device))
     if algo is MAPPO:  # MADDPG's resume starts an empty replay buffer (tests/test_maddpg.py)
-        assert rows(part) == rows(full)
+        assert metric_rows(part) == metric_rows(full)
 
     env = hgap_mj.make_vec_env("arena_3v3", 2, nthread=1, opponent="static", episode_limit=15)
     actor = policy_from_checkpoint(ckpt, full / "checkpoints" / "last.pt", env)

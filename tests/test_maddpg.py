@@ -16,6 +16,7 @@ import numpy as np
 import pytest
 import torch
 from nets_helpers import ENTITY_DIM, OWN_DIM, CounterActor, obs_space, randomise_parameters
+from run_helpers import interrupt_at, metric_rows
 
 import hgap_mj
 from hgap_mj.algos import experiment, maddpg
@@ -303,18 +304,13 @@ def test_joint_q_critic_gradients_reach_every_action_input(joint_q) -> None:
 
 
 # ------------------------------------------------------------------------------ runs, checkpoints, resume
-def _rows(run_dir: Path) -> list[dict[str, str]]:
-    with (run_dir / "metrics.csv").open() as f:
-        return [{k: v for k, v in r.items() if k not in experiment.TIMING_COLUMNS} for r in csv.DictReader(f)]
-
-
 def test_end_to_end_run_writes_a_run_dir_and_train_evaluate_reads_it(tmp_path: Path, capsys) -> None:
     out = train(MADDPG, tiny_config(tmp_path / "run"))
     run = Path(out["run_dir"])
     for name in ("config.yaml", "metrics.csv", "curves.png", "checkpoints/last.pt", "checkpoints/best.pt"):
         assert (run / name).is_file(), name
     assert "maddpg replay buffer: 16 sequences" in capsys.readouterr().out  # its memory is reported at start-up
-    rows = _rows(run)
+    rows = metric_rows(run)
     assert [int(r["iteration"]) for r in rows] == [0, 1, 2, 3, 4]
     assert sum(int(r["stats/updates"]) for r in rows[1:]) > 0
     assert all(r["stats/skipped_updates"] == "0" for r in rows[1:])
@@ -333,13 +329,9 @@ def test_resume_restores_everything_but_the_replay_buffer(tmp_path: Path) -> Non
     exactly; the replay buffer starts empty, so the resumed run's updates differ from an uninterrupted run's."""
     full = Path(train(MADDPG, tiny_config(tmp_path / "full"))["run_dir"])
 
-    def interrupt(iteration: int, _metrics: dict) -> None:
-        if iteration == 2:
-            raise KeyboardInterrupt
-
     part = tmp_path / "part"
     with pytest.raises(KeyboardInterrupt):
-        train(MADDPG, tiny_config(part), callback=interrupt)
+        train(MADDPG, tiny_config(part), callback=interrupt_at(2))
     ckpt = load_checkpoint(part / "checkpoints" / "last.pt")
     assert ckpt["progress"]["iteration"] == 2
 
@@ -357,7 +349,7 @@ def test_resume_restores_everything_but_the_replay_buffer(tmp_path: Path) -> Non
     assert algo.replay.size == 0  # what a resume loses
 
     train(MADDPG, tiny_config(part, resume=True))
-    resumed, uninterrupted = _rows(part), _rows(full)
+    resumed, uninterrupted = metric_rows(part), metric_rows(full)
     assert resumed[:3] == uninterrupted[:3]  # iterations 0..2 are the same run
     assert [r["stats/replay_sequences"] for r in resumed[3:]] == ["2", "4"]  # refilled from empty
     assert [r["stats/replay_sequences"] for r in uninterrupted[3:]] == ["6", "8"]

@@ -6,7 +6,6 @@ Fast: tiny arenas, few steps. The bounded learning check is in test_mappo_learni
 
 from __future__ import annotations
 
-import csv
 import dataclasses
 import math
 from pathlib import Path
@@ -15,6 +14,7 @@ import numpy as np
 import pytest
 import torch
 from nets_helpers import CounterActor
+from run_helpers import interrupt_at, metric_rows
 from torch import nn
 
 import hgap_mj
@@ -352,11 +352,6 @@ def tiny_config(run_dir: Path | None, **kw) -> dict:
     return cfg
 
 
-def _rows(run_dir: Path) -> list[dict[str, str]]:
-    with (run_dir / "metrics.csv").open() as f:
-        return [{k: v for k, v in r.items() if k not in experiment.TIMING_COLUMNS} for r in csv.DictReader(f)]
-
-
 def test_run_dir_checkpoint_roundtrip_and_exact_resume(tmp_path: Path) -> None:
     full = train(MAPPO, tiny_config(tmp_path / "full", tensorboard=True))
     run = Path(full["run_dir"])
@@ -381,16 +376,12 @@ def test_run_dir_checkpoint_roundtrip_and_exact_resume(tmp_path: Path) -> None:
                        ref(o["own"], o["entities"], o["entity_mask"], h).engage_logits)
 
     # interrupted after iteration 2 (Ctrl-C), then resumed: identical metrics and weights
-    def interrupt(iteration: int, _metrics: dict) -> None:
-        if iteration == 2:
-            raise KeyboardInterrupt
-
     part = tmp_path / "part"
     with pytest.raises(KeyboardInterrupt):
-        train(MAPPO, tiny_config(part, tensorboard=True), callback=interrupt)
+        train(MAPPO, tiny_config(part, tensorboard=True), callback=interrupt_at(2))
     assert load_checkpoint(part / "checkpoints" / "last.pt")["progress"]["iteration"] == 2
     train(MAPPO, tiny_config(part, resume=True, tensorboard=True))
-    assert _rows(part) == _rows(run)
+    assert metric_rows(part) == metric_rows(run)
     resumed = load_checkpoint(part / "checkpoints" / "last.pt")
     for key, value in ckpt["actor"].items():
         assert torch.equal(value, resumed["actor"][key]), key

@@ -58,7 +58,8 @@ class Policy:
 
         B, N = env.num_envs, env.num_agents
         with torch.inference_mode():
-            step = act(self.actor, obs_tensors(obs, net_device(self.actor)), self._hidden, self.deterministic, self._gen)
+            obs_t = obs_tensors(obs, net_device(self.actor))
+            step = act(self.actor, obs_t, self._hidden, self.deterministic, self._gen)
         self._hidden, self.last_out = step.out.hidden, step.out
         return step.action.move.view(B, N, 2).cpu().numpy(), step.action.engage.view(B, N).cpu().numpy()
 
