@@ -37,7 +37,8 @@ training loop with ``task.sim.backend=warp``.
 --ray times MAPPO's rollouts (the default config's 64 arenas, 100 steps each, a fresh policy) on 1 and on 2 Ray
 workers (``distributed=ray``), in interleaved rounds: ray_rollout_agent_steps_per_s per worker count (the best
 round, and every round's), and ray_speedup_<K>_over_1. Each worker takes one CPU, so K workers can only beat one
-where the machine has K free cores.
+where the machine has K free cores: processes_speedup_<K>_over_1 is what the machine gives K independent
+single-threaded env processes over one, the ceiling of the Ray figure.
 
 --soak runs at least ``--soak-episodes`` episodes of the task at B = 64, half with random and half with
 scripted learners, and reports the resident memory (RSS) after warm-up and at the end: growth must stay
@@ -290,9 +291,10 @@ def bench_train(task: str, iterations: int, seconds: float, algo: str = "mappo",
     }
 
 
-def bench_ray(task: str, workers: list[int], rounds: int, rollout_length: int = 100, num_envs: int = 64) -> dict:
+def bench_ray(task: str, workers: list[int], rounds: int, rollout_length: int = 100, num_envs: int = 64,
+              process_steps: int = 300) -> dict:
     """MAPPO's rollouts (default config, ``num_envs`` arenas, ``rollout_length`` steps) on Ray workers, per worker
-    count, interleaved."""
+    count, interleaved; and the machine's ceiling (``processes_speedup``, ``process_steps`` env steps each)."""
     import hgap_mj
     from hgap_mj.algos.buffers import Rollout
     from hgap_mj.algos.distributed import ensure_ray
@@ -327,7 +329,25 @@ def bench_ray(task: str, workers: list[int], rounds: int, rollout_length: int = 
     for k in workers:
         if k != 1 and 1 in rates:
             out[f"ray_speedup_{k}_over_1"] = max(rates[k]) / max(rates[1])
+            out[f"processes_speedup_{k}_over_1"] = processes_speedup(task, k, env.num_envs // k, process_steps)
     return out
+
+
+def processes_speedup(task: str, k: int, num_envs: int, steps: int = 300) -> float:
+    """What the machine gives ``k`` parallel workers: ``k`` independent single-threaded processes, each stepping
+    ``num_envs`` arenas of ``task`` with random actions, against one alone (the best of two tries each)."""
+    import subprocess
+    import sys
+
+    code = (f"import time, hgap_mj; env = hgap_mj.make_vec_env({task!r}, {num_envs}, nthread=1, seed=0); "
+            "env.reset(0); [env.step(*env.team_actions(0, 'random')) for _ in range(20)]; t = time.perf_counter(); "
+            f"[env.step(*env.team_actions(0, 'random')) for _ in range({steps})]; print(time.perf_counter() - t)")
+    best: dict[int, float] = {}
+    for n in (1, k, 1, k):
+        procs = [subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, text=True) for _ in range(n)]
+        rate = sum(steps / float(p.communicate()[0]) for p in procs)
+        best[n] = max(best.get(n, 0.0), rate)
+    return best[k] / best[1]
 
 
 def rss_mib() -> float:

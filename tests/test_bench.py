@@ -34,11 +34,12 @@ def test_bench_ray_reports_rollout_rates_per_worker_count_and_the_speedup():
     ray = pytest.importorskip("ray")
     ray.shutdown()  # the bench starts its own instance, with a CPU for each of its 3 workers
     try:
-        out = bench.bench_ray("arena_3v3", [1, 2], rounds=2, rollout_length=10, num_envs=4)
+        out = bench.bench_ray("arena_3v3", [1, 2], rounds=2, rollout_length=10, num_envs=4, process_steps=10)
     finally:
         ray.shutdown()
     for k in (1, 2):
         rounds = out[f"ray_rollout_agent_steps_per_s_{k}_workers_rounds"]
         assert len(rounds) == 2 and out[f"ray_rollout_agent_steps_per_s_{k}_workers"] == max(rounds) > 0
+    assert out["processes_speedup_2_over_1"] > 0
     assert out["ray_speedup_2_over_1"] == pytest.approx(out["ray_rollout_agent_steps_per_s_2_workers"]
                                                         / out["ray_rollout_agent_steps_per_s_1_workers"])

@@ -1,8 +1,8 @@
 # Claim 1 (paper Table A3, Figs. 5 and 9): HGAP learns faster and wins more than the non-PI/PE agents, and at
 # least matches HPN. MAPPO with its defaults against the normal scripted AI; 30 cells.
 # Budget: 512,000 env steps per cell (20 iterations of 64 arenas x 400 steps), evaluated every 51,200 on 50
-# episodes. Expected wall time on 2 cores with jobs=2: about 2-2.5 h (estimated, not measured: ~1k env steps/s per
-# arena_5v5 cell with one torch thread, ~10 min per arena_5v5 cell and ~6 min per arena_3v3 cell).
+# episodes. Wall time on 2 cores with jobs=2, measured: about 6 h (arena_3v3 cells 4-15 min, arena_5v5 cells
+# 22-62 min; README, "Comparing models").
 name: agents
 total_steps: 512000
 overrides:
