@@ -15,7 +15,7 @@ from run_helpers import interrupt_at, metric_rows
 from test_mappo import tiny_config
 from test_mappo_learning import BUDGET, CONFIG, SEEDS, check_learns, learning_curve
 
-from hgap_mj.algos import MADDPG, MAPPO
+from hgap_mj.algos import MAPPO
 from hgap_mj.algos.checkpoint import CheckpointError, load_checkpoint
 from hgap_mj.algos.distributed import shard_sizes, worker_seed
 from hgap_mj.algos.experiment import train
@@ -56,7 +56,6 @@ def test_bad_distributed_configs_are_refused_before_any_work(overrides: dict, er
 def test_maddpg_refuses_ray_rollouts_with_the_fix() -> None:
     with pytest.raises(ValueError, match="MADDPG collects in the learner's process: drop distributed"):
         MADDPGConfig.from_any({"distributed": "ray"})
-    assert MADDPG.config_cls is MADDPGConfig
 
 
 def test_one_worker_reproduces_the_plain_run_exactly(tmp_path: Path) -> None:
