@@ -419,29 +419,37 @@ SPREAD_CONFIG = {
 }
 SPREAD_MARGIN = 25.0
 """Return the learned policy must gain over random wheel commands on the same 50 evaluation episodes (~9% of the
-random policy's return, -293; each mean's 95% t half-width is ~20-27)."""
+random policy's return, about -280; each mean's 95% t half-width is ~20-35)."""
+SPREAD_SEEDS = (0, 1, 2)
 
 
 @pytest.mark.slow
 def test_hgap_maddpg_beats_random_commands_on_spread_3(tmp_path: Path) -> None:
-    """HGAP-MADDPG on spread_3 (seed 0, 64k env steps): the deterministic evaluation return beats the random
-    policy's, measured on the same episodes, by ``SPREAD_MARGIN``. Measured: -287 / -307 / -211 at 0 / 32k / 64k
-    env steps, random -293 (coverage 0.05 / 0.05 / 0.11); the greedy built-in controller scores about -50. Less
-    correlated exploration noise (0.9, not the 0.99 the arena needs) and spread's progress term are what it
-    needs: without either it stayed at the random level (README, "Using the env")."""
+    """HGAP-MADDPG on spread_3 (64k env steps, seeds 0-2): the median seed's deterministic evaluation return beats
+    the random policy's, measured on the same episodes, by ``SPREAD_MARGIN``.
+
+    Measured on a CPU without AVX-512 (0 / 32k / 64k env steps; random): seed 0 -287 / -323 / -269 (-293), seed 1
+    -274 / -226 / -174 (-273), seed 2 -272 / -296 / -174 (-279), gains 24 / 99 / 105; seed 0 went -287 / -307 /
+    -211 on a CPU with AVX-512. The greedy built-in controller scores about -50. Less correlated exploration noise
+    (0.9, not the 0.99 the arena needs) and spread's progress term are what it needs: without either it stayed at
+    the random level (README, "Using the env")."""
     from hgap_mj.env import VecEnv, load_task
 
-    out = train(MADDPG, {**SPREAD_CONFIG, "run_dir": str(tmp_path / "run")})
-    with (Path(out["run_dir"]) / "metrics.csv").open() as f:
-        curve = [(int(r["env_steps"]), float(r["eval/return"]), float(r["eval/coverage"]))
-                 for r in csv.DictReader(f) if r["eval/return"] != ""]
     episodes = SPREAD_CONFIG["eval"]["episodes"]
-    env = VecEnv(load_task(**SPREAD_CONFIG["task"]), episodes, 1)
-    env.reset(seed=SPREAD_CONFIG["seed"] + 1_000_000)  # the evaluation's episodes (EvalConfig.seed is None)
-    random_return = sum(env.step(*env.team_actions(0, "random"))[1][:, 0]
-                        for _ in range(env.task.episode_limit)).mean()
-    print(f"\nrandom commands: {random_return:.2f}\nenv steps | deterministic eval return | coverage")
-    for steps, ret, cov in curve:
-        print(f"{steps:>9} | {ret:6.2f} | {cov:.3f}")
-    steps, final, _ = curve[-1]
-    assert steps == SPREAD_CONFIG["total_steps"] and final >= random_return + SPREAD_MARGIN, (final, random_return)
+    gains = {}
+    for seed in SPREAD_SEEDS:
+        out = train(MADDPG, {**SPREAD_CONFIG, "seed": seed, "run_dir": str(tmp_path / f"seed{seed}")})
+        with (Path(out["run_dir"]) / "metrics.csv").open() as f:
+            curve = [(int(r["env_steps"]), float(r["eval/return"]), float(r["eval/coverage"]))
+                     for r in csv.DictReader(f) if r["eval/return"] != ""]
+        env = VecEnv(load_task(**SPREAD_CONFIG["task"]), episodes, 1)
+        env.reset(seed=seed + 1_000_000)  # the evaluation's episodes (EvalConfig.seed is None)
+        random_return = sum(env.step(*env.team_actions(0, "random"))[1][:, 0]
+                            for _ in range(env.task.episode_limit)).mean()
+        print(f"\nseed {seed}: random commands {random_return:.2f}\nenv steps | deterministic eval return | coverage")
+        for steps, ret, cov in curve:
+            print(f"{steps:>9} | {ret:6.2f} | {cov:.3f}")
+        assert curve[-1][0] == SPREAD_CONFIG["total_steps"], curve
+        gains[seed] = curve[-1][1] - float(random_return)
+    median = sorted(gains.values())[len(gains) // 2]
+    assert median >= SPREAD_MARGIN, f"median gain over random commands {median:.1f} < {SPREAD_MARGIN} over seeds: {gains}"

@@ -157,14 +157,18 @@ METRICS = (
 
 
 # ============================================================================ building blocks
+def build_actor(cfg: MAPPOConfig, env: VecEnv) -> AgentNet:
+    """The shared actor (``cfg.model``) for ``env``'s sizes."""
+    space = observation_space(env.own_dim, env.num_entities, env.entity_dim)
+    model = {k: v for k, v in cfg.model.items() if k != "name"}
+    return build_agent(cfg.model["name"], space, feature_names=env.feature_names(), **model)
+
+
 def build_nets(cfg: MAPPOConfig, env: VecEnv) -> tuple[AgentNet, ValueCritic]:
     """The shared actor (``cfg.model``) and the centralised critic (``cfg.critic``) for ``env``'s sizes."""
     space = observation_space(env.own_dim, env.num_entities, env.entity_dim)
-    model = {k: v for k, v in cfg.model.items() if k != "name"}
     crit = {k: v for k, v in cfg.critic.items() if k != "name"}
-    actor = build_agent(cfg.model["name"], space, feature_names=env.feature_names(), **model)
-    critic = build_critic(cfg.critic["name"], space, feature_names=env.feature_names(), **crit)
-    return actor, critic
+    return build_actor(cfg, env), build_critic(cfg.critic["name"], space, feature_names=env.feature_names(), **crit)
 
 
 def shuffle_rng(seed: int, iteration: int) -> np.random.Generator:
@@ -272,7 +276,7 @@ class RolloutWorker:
         seed = worker_seed(cfg.seed, worker)
         task = load_task(cfg.task["name"], **{k: v for k, v in cfg.task.items() if k != "name"})
         env = VecEnv(task, num_envs, 1, seed=seed)
-        self.actor = build_nets(cfg, env)[0]  # its weights come from the learner before every rollout
+        self.actor = build_actor(cfg, env)  # its weights come from the learner before every rollout
         self.runner = Runner.start(env, self.actor, seed)
         self.buf = Rollout.allocate(cfg.rollout_length, num_envs, env.num_agents, env.num_entities, env.own_dim,
                                     env.entity_dim, self.actor.hidden_dim)
@@ -481,6 +485,10 @@ class MAPPO:
                                     env.entity_dim, self.actor.hidden_dim, device)
         self.steps_per_iteration = cfg.rollout_length * env.num_envs
 
+    def rollouts(self) -> Runner | RayRollouts:
+        """What steps the arenas: the local runner, or the Ray workers (whose state is saved in its place)."""
+        return self.runner if self.workers is None else self.workers
+
     def iteration(self, iteration: int, num_iterations: int, on_env_steps: Callable[[int], None]) -> dict[str, float]:
         """LR schedule, rollout, targets, PPO update; returns ``METRICS``."""
         cfg, actor, critic, opt, value_norm, buf = self.cfg, self.actor, self.critic, self.opt, self.value_norm, self.buf
@@ -527,7 +535,7 @@ class MAPPO:
         return {"critic_state": self.critic.state_dict(),
                 "actor_optim": self.opt.actor.state_dict(), "critic_optim": self.opt.critic.state_dict(),
                 "value_norm": self.value_norm.state_dict() if self.value_norm is not None else {},
-                "runner": (self.workers or self.runner).state_dict()}
+                "runner": self.rollouts().state_dict()}
 
     def load_state_dict(self, state: dict[str, Any], path: Path) -> None:
         """Restores ``state_dict()`` from a checkpoint of this run.
@@ -541,7 +549,7 @@ class MAPPO:
             self.opt.critic.load_state_dict(state["critic_optim"])
             if self.value_norm is not None:
                 self.value_norm.load_state_dict(state["value_norm"])
-            (self.workers or self.runner).load_state_dict(state["runner"])
+            self.rollouts().load_state_dict(state["runner"])
 
     def transfer(self, ckpt: dict[str, Any], path: Path) -> str:
         """``init_from`` a MAPPO checkpoint: its critic and value normaliser when the critic's name and config match
