@@ -393,6 +393,28 @@ def test_observing_some_arenas_writes_what_observing_all_gives(task, overrides):
     assert tree_equal({"seen": env._seen, "mask": env._mask, "rows": env._state_rows}, inner)
 
 
+@pytest.mark.parametrize("task", ["arena_5v5", "arena_hetero_5v5", "arena_5v5_obstacles"])
+def test_sight_rays_skipped_only_where_nothing_can_block(task):
+    """Without obstacles only wrecks can block a line of sight (the wall planes enclose every sensor), so arenas
+    without a wreck cast no sight rays. Along scripted fights that make wrecks, every observation, sensing matrix
+    and engage mask equals that of a twin env that casts every ray in every arena."""
+    envs = [hgap_mj.make_vec_env(task, 6, seed=3, episode_limit=120) for _ in range(2)]
+    envs[1].world._fixed_occluders = True  # the twin casts everywhere
+    assert envs[0].world._fixed_occluders == bool(load_task(task).obstacles)
+    for env in envs:
+        env.reset(3)
+    some_wrecked = some_clear = 0
+    for _ in range(240):
+        for env in envs:  # each env draws its own controllers' noise
+            env.step(*env.team_actions(0, "scripted"))
+        wrecked = envs[0].world.disabled.any(axis=1)
+        some_wrecked += wrecked.any()
+        some_clear += (~wrecked).any()
+        assert tree_equal({"obs": envs[0]._obs, "seen": envs[0]._seen, "mask": envs[0]._mask},
+                          {"obs": envs[1]._obs, "seen": envs[1]._seen, "mask": envs[1]._mask})
+    assert some_clear and some_wrecked
+
+
 def test_set_state_into_a_fresh_env_restores_the_unit_mix():
     """A fresh env (never reset: its world has the preset's units) given another env's state continues that env's
     episode, with that state's unit types (masses, speeds), bit for bit."""

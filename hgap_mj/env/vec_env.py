@@ -306,19 +306,20 @@ class VecEnv:
         With `arenas` (indices), only those are observed again (after their reset) and written into the last
         observation, which is returned; the other arenas keep theirs."""
         if arenas is None:
-            obs, self._seen, self._mask, self._health_frac, self._state_rows = self._observe(slice(None))
+            obs, self._seen, self._mask, self._health_frac, self._state_rows, self._poses = self._observe(slice(None))
             return obs
         assert self._obs is not None, "observe(arenas) updates the last observation: call observe() first"
-        obs, seen, mask, health_frac, state_rows = self._observe(arenas)
+        obs, seen, mask, health_frac, state_rows, poses = self._observe(arenas)
         for k, v in obs.items():
             self._obs[k][arenas] = v
         self._seen[arenas], self._mask[arenas], self._health_frac[arenas] = seen, mask, health_frac
-        self._state_rows[arenas] = state_rows
+        self._state_rows[arenas], self._poses[arenas] = state_rows, poses
         return self._obs
 
-    def _observe(self, arenas: np.ndarray | slice) -> tuple[Obs, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """The observation of some arenas, and the robots' sensing, engage masks, health fractions and true entity
-        rows that the built-in controllers and `state()` read."""
+    def _observe(self, arenas: np.ndarray | slice) -> tuple[Obs, np.ndarray, np.ndarray, np.ndarray, np.ndarray,
+                                                          np.ndarray]:
+        """The observation of some arenas, and the robots' sensing, engage masks, health fractions, true entity
+        rows and poses that the built-in controllers and `state()` read."""
         task, N, R = self.task, self.num_agents, self.num_robots
         poses = self.world.robot_poses()[arenas]
         vel = self.world.robot_velocities()[arenas]
@@ -361,7 +362,7 @@ class VecEnv:
             "engage_mask": mask[:, :N].copy(),  # the caller may write into it; the rules read self._mask
             "alive": alive[:, :N].copy(),
         }
-        return obs, seen, mask, health_frac, rows
+        return obs, seen, mask, health_frac, rows, poses
 
     def state(self) -> dict[str, np.ndarray]:
         """Agent-specific global state for a centralised critic: each agent's own features and the true,
@@ -396,7 +397,7 @@ class VecEnv:
         N, R = self.num_agents, self.num_robots
         members = np.arange(N) if team == 0 else np.arange(N, R)
         view = TeamView(
-            members=members, poses=self.world.robot_poses(), alive=self.alive, health_frac=self._health_frac,
+            members=members, poses=self._poses, alive=self.alive, health_frac=self._health_frac,
             known=self._seen[:, members], mask=self._mask[:, members], slots=self.slots[members],
             enemy=self.team != team, heals=self.stats.heals[:, members],
             weapon_range=self.stats.weapon_range[:, members], rally=self._rally[:, team],

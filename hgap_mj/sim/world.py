@@ -71,6 +71,18 @@ def write_units(fields: dict[str, np.ndarray], arena: ArenaModel, ids: np.ndarra
         fields[f][where] = values.reshape(fields[f][where].shape)
 
 
+def has_fixed_occluders(arena: ArenaModel) -> bool:
+    """Whether sight-blocking geoms other than the wall planes and the chassis (obstacles) are in the model.
+
+    Every sensor and landmark lies inside the walls, and a segment between two points on the inner side of a
+    plane never crosses it; so without fixed occluders only wrecks can block a line of sight.
+    """
+    model = arena.model
+    opaque = model.geom_group == SIGHT_GROUP
+    opaque[arena.chassis_geom] = False
+    return bool((opaque & (model.geom_type != mujoco.mjtGeom.mjGEOM_PLANE)).any())
+
+
 def yaw_from_quat(quat: np.ndarray) -> np.ndarray:
     """Yaw (radians) of (..., 4) unit quaternions in MuJoCo's (w, x, y, z) order."""
     w, x, y, z = quat[..., 0], quat[..., 1], quat[..., 2], quat[..., 3]
@@ -107,6 +119,7 @@ class ArenaWorld(abc.ABC):
         self._root_quat = np.stack([arena.qpos_adr + 3 + k for k in range(4)], axis=-1)  # (R, 4)
         self._root_vel = np.stack([arena.qvel_adr + k for k in range(6)], axis=-1)  # (R, 6)
         self._wheel_speed_b = np.array([[u.top_wheel_speed for u in arena.units]] * num_envs)  # (B, R)
+        self._fixed_occluders = has_fixed_occluders(arena)
 
     @property
     def team(self) -> np.ndarray:
@@ -304,9 +317,15 @@ class ArenaWorld(abc.ABC):
             obstacles and wrecks.
         """
         observers = np.broadcast_to(observers, points.shape[:2])
-        origins = self._sensors_of(observers, ids)
-        dist, _ = self.ray(origins, points - origins, self.arena.chassis_body[observers], ids)
-        return ~((dist >= 0) & (dist < 1))
+        clear = np.ones(points.shape[:2], dtype=bool)
+        rows, cast = self._occludable(ids)
+        if rows is None:
+            return clear
+        observers, points = observers[rows], points[rows]
+        origins = self._sensors_of(observers, cast)
+        dist, _ = self.ray(origins, points - origins, self.arena.chassis_body[observers], cast)
+        clear[rows] = ~((dist >= 0) & (dist < 1))
+        return clear
 
     def line_of_sight(self, observers: np.ndarray, targets: np.ndarray, ids: np.ndarray | None = None) -> np.ndarray:
         """Whether nothing opaque lies between robots' sensors.
@@ -320,14 +339,33 @@ class ArenaWorld(abc.ABC):
             (n, K) bool: true where the segment from observer k's sensor to target k's sensor is clear
             of walls, obstacles and wrecks other than the target itself.
         """
-        sensors = self.sensor_positions() if ids is None else self.sensor_positions()[ids]
+        clear = np.ones((self.num_envs if ids is None else len(ids), len(observers)), dtype=bool)
+        rows, cast = self._occludable(ids)
+        if rows is None:
+            return clear
+        sensors = self.sensor_positions() if cast is None else self.sensor_positions()[cast]
         origins = sensors[:, observers]
         vectors = sensors[:, targets] - origins
         exclude = np.broadcast_to(self.arena.chassis_body[observers], origins.shape[:2])
-        dist, geom = self.ray(origins, vectors, exclude, ids)
+        dist, geom = self.ray(origins, vectors, exclude, cast)
         hit_body = self.arena.model.geom_bodyid[geom]
-        blocked = (dist >= 0) & (dist < 1) & (hit_body != self.arena.chassis_body[targets])
-        return ~blocked
+        clear[rows] = ~((dist >= 0) & (dist < 1) & (hit_body != self.arena.chassis_body[targets]))
+        return clear
+
+    def _occludable(self, ids: np.ndarray | None) -> tuple[np.ndarray | slice | None, np.ndarray | None]:
+        """Which of arenas `ids` (all if None) need sight rays: all with fixed occluders, else those with a wreck.
+
+        Returns (rows, arenas): rows of the caller's (n, ...) arrays (a slice for all, None for none) and the
+        arena ids to cast in (None for all B)."""
+        if self._fixed_occluders:
+            return slice(None), ids
+        wrecked = self.disabled.any(axis=1) if ids is None else self.disabled[ids].any(axis=1)
+        if wrecked.all():
+            return slice(None), ids
+        rows = np.flatnonzero(wrecked)
+        if rows.size == 0:
+            return None, None
+        return rows, rows if ids is None else ids[rows]
 
 
 class BatchedWorld(ArenaWorld):
