@@ -12,12 +12,13 @@ import dataclasses
 
 import numpy as np
 
+from hgap_mj.env.arrays import add_at, device, namespace
 from hgap_mj.env.sensing import PairGeometry
 
 
 @dataclasses.dataclass
 class UnitStats:
-    """Per-robot game parameters, (B, R) each (they change with unit mixes)."""
+    """Per-robot game parameters, (B, R) each (they change with unit mixes): numpy arrays or torch tensors."""
 
     max_health: np.ndarray
     weapon_range: np.ndarray
@@ -52,11 +53,13 @@ def engage_mask(
         seen, clear: (B, R, R) bool sensed and line-of-sight.
         stats: unit stats; team: (R,); slots: (R, M) robot index of each entity slot.
     """
+    xp, dev = namespace(alive), device(alive)
+    team, slots = xp.asarray(team, device=dev), xp.asarray(slots, device=dev)
     B, R = alive.shape
-    rows = np.arange(R)[:, None]
+    rows = xp.arange(R, device=dev)[:, None]
     ally = (team[slots] == team[:, None])[None]  # (1, R, M)
     heals = stats.heals[..., None]
-    wanted = np.where(heals, ally & (health[:, slots] < stats.max_health[:, slots]), ~ally)
+    wanted = xp.where(heals, ally & (health[:, slots] < stats.max_health[:, slots]), ~ally)
     ok = (
         alive[..., None]
         & (cooldown_left <= 0)[..., None]
@@ -64,10 +67,10 @@ def engage_mask(
         & seen[:, rows, slots]
         & clear[:, rows, slots]
         & (pairs.dist[:, rows, slots] <= stats.weapon_range[..., None])
-        & (np.abs(pairs.bearing[:, rows, slots]) <= stats.firing_arc[..., None] / 2)
+        & (xp.abs(pairs.bearing[:, rows, slots]) <= stats.firing_arc[..., None] / 2)
         & wanted
     )
-    return np.concatenate([np.ones((B, R, 1), dtype=bool), ok], axis=-1)
+    return xp.concat([xp.ones((B, R, 1), dtype=xp.bool, device=dev), ok], axis=-1)
 
 
 def resolve(
@@ -84,12 +87,14 @@ def resolve(
     Returns:
         new health (B, R); fired (B, R) bool (valid, non-zero engagements); invalid (B, R) bool (forbidden ones, ignored).
     """
+    xp, dev = namespace(engage), device(engage)
+    slots = xp.asarray(slots, device=dev)
     B, R = engage.shape
-    allowed = np.take_along_axis(mask, engage[..., None], axis=-1)[..., 0]
+    allowed = xp.take_along_axis(mask, engage[..., None], axis=-1)[..., 0]
     fired = allowed & (engage > 0)
     invalid = ~allowed
-    target = slots[np.arange(R)[None, :], np.maximum(engage - 1, 0)]  # (B, R)
-    amount = np.where(fired, np.where(stats.heals, -stats.damage, stats.damage), 0.0)
-    change = np.zeros((B, R))
-    np.add.at(change, (np.arange(B)[:, None].repeat(R, 1), target), amount)
-    return np.clip(health - change, 0.0, stats.max_health), fired, invalid
+    target = slots[xp.arange(R, device=dev)[None, :], xp.clip(engage - 1, 0, None)]  # (B, R)
+    amount = xp.where(fired, xp.where(stats.heals, -stats.damage, stats.damage), 0.0)
+    change = xp.zeros((B, R), dtype=health.dtype, device=dev)
+    add_at(xp, change, (xp.broadcast_to(xp.arange(B, device=dev)[:, None], (B, R)), target), amount)
+    return xp.clip(health - change, 0.0, stats.max_health), fired, invalid

@@ -1,7 +1,8 @@
 """Sight-limited sensing: who sees whom, and the normalised feature rows an observer receives.
 
 Everything is vectorised over arenas (B), observers (R) and entities; the only loop-free ray work is
-one `mujoco.batch` ray query for all robot pairs.
+one `mujoco.batch` ray query for all robot pairs. The functions take numpy arrays or torch tensors (on any
+device) and compute in their namespace (`hgap_mj.env.arrays`).
 """
 
 from __future__ import annotations
@@ -10,6 +11,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from hgap_mj.env.arrays import device, namespace
 from hgap_mj.sim import UNIT_NAMES
 
 SPEED_SCALE = 1.0  # m/s: relative speeds are divided by this
@@ -32,13 +34,14 @@ def wrap_angle(a: np.ndarray) -> np.ndarray:
 
 def body_frame_xy(yaw: np.ndarray, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """World-frame vector components x, y rotated into the frame of observers heading `yaw` (broadcast)."""
-    c, s = np.cos(yaw), np.sin(yaw)
+    xp = namespace(yaw)
+    c, s = xp.cos(yaw), xp.sin(yaw)
     return c * x + s * y, -s * x + c * y
 
 
 def body_frame(poses: np.ndarray, vectors: np.ndarray) -> np.ndarray:
     """Rotate world-frame (B, R, K, 2) vectors into each observer's body frame; poses (B, R, 3)."""
-    return np.stack(body_frame_xy(poses[..., 2][..., None], vectors[..., 0], vectors[..., 1]), axis=-1)
+    return namespace(poses).stack(body_frame_xy(poses[..., 2][..., None], vectors[..., 0], vectors[..., 1]), axis=-1)
 
 
 class PairGeometry(NamedTuple):
@@ -52,9 +55,10 @@ class PairGeometry(NamedTuple):
 
 def pair_geometry(poses: np.ndarray) -> PairGeometry:
     """The PairGeometry of robots at poses (B, R, 3) x, y, yaw."""
+    xp = namespace(poses)
     delta = poses[:, None, :, :2] - poses[:, :, None, :2]  # (B, i, j, 2)
-    dist = np.linalg.norm(delta, axis=-1)
-    bearing = wrap_angle(np.arctan2(delta[..., 1], delta[..., 0]) - poses[:, :, None, 2])
+    dist = xp.linalg.vector_norm(delta, axis=-1)
+    bearing = wrap_angle(xp.atan2(delta[..., 1], delta[..., 0]) - poses[:, :, None, 2])
     return PairGeometry(dist, bearing)
 
 
@@ -70,9 +74,10 @@ def visibility(
         fov: (B, R) full field of view per observer (radians).
         clear: (B, R, R) bool line of sight (symmetric), from the world's ray query.
     """
-    seen = (pairs.dist <= sight[..., None]) & (np.abs(pairs.bearing) <= fov[..., None] / 2) & clear & alive[..., None]
-    n = alive.shape[1]
-    seen[:, np.arange(n), np.arange(n)] = False
+    xp = namespace(pairs.dist)
+    seen = (pairs.dist <= sight[..., None]) & (xp.abs(pairs.bearing) <= fov[..., None] / 2) & clear & alive[..., None]
+    self_pairs = xp.arange(alive.shape[1], device=device(seen))
+    seen[:, self_pairs, self_pairs] = False
     return seen
 
 
@@ -87,10 +92,11 @@ def point_visibility(
         points: (B, L, 2) world positions.
         clear: (B, n, L) bool line of sight from each observer's sensor to each point.
     """
+    xp = namespace(poses)
     delta = points[:, None, :, :] - poses[:, :, None, :2]  # (B, n, L, 2)
-    dist = np.linalg.norm(delta, axis=-1)
-    bearing = wrap_angle(np.arctan2(delta[..., 1], delta[..., 0]) - poses[:, :, None, 2])
-    return (dist <= sight[..., None]) & (np.abs(bearing) <= fov[..., None] / 2) & clear & alive[..., None]
+    dist = xp.linalg.vector_norm(delta, axis=-1)
+    bearing = wrap_angle(xp.atan2(delta[..., 1], delta[..., 0]) - poses[:, :, None, 2])
+    return (dist <= sight[..., None]) & (xp.abs(bearing) <= fov[..., None] / 2) & clear & alive[..., None]
 
 
 def point_rows(poses: np.ndarray, vel: np.ndarray, points: np.ndarray, scale: np.ndarray) -> np.ndarray:
@@ -104,14 +110,15 @@ def point_rows(poses: np.ndarray, vel: np.ndarray, points: np.ndarray, scale: np
         points: (B, L, 2) world positions.
         scale: (B, n) distance scale per observer (its sight radius).
     """
+    xp = namespace(poses)
     B, n, L = poses.shape[0], poses.shape[1], points.shape[1]
     rel = body_frame(poses, points[:, None] - poses[:, :, None, :2]) / scale[..., None, None]
-    rel_v = body_frame(poses, np.broadcast_to(-vel[:, :, None, :2], (B, n, L, 2))) / SPEED_SCALE
-    fixed = np.zeros(len(ENTITY_FEATURES) - 5)
+    rel_v = body_frame(poses, xp.broadcast_to(-vel[:, :, None, :2], (B, n, L, 2))) / SPEED_SCALE
+    fixed = xp.zeros(len(ENTITY_FEATURES) - 5, dtype=poses.dtype, device=device(poses))
     fixed[ENTITY_FEATURES.index("team_landmark") - 5] = 1.0
     fixed[ENTITY_FEATURES.index("alive") - 5] = 1.0
-    return np.concatenate([rel, np.linalg.norm(rel, axis=-1, keepdims=True), np.clip(rel_v, -2.0, 2.0),
-                           np.broadcast_to(fixed, (B, n, L, len(fixed)))], axis=-1)
+    return xp.concat([rel, xp.linalg.vector_norm(rel, axis=-1, keepdims=True), xp.clip(rel_v, -2.0, 2.0),
+                      xp.broadcast_to(fixed, (B, n, L, fixed.shape[0]))], axis=-1)
 
 
 def entity_rows(
@@ -138,7 +145,9 @@ def entity_rows(
         observers: (n,) robot index of each observer.
         entities: (n, M) robot index of each entity slot of each observer.
     """
-    out = np.empty((poses.shape[0], *entities.shape, len(ENTITY_FEATURES)), dtype=np.float32)
+    xp, dev = namespace(poses), device(poses)
+    team, units, observers, entities = (xp.asarray(a, device=dev) for a in (team, units, observers, entities))
+    out = xp.empty((poses.shape[0], *entities.shape, len(ENTITY_FEATURES)), dtype=xp.float32, device=dev)
     col = _COLUMN
     yaw = poses[:, observers, 2][..., None]  # (B, n, 1)
     sc = scale[:, observers][..., None]
@@ -146,19 +155,19 @@ def entity_rows(
                                  poses[:, entities, 1] - poses[:, observers, 1][..., None])
     rel_x, rel_y = rel_x / sc, rel_y / sc
     out[..., col["rel_x"]], out[..., col["rel_y"]] = rel_x, rel_y
-    out[..., col["dist"]] = np.sqrt(rel_x * rel_x + rel_y * rel_y)
+    out[..., col["dist"]] = xp.sqrt(rel_x * rel_x + rel_y * rel_y)
     rel_vx, rel_vy = body_frame_xy(yaw, vel[:, entities, 0] - vel[:, observers, 0][..., None],
                                    vel[:, entities, 1] - vel[:, observers, 1][..., None])
-    out[..., col["rel_vx"]] = np.clip(rel_vx / SPEED_SCALE, -2.0, 2.0)
-    out[..., col["rel_vy"]] = np.clip(rel_vy / SPEED_SCALE, -2.0, 2.0)
+    out[..., col["rel_vx"]] = xp.clip(rel_vx / SPEED_SCALE, -2.0, 2.0)
+    out[..., col["rel_vy"]] = xp.clip(rel_vy / SPEED_SCALE, -2.0, 2.0)
     heading = poses[:, entities, 2] - yaw
-    out[..., col["rel_sin_heading"]], out[..., col["rel_cos_heading"]] = np.sin(heading), np.cos(heading)
+    out[..., col["rel_sin_heading"]], out[..., col["rel_cos_heading"]] = xp.sin(heading), xp.cos(heading)
     out[..., col["health"]] = health_frac[:, entities]
     out[..., col["cooldown"]] = cooldown_frac[:, entities]
     same = team[entities] == team[observers][:, None]  # (n, M)
     out[..., col["team_ally"]], out[..., col["team_enemy"]], out[..., col["team_landmark"]] = same, ~same, 0.0
     first = col[f"unit_{UNIT_NAMES[0]}"]
-    out[..., first:first + len(UNIT_NAMES)] = np.eye(len(UNIT_NAMES), dtype=np.float32)[units[:, entities]]
+    out[..., first:first + len(UNIT_NAMES)] = xp.eye(len(UNIT_NAMES), dtype=xp.float32, device=dev)[units[:, entities]]
     out[..., col["alive"]] = alive[:, entities]
     return out
 

@@ -1,0 +1,95 @@
+"""The env's sensing and engagement maths on torch tensors (CPU here, and the GPU when there is one) gives what it
+gives on numpy arrays: the same booleans, and rows equal to float rounding (torch's libm is not numpy's)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from hgap_mj.env.engagement import UnitStats, engage_mask, resolve
+from hgap_mj.env.sensing import entity_rows, pair_geometry, point_rows, point_visibility, visibility
+
+DEVICES = ["cpu", *(["cuda"] if torch.cuda.is_available() else [])]
+N, E = 3, 4
+R = N + E
+TEAM = np.array([0] * N + [1] * E)
+SLOTS = np.array([[j for j in range(R) if j != i and TEAM[j] == TEAM[i]] + [j for j in range(R) if TEAM[j] != TEAM[i]]
+                  for i in range(R)])
+
+
+def scene(seed: int, B: int = 5) -> dict[str, np.ndarray]:
+    """Random robots in a 6 m arena: poses, velocities, health, who is alive, unit stats, line of sight."""
+    rng = np.random.default_rng(seed)
+    max_health = rng.uniform(50, 150, (B, R))
+    return {
+        "poses": np.concatenate([rng.uniform(-3, 3, (B, R, 2)), rng.uniform(-np.pi, np.pi, (B, R, 1))], axis=-1),
+        "vel": rng.normal(0, 0.5, (B, R, 3)), "alive": rng.random((B, R)) < 0.8,
+        "health": max_health * rng.uniform(0.2, 1.0, (B, R)), "cooldown": np.maximum(rng.normal(0, 0.3, (B, R)), 0),
+        "clear": (lambda c: c & np.swapaxes(c, 1, 2))(rng.random((B, R, R)) < 0.85),
+        "points": rng.uniform(-3, 3, (B, 4, 2)), "units": rng.integers(0, 3, (B, R)),
+        "stats": [max_health, rng.uniform(1, 3, (B, R)), rng.uniform(5, 20, (B, R)), rng.uniform(0.2, 1, (B, R)),
+                  rng.uniform(0.3, 2, (B, R)), rng.uniform(2, 5, (B, R)), rng.uniform(1, 4, (B, R)),
+                  rng.random((B, R)) < 0.3],
+        "noise": rng.random((B, R, R - 1)),  # picks an allowed target per robot
+        "forbidden": rng.integers(0, R, (B, R)),
+    }
+
+
+def to_torch(tree, dev: str):
+    if isinstance(tree, dict):
+        return {k: to_torch(v, dev) for k, v in tree.items()}
+    if isinstance(tree, list):
+        return [to_torch(v, dev) for v in tree]
+    return torch.as_tensor(tree, device=dev)
+
+
+def maths(s: dict) -> dict:
+    """Every sensing and engagement function on one scene, in the scene's own array type."""
+    stats = UnitStats(*s["stats"])
+    pairs = pair_geometry(s["poses"])
+    seen = visibility(pairs, s["alive"], stats.sight, stats.fov, s["clear"])
+    mask = engage_mask(pairs, s["alive"], s["health"], s["cooldown"], seen, s["clear"], stats, TEAM, SLOTS)
+    allowed = mask[..., 1:]
+    engage = (allowed * s["noise"]).argmax(axis=-1) + 1
+    engage = engage * allowed.any(axis=-1) + s["forbidden"] * ~allowed.any(axis=-1)  # some forbidden picks too
+    health, fired, invalid = resolve(engage, mask, s["health"], stats, SLOTS)
+    sight = stats.sight[:, :N]
+    clear_pts = s["clear"][:, :N, :4]
+    return {
+        "dist": pairs.dist, "bearing": pairs.bearing, "seen": seen, "mask": mask, "health": health, "fired": fired,
+        "invalid": invalid,
+        "rows": entity_rows(s["poses"], s["vel"], s["health"] / stats.max_health, s["cooldown"], TEAM, s["units"],
+                            s["alive"], stats.sight, np.arange(N), SLOTS[:N]),
+        "point_seen": point_visibility(s["poses"][:, :N], s["alive"][:, :N], sight, stats.fov[:, :N], s["points"],
+                                       clear_pts),
+        "point_rows": point_rows(s["poses"][:, :N], s["vel"][:, :N], s["points"], sight),
+    }
+
+
+@pytest.mark.parametrize("dev", DEVICES)
+@settings(max_examples=25, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1))
+def test_sensing_and_engagement_on_torch_equal_numpy(dev, seed):
+    s = scene(seed)
+    ref = maths(s)
+    out = maths(to_torch(s, dev))
+    assert ref["seen"].any() and not ref["seen"].all()
+    for k, v in ref.items():
+        got = out[k]
+        assert isinstance(got, torch.Tensor) and got.device.type == dev and tuple(got.shape) == v.shape, k
+        got = got.cpu().numpy()
+        assert got.dtype == v.dtype, (k, got.dtype, v.dtype)
+        if v.dtype == bool:
+            np.testing.assert_array_equal(got, v, err_msg=k)
+        else:
+            np.testing.assert_allclose(got, v, rtol=1e-6 if v.dtype == np.float32 else 1e-12, atol=1e-6, err_msg=k)
+
+
+def test_the_scenes_exercise_every_rule():
+    """Across a few scenes robots fire, heal, are refused and sense landmarks: the comparison above covers them."""
+    out = [maths(scene(seed)) for seed in range(10)]
+    assert all(any(o[k].any() for o in out) for k in ("fired", "invalid", "point_seen"))
+    assert any((o["health"] > scene(seed)["health"]).any() for seed, o in enumerate(out))  # a heal
