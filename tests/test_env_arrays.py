@@ -10,6 +10,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from hgap_mj.env.engagement import UnitStats, engage_mask, resolve
+from hgap_mj.env.opponents import DIFFICULTIES, TeamView, random_policy, scripted, static_policy
 from hgap_mj.env.sensing import entity_rows, pair_geometry, point_rows, point_visibility, visibility
 
 DEVICES = ["cpu", *(["cuda"] if torch.cuda.is_available() else [])]
@@ -35,6 +36,7 @@ def scene(seed: int, B: int = 5) -> dict[str, np.ndarray]:
                   rng.random((B, R)) < 0.3],
         "noise": rng.random((B, R, R - 1)),  # picks an allowed target per robot
         "forbidden": rng.integers(0, R, (B, R)),
+        "rally": rng.uniform(-3, 3, (B, 2)),
     }
 
 
@@ -47,7 +49,8 @@ def to_torch(tree, dev: str):
 
 
 def maths(s: dict) -> dict:
-    """Every sensing and engagement function on one scene, in the scene's own array type."""
+    """Every sensing, engagement and built-in controller function on one scene, in the scene's own array type
+    (the controllers' random draws from one numpy Generator, seeded alike for both)."""
     stats = UnitStats(*s["stats"])
     pairs = pair_geometry(s["poses"])
     seen = visibility(pairs, s["alive"], stats.sight, stats.fov, s["clear"])
@@ -66,7 +69,23 @@ def maths(s: dict) -> dict:
         "point_seen": point_visibility(s["poses"][:, :N], s["alive"][:, :N], sight, stats.fov[:, :N], s["points"],
                                        clear_pts),
         "point_rows": point_rows(s["poses"][:, :N], s["vel"][:, :N], s["points"], sight),
+        **controllers(s, stats, seen, mask),
     }
+
+
+def controllers(s: dict, stats: UnitStats, seen, mask) -> dict:
+    """The opponents' (team 1) actions under each built-in controller and difficulty."""
+    members = np.arange(N, R)
+    view = TeamView(members=members, poses=s["poses"], alive=s["alive"], health_frac=s["health"] / stats.max_health,
+                    known=seen[:, N:], mask=mask[:, N:], slots=SLOTS[N:], enemy=TEAM != 1, heals=stats.heals[:, N:],
+                    weapon_range=stats.weapon_range[:, N:], rally=s["rally"])
+    out = {}
+    for name, difficulty in DIFFICULTIES.items():
+        out[f"scripted_{name}_move"], out[f"scripted_{name}_engage"] = scripted(view, difficulty,
+                                                                                np.random.default_rng(7))
+    out["random_move"], out["random_engage"] = random_policy(view, np.random.default_rng(7))
+    out["static_move"], out["static_engage"] = static_policy(view, np.random.default_rng(7))
+    return out
 
 
 @pytest.mark.parametrize("dev", DEVICES)
@@ -91,5 +110,6 @@ def test_sensing_and_engagement_on_torch_equal_numpy(dev, seed):
 def test_the_scenes_exercise_every_rule():
     """Across a few scenes robots fire, heal, are refused and sense landmarks: the comparison above covers them."""
     out = [maths(scene(seed)) for seed in range(10)]
-    assert all(any(o[k].any() for o in out) for k in ("fired", "invalid", "point_seen"))
+    assert all(any(o[k].any() for o in out) for k in ("fired", "invalid", "point_seen", "scripted_hard_engage",
+                                                       "random_engage"))
     assert any((o["health"] > scene(seed)["health"]).any() for seed, o in enumerate(out))  # a heal

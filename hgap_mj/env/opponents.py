@@ -3,7 +3,8 @@
 The scripted controller attack-moves toward the nearest known enemy (or the enemy's spawn when it knows
 none), turns to face its chosen target, fires or heals when the rules allow, and focuses fire on the
 lowest health. Difficulty sets its reaction delay (decisions held for several steps), aim noise and
-trigger discipline. Everything is vectorised over arenas and team members.
+trigger discipline. Everything is vectorised over arenas and team members, on numpy arrays or torch tensors
+(`hgap_mj.env.arrays`); the random draws come from a numpy Generator either way, so one seed gives one stream.
 """
 
 from __future__ import annotations
@@ -12,6 +13,7 @@ import dataclasses
 
 import numpy as np
 
+from hgap_mj.env.arrays import device, namespace
 from hgap_mj.env.sensing import wrap_angle
 
 
@@ -57,56 +59,61 @@ class TeamView:
 
 def steer(poses: np.ndarray, goal: np.ndarray, stop_at: np.ndarray, aim_noise: np.ndarray) -> np.ndarray:
     """Wheel commands (..., 2) that turn toward `goal` (..., 2) and drive until `stop_at` metres away."""
+    xp = namespace(poses)
     delta = goal - poses[..., :2]
-    dist = np.linalg.norm(delta, axis=-1)
-    err = wrap_angle(np.arctan2(delta[..., 1], delta[..., 0]) - poses[..., 2] + aim_noise)
-    forward = np.clip(2.0 * (dist - stop_at), -0.5, 1.0) * np.clip(np.cos(err), 0.0, 1.0)
-    turn = np.clip(2.5 * err, -1.0, 1.0)
-    cmd = np.stack([forward - turn, forward + turn], axis=-1)
-    return cmd / np.maximum(np.abs(cmd).max(axis=-1, keepdims=True), 1.0)
+    dist = xp.linalg.vector_norm(delta, axis=-1)
+    err = wrap_angle(xp.atan2(delta[..., 1], delta[..., 0]) - poses[..., 2] + aim_noise)
+    forward = xp.clip(2.0 * (dist - stop_at), -0.5, 1.0) * xp.clip(xp.cos(err), 0.0, 1.0)
+    turn = xp.clip(2.5 * err, -1.0, 1.0)
+    cmd = xp.stack([forward - turn, forward + turn], axis=-1)
+    return cmd / xp.clip(xp.max(xp.abs(cmd), axis=-1, keepdims=True), 1.0, None)
 
 
 def scripted(view: TeamView, difficulty: Difficulty, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
     """Scripted moves (B, K, 2) and engagements (B, K) for one team."""
+    xp, dev = namespace(view.poses), device(view.poses)
+    members, slots, enemy = (xp.asarray(a, device=dev) for a in (view.members, view.slots, view.enemy))
     B, K = view.known.shape[:2]
-    me = view.poses[:, view.members]  # (B, K, 3)
-    dist = np.linalg.norm(view.poses[:, None, :, :2] - me[:, :, None, :2], axis=-1)  # (B, K, R)
+    me = view.poses[:, members]  # (B, K, 3)
+    dist = xp.linalg.vector_norm(view.poses[:, None, :, :2] - me[:, :, None, :2], axis=-1)  # (B, K, R)
     live = view.alive[:, None, :] & view.known
-    is_self = np.arange(view.alive.shape[1])[None, None, :] == view.members[None, :, None]
-    enemies = live & view.enemy[None, None, :]
-    hurt_allies = live & ~view.enemy[None, None, :] & ~is_self & (view.health_frac[:, None, :] < 1.0)
-    allies = live & ~view.enemy[None, None, :] & ~is_self
+    is_self = xp.arange(view.alive.shape[1], device=dev)[None, None, :] == members[None, :, None]
+    enemies = live & enemy[None, None, :]
+    hurt_allies = live & ~enemy[None, None, :] & ~is_self & (view.health_frac[:, None, :] < 1.0)
+    allies = live & ~enemy[None, None, :] & ~is_self
     heals = view.heals[..., None]
     # whom to approach: attackers the weakest (or nearest) known enemy; healers the weakest hurt ally
     key = view.health_frac[:, None, :] + 1e-3 * dist if difficulty.focus_fire else dist
-    candidates = np.where(heals, hurt_allies, enemies)
-    fallback = np.where(heals, allies, False)  # healers without patients follow the nearest ally
-    score = np.where(candidates, key, np.where(fallback, 10.0 + dist, np.inf))
-    target = score.argmin(axis=-1)  # (B, K)
-    has = np.isfinite(np.take_along_axis(score, target[..., None], axis=-1)[..., 0])
-    goal = np.where(has[..., None], view.poses[np.arange(B)[:, None], target, :2], view.rally[:, None, :])
-    stop = np.where(has, 0.7 * view.weapon_range, 0.0)
+    candidates = xp.where(heals, hurt_allies, enemies)
+    fallback = heals & allies  # healers without patients follow the nearest ally
+    score = xp.where(candidates, key, xp.where(fallback, 10.0 + dist, xp.inf))
+    target = xp.argmin(score, axis=-1)  # (B, K)
+    has = xp.isfinite(xp.take_along_axis(score, target[..., None], axis=-1)[..., 0])
+    goal = xp.where(has[..., None], view.poses[xp.arange(B, device=dev)[:, None], target, :2], view.rally[:, None, :])
+    stop = xp.where(has, 0.7 * view.weapon_range, 0.0)
     noise = rng.normal(0.0, difficulty.aim_noise, (B, K)) if difficulty.aim_noise > 0 else np.zeros((B, K))
-    move = steer(me, goal, stop, noise)
+    move = steer(me, goal, stop, xp.asarray(noise, device=dev))
     # fire at the chosen target if allowed, else at the weakest engageable one
-    col_target = (view.slots[None] == target[..., None]).argmax(axis=-1) + 1  # (B, K)
+    col_target = xp.argmax(xp.astype(slots[None] == target[..., None], xp.int8), axis=-1) + 1  # (B, K)
     allowed = view.mask[..., 1:]
-    weakest = np.where(allowed, view.health_frac[:, view.slots], np.inf).argmin(axis=-1) + 1
-    on_target = np.take_along_axis(view.mask, col_target[..., None], axis=-1)[..., 0] & has
-    engage = np.where(on_target, col_target, np.where(allowed.any(axis=-1), weakest, 0))
-    engage = np.where(rng.random((B, K)) < difficulty.fire_prob, engage, 0)
-    return move, engage
+    weakest = xp.argmin(xp.where(allowed, view.health_frac[:, slots], xp.inf), axis=-1) + 1
+    on_target = xp.take_along_axis(view.mask, col_target[..., None], axis=-1)[..., 0] & has
+    engage = xp.where(on_target, col_target, xp.where(xp.any(allowed, axis=-1), weakest, 0))
+    pull = xp.asarray(rng.random((B, K)) < difficulty.fire_prob, device=dev)
+    return move, xp.where(pull, engage, 0)
 
 
 def random_policy(view: TeamView, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
     """Uniform wheel commands and a uniformly chosen allowed engagement (including none)."""
+    xp, dev = namespace(view.mask), device(view.mask)
     B, K = view.mask.shape[:2]
-    move = rng.uniform(-1.0, 1.0, (B, K, 2))
-    weights = view.mask * rng.random(view.mask.shape)
-    return move, weights.argmax(axis=-1)
+    move = xp.asarray(rng.uniform(-1.0, 1.0, (B, K, 2)), device=dev)
+    weights = view.mask * xp.asarray(rng.random(tuple(view.mask.shape)), device=dev)
+    return move, xp.argmax(weights, axis=-1)
 
 
 def static_policy(view: TeamView, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
     """Stand still and never engage."""
+    xp, dev = namespace(view.mask), device(view.mask)
     B, K = view.mask.shape[:2]
-    return np.zeros((B, K, 2)), np.zeros((B, K), dtype=np.int64)
+    return xp.zeros((B, K, 2), dtype=xp.float64, device=dev), xp.zeros((B, K), dtype=xp.int64, device=dev)
