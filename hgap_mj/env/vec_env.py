@@ -306,7 +306,8 @@ class VecEnv:
         With `arenas` (indices), only those are observed again (after their reset) and written into the last
         observation, which is returned; the other arenas keep theirs."""
         if arenas is None:
-            obs, self._seen, self._mask, self._health_frac, self._state_rows, self._poses = self._observe(slice(None))
+            obs, self._seen, self._mask, self._health_frac, self._state_rows, self._poses = \
+                self._observe(slice(None))
             return obs
         assert self._obs is not None, "observe(arenas) updates the last observation: call observe() first"
         obs, seen, mask, health_frac, state_rows, poses = self._observe(arenas)
