@@ -3,6 +3,7 @@
     python -m hgap_mj.bench [--envs 1 16 64] [--seconds 3] [--json bench.json] [--peer vmas]
     python -m hgap_mj.bench --train [--algo mappo|maddpg] [--train-iterations 6] [--learner-device cuda] [--json bench.json]
     python -m hgap_mj.bench --soak [--soak-episodes 10000] | --soak-train 40
+    python -m hgap_mj.bench --profile [--envs 64] [--profile-steps 1000]
     python -m hgap_mj.bench --backend warp [--device cuda] [--envs 1024 4096 16384] [--train]
     python -m hgap_mj.bench --ray [--ray-workers 1 2] [--ray-rounds 3] [--json bench.json]
 
@@ -40,6 +41,10 @@ round, and every round's), and ray_speedup_<K>_over_1. Each worker takes one CPU
 where the machine has K free cores: processes_speedup_<K>_over_1 is what the machine gives K independent
 single-threaded env processes over one, the ceiling of the Ray figure.
 
+--profile times the sections of VecEnv.step at the largest B (physics, observe and within it the line of sight,
+entity rows, pair geometry and visibility; opponents; the scenario's act and outcome; resets; action checks) by
+wrapping each, and reports ms per env step of each and the rest (``other``).
+
 --soak runs at least ``--soak-episodes`` episodes of the task at B = 64, half with random and half with
 scripted learners, and reports the resident memory (RSS) after warm-up and at the end: growth must stay
 under 50 MB. --soak-train N runs N iterations of the default training config with an evaluation every 5
@@ -49,11 +54,13 @@ iterations and reports RSS after each, so a leak shows as growth that does not p
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import time
 from pathlib import Path
 from typing import Callable
+from unittest import mock
 
 import mujoco
 import numpy as np
@@ -181,6 +188,9 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument("--train", action="store_true", help="measure the default training loop of --algo instead")
     parser.add_argument("--algo", choices=["mappo", "maddpg"], default="mappo", help="algorithm with --train")
     parser.add_argument("--train-iterations", type=int, default=6, help="timed training iterations with --train (after the warm-up)")
+    parser.add_argument("--profile", action="store_true",
+                        help="where an env step's time goes (ms per step by section) at the largest --envs")
+    parser.add_argument("--profile-steps", type=int, default=1000, help="timed env steps with --profile")
     parser.add_argument("--soak", action="store_true", help="memory soak: many episodes, RSS growth")
     parser.add_argument("--soak-episodes", type=int, default=10_000, help="episodes with --soak")
     parser.add_argument("--soak-train", type=int, metavar="N", help="memory soak of N training iterations")
@@ -208,6 +218,8 @@ def main(argv: list[str] | None = None) -> dict:
     load = os.getloadavg()
     print(f"{os.cpu_count()} cores, load average {load[0]:.2f} {load[1]:.2f} {load[2]:.2f} (1, 5, 15 min): "
           "figures taken beside other jobs are not measurements")
+    if args.profile:
+        return _report(bench_profile(args.task, max(args.envs), args.profile_steps, nthread), args.json)
     results: dict = {"task": args.task, "cores": os.cpu_count(), "threads": nthread, "load_average": list(load),
                      "mujoco": mujoco.__version__, "backend": args.backend, "device": args.device,
                      "model": bench_model(args.task)}
@@ -455,6 +467,44 @@ def bench_env(task: str, num_envs: int, seconds: float, nthread: int, sim: dict 
         "agent_steps_per_s": n * num_envs * env.num_agents / total,
         "env_over_physics": total / physics,
     }
+
+
+def bench_profile(task: str, num_envs: int, steps: int, nthread: int) -> dict[str, float]:
+    """Where VecEnv.step's time goes, in ms per env step (of all B arenas): each section is timed by a wrapper
+    around it (random learner moves, the task's opponents), over `steps` steps after a warm-up. Nested sections
+    (`observe/...`) are part of `observe`; `other` is the step's time outside every top-level section."""
+    import hgap_mj.env.vec_env as vec_env_module
+
+    step_env, env = _env_stepper(task, num_envs, nthread)
+    spent: dict[str, float] = {}
+
+    def timed(name: str, fn: Callable) -> Callable:
+        def wrapper(*a, **k):
+            t = time.perf_counter()
+            out = fn(*a, **k)
+            spent[name] = spent.get(name, 0.0) + time.perf_counter() - t
+            return out
+        return wrapper
+
+    top = {"physics": (env.world, "step"), "observe": (env, "_observe"), "opponents": (env, "opponent_actions"),
+           "scenario_act": (env.scenario, "act"), "scenario_outcome": (env.scenario, "outcome"),
+           "reset_arenas": (env, "_reset_arenas"), "action_checks": (env, "_check_actions")}
+    nested = {"observe/line_of_sight": (env, "_line_of_sight"),
+              **{f"observe/{f}": (vec_env_module, f) for f in ("entity_rows", "pair_geometry", "visibility")}}
+    with contextlib.ExitStack() as stack:
+        for name, (obj, attr) in {**top, **nested}.items():
+            stack.enter_context(mock.patch.object(obj, attr, timed(name, getattr(obj, attr))))
+        for i in range(20):
+            step_env(i)
+        spent.clear()
+        start = time.perf_counter()
+        for i in range(steps):
+            step_env(i)
+        total = time.perf_counter() - start
+    ms = {f"profile_ms/{k}": v / steps * 1e3 for k, v in sorted(spent.items(), key=lambda kv: -kv[1])}
+    ms["profile_ms/other"] = (total - sum(spent[k] for k in top if k in spent)) / steps * 1e3
+    return {"profile_num_envs": num_envs, "profile_steps": steps, "profile_ms/env_step": total / steps * 1e3,
+            **ms, "profile_env_over_physics": total / spent["physics"]}
 
 
 def _vmas_stepper(num_envs: int):
