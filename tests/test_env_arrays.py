@@ -113,3 +113,91 @@ def test_the_scenes_exercise_every_rule():
     assert all(any(o[k].any() for o in out) for k in ("fired", "invalid", "point_seen", "scripted_hard_engage",
                                                        "random_engage"))
     assert any((o["health"] > scene(seed)["health"]).any() for seed, o in enumerate(out))  # a heal
+
+
+class TorchReadouts:
+    """A `mujoco.batch` world whose readouts (poses, velocities, contacts, sensors, rays) are torch tensors on
+    `dev`, as a GPU backend's are: the env above it then keeps every array of its own on that device."""
+
+    def __init__(self, world, dev: str):
+        self._world, self._dev = world, dev
+
+    def __getattr__(self, name):
+        return getattr(self._world, name)
+
+    def _t(self, x):
+        return torch.as_tensor(x, device=self._dev)
+
+    def robot_poses(self):
+        return self._t(self._world.robot_poses())
+
+    def robot_velocities(self):
+        return self._t(self._world.robot_velocities())
+
+    def robot_contacts(self):
+        return self._t(self._world.robot_contacts())
+
+    def line_of_sight(self, observers, targets, ids=None):
+        return self._t(self._world.line_of_sight(observers, targets, ids))
+
+    def line_of_sight_to_points(self, observers, points, ids=None):
+        return self._t(self._world.line_of_sight_to_points(observers, points.cpu().numpy(), ids))
+
+    def ray_from_robots(self, robots, vectors, ids=None):
+        return self._t(self._world.ray_from_robots(robots, vectors.cpu().numpy(), ids))
+
+    def step(self, commands=None):
+        assert isinstance(commands, torch.Tensor) and commands.device.type == self._dev  # nothing left the device
+        return self._t(self._world.step(commands.cpu().numpy()))
+
+
+ENV_CASES = [("arena_5v5", {}, "scripted"), ("arena_5v5", {"opponent_difficulty": "hard"}, "random"),
+             ("arena_5v5_fullinfo", {}, "scripted"), ("arena_hetero_5v5", {}, "scripted"),
+             ("arena_3v3", {"lidar_rays": 8}, "random"), ("spread_6", {}, "scripted")]
+
+
+@pytest.mark.parametrize("dev", DEVICES)
+@pytest.mark.parametrize("task, overrides, controller", ENV_CASES)
+def test_the_env_on_torch_tensors_steps_as_on_numpy(monkeypatch, dev, task, overrides, controller):
+    """The whole VecEnv step (observation, engage masks, the scenario's act and outcome, opponents, auto-reset)
+    on torch tensors, against the numpy env: the torch env is put into the numpy env's state before each step
+    (physics rows, env arrays, RNG), both take the same actions, and what they return agrees: booleans and
+    integers exactly, floats to rounding. Every array the torch env returns is a tensor on `dev`."""
+    import hgap_mj
+    import hgap_mj.env.vec_env as vec_env
+
+    B, steps = 6, 120
+    overrides = {"episode_limit": 50, **overrides}  # every arena ends an episode at least twice
+    ref = hgap_mj.make_vec_env(task, B, nthread=1, seed=3, **overrides)
+    world_of = vec_env.make_world
+    monkeypatch.setattr(vec_env, "make_world", lambda *a, **k: TorchReadouts(world_of(*a, **k), dev))
+    env = hgap_mj.make_vec_env(task, B, nthread=1, seed=3, **overrides)
+    assert env.xp is not np and env.device.type == dev
+    ref.reset(3)
+    env.reset(3)
+    ends = fired = 0
+    for t in range(steps):
+        move, engage = ref.team_actions(0, controller)
+        env.set_state(ref.get_state())
+        want = ref.step(move, engage)
+        got = env.step(torch.as_tensor(move, device=dev), torch.as_tensor(engage, device=dev))
+        want_tree = {"obs": want[0], "reward": want[1], "terminated": want[2], "truncated": want[3],
+                     **{f"info/{k}": v for k, v in want[4].items()}, "state": ref.state()}
+        got_tree = {"obs": got[0], "reward": got[1], "terminated": got[2], "truncated": got[3],
+                    **{f"info/{k}": v for k, v in got[4].items()}, "state": env.state()}
+        assert want_tree.keys() == got_tree.keys(), t
+        for key, v in want_tree.items():
+            for name, a in (v.items() if isinstance(v, dict) else [("", v)]):
+                b = got_tree[key][name] if name else got_tree[key]
+                where = f"step {t}: {key} {name}"
+                assert isinstance(b, torch.Tensor) and b.device.type == dev, where
+                b = b.cpu().numpy()
+                assert b.shape == a.shape and b.dtype == np.asarray(a).dtype, (where, b.dtype, np.asarray(a).dtype)
+                if a.dtype.kind in "biu":
+                    np.testing.assert_array_equal(b, a, err_msg=where)
+                else:
+                    np.testing.assert_allclose(b, a, rtol=1e-9, atol=1e-9, err_msg=where)
+        ends += int(want[4]["episode_done"].sum())
+        fired += int(want[4]["engaged"].sum())
+    # the run covers what it claims: episodes end and reset, and robots engage (or claim landmarks)
+    assert ends > 0 and fired > 0

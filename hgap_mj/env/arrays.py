@@ -2,7 +2,8 @@
 
 numpy arrays get numpy itself, whose main namespace holds the array-API names (``atan2``, ``concat``,
 ``linalg.vector_norm``, ``astype``) since 2.1, so the numpy path costs nothing extra; torch tensors (on any
-device) get the array-API namespace from array-api-compat. What the standard lacks is here: a scatter-add.
+device) get the array-API namespace from array-api-compat. What the standard lacks is here: a scatter-add, a scatter
+along an axis, copies, and the way back to the host.
 """
 
 from __future__ import annotations
@@ -31,3 +32,23 @@ def add_at(xp: Any, target: Any, index: tuple[Any, ...], values: Any) -> None:
         np.add.at(target, index, values)
     else:
         target.index_put_(index, values, accumulate=True)
+
+
+def put_along_axis(xp: Any, target: Any, index: Any, values: Any, axis: int) -> None:
+    """target[..., index, ...] = values along `axis`, in place (numpy's ``put_along_axis``)."""
+    if xp is np:
+        np.put_along_axis(target, index, values, axis=axis)
+    else:
+        target.scatter_(axis, index, values)
+
+
+def copy(x: Any) -> Any:
+    """A copy of array `x` on its device."""
+    return x.copy() if isinstance(x, np.ndarray) else x.clone()
+
+
+def host(x: Any) -> np.ndarray:
+    """`x` as a numpy array: itself if it is one, else copied from its device."""
+    if isinstance(x, np.ndarray):
+        return x
+    return x.detach().cpu().numpy() if hasattr(x, "detach") else np.asarray(x)

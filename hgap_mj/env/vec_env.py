@@ -1,9 +1,13 @@
-"""VecEnv: B arenas of one task in batched numpy arrays — the training path.
+"""VecEnv: B arenas of one task in batched arrays — the training path.
 
 Shapes: B arenas, N learners, E opponents, R = N + E robots, L landmarks, M = R - 1 + L entity slots per agent
 (allies N-1 first, then enemies, then landmarks). Dead learners keep their slot and are flagged in `alive`.
 Each arena auto-resets when its episode ends; the last observation is kept in `info["final_obs"]`.
 The task's scenario (`hgap_mj.env.scenarios`) decides what engaging means, the reward and termination.
+
+The env's arrays live where its world's state does: numpy arrays for `mujoco.batch`, torch tensors on the Warp
+device for MuJoCo Warp (`hgap_mj.env.arrays`), so a GPU world's observations never visit the host. Resets and
+the random draws stay on the host (a numpy Generator), and so does `get_state()`.
 """
 
 from __future__ import annotations
@@ -13,6 +17,7 @@ from typing import Any
 
 import numpy as np
 
+from hgap_mj.env.arrays import copy, device, host, namespace, put_along_axis
 from hgap_mj.env.engagement import UnitStats
 from hgap_mj.env.opponents import DIFFICULTIES, TeamView, random_policy, scripted, static_policy
 from hgap_mj.env.scenarios import make_scenario
@@ -50,12 +55,25 @@ def _example(values: np.ndarray, bad: np.ndarray | None = None) -> str:
     return f"{culprits[0]!r} (dtype {values.dtype})" if culprits else f"dtype {values.dtype}"
 
 
+def _is_tensor(x: Any) -> bool:
+    return not isinstance(x, np.ndarray) and hasattr(x, "detach")
+
+
 def check_move(move: Any, name: str = "move") -> np.ndarray:
-    """`move` as float64 after checking it holds finite real numbers in [-1, 1] (any shape).
+    """`move` as float64 after checking it holds finite real numbers in [-1, 1] (any shape). A torch tensor is
+    checked on its device and returned as one.
 
     Raises:
         ValueError: naming `name`, the problem, an offending value and the allowed range.
     """
+    if _is_tensor(move):
+        import torch
+
+        if move.dtype.is_floating_point or not (move.dtype.is_complex or move.dtype == torch.bool):
+            values = move.to(torch.float64)
+            if bool((values.isfinite() & (values.abs() <= 1.0 + 1e-6)).all()):
+                return values
+        move = host(move)  # the checks below name the problem
     values = np.asarray(move)
     if values.dtype.kind not in _REAL_KINDS:
         raise ValueError(f"{name} must hold real numbers in [-1, 1], got {_example(values)}")
@@ -69,10 +87,19 @@ def check_move(move: Any, name: str = "move") -> np.ndarray:
 
 def check_engage(engage: Any, num_entities: int, name: str = "engage") -> np.ndarray:
     """`engage` as int64 after checking it holds integers (integral floats too) in [0, num_entities] (any shape).
+    A torch tensor is checked on its device and returned as one.
 
     Raises:
         ValueError: naming `name`, the problem, an offending value and the allowed range.
     """
+    if _is_tensor(engage):
+        import torch
+
+        if engage.dtype.is_floating_point or not (engage.dtype.is_complex or engage.dtype == torch.bool):
+            integral = engage == engage.round() if engage.dtype.is_floating_point else True
+            if bool(((engage >= 0) & (engage <= num_entities) & integral).all()):
+                return engage.to(torch.int64)
+        engage = host(engage)  # the checks below name the problem
     values = np.asarray(engage)
     allowed = f"integers in [0, {num_entities}] (0 = none, j+1 = entity row j)"
     if values.dtype.kind not in _REAL_KINDS:
@@ -110,6 +137,8 @@ class VecEnv:
         self.num_landmarks = L = task.num_landmarks
         self.num_entities = R - 1 + L
         self.world = make_world(task.build_arena(), B, task.physics, nthread, task.sim.backend, task.sim.device)
+        poses = self.world.robot_poses()
+        self.xp, self.device = namespace(poses), device(poses)  # where the env's arrays live: with the world's
         self.team = self.world.team
         # entity slots of every robot: its own team (minus itself) first, then the other team
         self.slots = np.array(
@@ -117,28 +146,36 @@ class VecEnv:
              + [j for j in range(R) if self.team[j] != self.team[i]] for i in range(R)], dtype=np.int64
         ).reshape(R, R - 1)
         self._pairs = np.array([(i, j) for i in range(R) for j in range(i + 1, R)], dtype=np.int64).reshape(-1, 2)
-        self._lidar_dirs = lidar_directions(task.lidar_rays)
+        self._pair_rows = self._put(self._pairs[:, 0]), self._put(self._pairs[:, 1])
+        self._learner_slots = self._put(np.arange(N)[:, None]), self._put(self.slots[:N])
+        self._slots = self._put(self.slots)
+        self._lidar_dirs = self._put(lidar_directions(task.lidar_rays))
         self._rng = np.random.default_rng(seed)
         self._difficulty = DIFFICULTIES[task.opponent_difficulty]
-        self.units = np.array([[UNIT_NAMES.index(u) for u in (*task.learner_units, *task.opponent_units)]] * B)
-        self.stats = self._stats(self.units)
-        self.health = self.stats.max_health.copy()
-        self.cooldown_left = np.zeros((B, R))
-        self.steps = np.zeros(B, dtype=np.int64)
-        self.episode_return = np.zeros(B)
+        units = np.array([[UNIT_NAMES.index(u) for u in (*task.learner_units, *task.opponent_units)]] * B)
+        self.units = self._put(units)
+        self.stats = self._stats(units)
+        self.health = copy(self.stats.max_health)
+        self.cooldown_left = self._put(np.zeros((B, R)))
+        self.steps = self._put(np.zeros(B, dtype=np.int64))
+        self.episode_return = self._put(np.zeros(B))
         # damage credited to the learners per enemy this episode, capped at its max health, so that enemy
         # heals cannot push an episode's return past reward_scale
-        self._credited = np.zeros((B, E))
-        self._held = (np.zeros((B, E, 2)), np.zeros((B, E), dtype=np.int64))
-        self._rally = np.zeros((B, 2, 2))  # per team: where to head when no enemy is known
+        self._credited = self._put(np.zeros((B, E)))
+        self._held = (self._put(np.zeros((B, E, 2))), self._put(np.zeros((B, E), dtype=np.int64)))
+        self._rally = self._put(np.zeros((B, 2, 2)))  # per team: where to head when no enemy is known
         self._obs: Obs | None = None
         self.scenario = make_scenario(self)
+
+    def _put(self, x: Any) -> Any:
+        """`x` (a numpy array or a tensor) as an array of this env's kind, on its device."""
+        return host(x) if self.xp is np else self.xp.asarray(x, device=self.device)
 
     # ------------------------------------------------------------ properties
     @property
     def alive(self) -> np.ndarray:
         """(B, R) bool."""
-        return ~self.world.disabled
+        return self._put(~self.world.disabled)
 
     def feature_names(self) -> dict[str, list[str]]:
         """Column names of `own` and `entities`."""
@@ -155,9 +192,10 @@ class VecEnv:
 
     def robot_poses(self) -> np.ndarray:
         """(B, R, 3) x, y, yaw of every robot, learners first."""
-        return self.world.robot_poses()
+        return self._put(self.world.robot_poses())
 
     def _stats(self, units: np.ndarray) -> UnitStats:
+        """The UnitStats of unit types `units` (B, R), a host array, as arrays of this env's kind."""
         table = [get_unit(n) for n in UNIT_NAMES]
 
         def col(attr: str) -> np.ndarray:
@@ -165,8 +203,8 @@ class VecEnv:
 
         sight = col("sight_radius") if self.task.sight_radius is None else np.full(units.shape, self.task.sight_radius)
         fov = col("fov") if self.task.fov_deg is None else np.full(units.shape, np.radians(self.task.fov_deg))
-        return UnitStats(col("health"), col("weapon_range"), col("damage"), col("cooldown"), col("firing_arc"),
-                         sight, fov, col("heals").astype(bool))
+        return UnitStats(*map(self._put, (col("health"), col("weapon_range"), col("damage"), col("cooldown"),
+                                          col("firing_arc"), sight, fov, col("heals").astype(bool))))
 
     # ----------------------------------------------------------------- reset
     def reset(self, seed: int | None = None) -> tuple[Obs, dict[str, Any]]:
@@ -186,29 +224,30 @@ class VecEnv:
     def _reset_arenas(self, ids: np.ndarray, poses: np.ndarray | None = None) -> None:
         if ids.size == 0:
             return
-        task, rng = self.task, self._rng
+        task, rng, at = self.task, self._rng, self._put(ids)
         if task.unit_pool:
             probs = np.asarray(task.unit_probs) if task.unit_probs else None
             pool = np.array([UNIT_NAMES.index(u) for u in task.unit_pool])
             units = rng.choice(pool, size=(len(ids), self.num_robots), p=probs)
             self.world.set_units(ids, units)
-            self.units[ids] = units
-            fresh = self._stats(self.units)
+            self.units[at] = self._put(units)
+            fresh = self._stats(units)
             for f in fresh.__dataclass_fields__:
-                getattr(self.stats, f)[ids] = getattr(fresh, f)[ids]
+                getattr(self.stats, f)[at] = getattr(fresh, f)
         if poses is None:
             poses = np.stack([draw_layout(task, rng) for _ in ids])
         self.world.reset(ids, poses)
-        self.health[ids] = self.stats.max_health[ids]
-        self.cooldown_left[ids] = 0.0
-        self.steps[ids] = 0
-        self.episode_return[ids] = 0.0
-        self._credited[ids] = 0.0
-        self._held[0][ids], self._held[1][ids] = 0.0, 0
+        self.health[at] = self.stats.max_health[at]
+        self.cooldown_left[at] = 0.0
+        self.steps[at] = 0
+        self.episode_return[at] = 0.0
+        self._credited[at] = 0.0
+        self._held[0][at], self._held[1][at] = 0.0, 0
         N = self.num_agents
         if self.num_opponents:
-            self._rally[ids, 0] = poses[:, N:, :2].mean(axis=1)  # learners' side heads for the opponents' spawn
-            self._rally[ids, 1] = poses[:, :N, :2].mean(axis=1)
+            # the learners' side heads for the opponents' spawn
+            self._rally[at, 0] = self._put(poses[:, N:, :2].mean(axis=1))
+            self._rally[at, 1] = self._put(poses[:, :N, :2].mean(axis=1))
         self.scenario.reset(ids, rng)
 
     # ----------------------------------------------------------------- state
@@ -224,10 +263,10 @@ class VecEnv:
         """
         assert self._obs is not None, "call reset() before get_state()"
         state: dict[str, Any] = {f"world/{k}": v for k, v in self.world.get_state().items()}
-        state.update({k: getattr(self, k).copy() for k in self._ARRAYS})
-        state["held_move"], state["held_engage"] = self._held[0].copy(), self._held[1].copy()
+        state.update({k: host(copy(getattr(self, k))) for k in self._ARRAYS})
+        state["held_move"], state["held_engage"] = host(copy(self._held[0])), host(copy(self._held[1]))
         state["rng"] = self._rng.bit_generator.state
-        state.update({f"scenario/{k}": getattr(self.scenario, k).copy() for k in self.scenario.state_keys})
+        state.update({f"scenario/{k}": host(copy(getattr(self.scenario, k))) for k in self.scenario.state_keys})
         return state
 
     def set_state(self, state: dict[str, Any]) -> Obs:
@@ -241,16 +280,19 @@ class VecEnv:
         if missing:
             raise ValueError(f"env state lacks {missing}; pass what VecEnv.get_state() returned")
         for k in (*self._ARRAYS, *scenario_keys):
-            expected = getattr(self.scenario if k.startswith("scenario/") else self, k.removeprefix("scenario/")).shape
+            expected = tuple(getattr(self.scenario if k.startswith("scenario/") else self,
+                                     k.removeprefix("scenario/")).shape)
             if np.shape(state[k]) != expected:
                 raise ValueError(f"env state {k!r}: expected shape {expected} (this env), got {np.shape(state[k])}")
         self.world.set_state({k.removeprefix("world/"): v for k, v in state.items() if k.startswith("world/")})
         for k in self._ARRAYS:
-            setattr(self, k, np.array(state[k], dtype=getattr(self, k).dtype))
-        self._held = (np.array(state["held_move"], dtype=float), np.array(state["held_engage"], dtype=np.int64))
+            setattr(self, k, self._put(np.array(state[k], dtype=host(getattr(self, k)).dtype)))
+        self._held = (self._put(np.array(state["held_move"], dtype=float)),
+                      self._put(np.array(state["held_engage"], dtype=np.int64)))
         for k in self.scenario.state_keys:
-            setattr(self.scenario, k, np.array(state[f"scenario/{k}"], dtype=getattr(self.scenario, k).dtype))
-        self.stats = self._stats(self.units)
+            now = host(getattr(self.scenario, k))
+            setattr(self.scenario, k, self._put(np.array(state[f"scenario/{k}"], dtype=now.dtype)))
+        self.stats = self._stats(host(self.units))
         rng = np.random.default_rng()
         rng.bit_generator.state = state["rng"]
         self._rng = rng
@@ -259,46 +301,47 @@ class VecEnv:
 
     # ----------------------------------------------------------- observation
     def _ray_ids(self, arenas: np.ndarray | slice) -> np.ndarray | None:
-        return None if isinstance(arenas, slice) else arenas
+        return None if isinstance(arenas, slice) else host(arenas)
 
     def _line_of_sight(self, arenas: np.ndarray | slice) -> np.ndarray:
         """(n, R, R) symmetric clear-line matrix from one batched ray query (every pair: rays are cheap next to the
         bookkeeping it would take to skip the pairs out of sight)."""
-        i, j = self._pairs[:, 0], self._pairs[:, 1]
-        ok = self.world.line_of_sight(i, j, self._ray_ids(arenas))
-        clear = np.ones((len(ok), self.num_robots, self.num_robots), dtype=bool)
+        xp, (i, j) = self.xp, self._pair_rows
+        ok = self.world.line_of_sight(self._pairs[:, 0], self._pairs[:, 1], self._ray_ids(arenas))
+        clear = xp.ones((ok.shape[0], self.num_robots, self.num_robots), dtype=xp.bool, device=self.device)
         clear[:, i, j] = ok
         clear[:, j, i] = ok
         return clear
 
     def _lidar(self, arenas: np.ndarray | slice, poses: np.ndarray) -> np.ndarray:
         """(n, N, rays) normalised range readings (1 = nothing within lidar_range)."""
-        n, N, K = len(poses), self.num_agents, self.task.lidar_rays
+        xp, n, N, K = self.xp, poses.shape[0], self.num_agents, self.task.lidar_rays
         angles = poses[:, :N, 2:3] + self._lidar_dirs  # (n, N, K)
-        vec = np.stack([np.cos(angles), np.sin(angles), np.zeros_like(angles)], axis=-1) * self.task.lidar_range
+        vec = xp.stack([xp.cos(angles), xp.sin(angles), xp.zeros_like(angles)], axis=-1) * self.task.lidar_range
         robots = np.broadcast_to(np.arange(N).repeat(K), (n, N * K))
-        dist = self.world.ray_from_robots(robots, vec.reshape(n, -1, 3), self._ray_ids(arenas))
-        dist = np.where(dist < 0, 1.0, np.minimum(dist, 1.0))
-        return dist.reshape(n, N, K)
+        dist = self.world.ray_from_robots(robots, xp.reshape(vec, (n, -1, 3)), self._ray_ids(arenas))
+        dist = xp.where(dist < 0, 1.0, xp.clip(dist, None, 1.0))
+        return xp.reshape(dist, (n, N, K))
 
     def _sense_landmarks(self, arenas: np.ndarray | slice, poses: np.ndarray, alive: np.ndarray,
                          stats: UnitStats) -> np.ndarray:
         """(n, N, L) bool: learner k senses landmark l (sight radius and FOV, then one batched ray query for
         occlusion, cast only for the pairs within sight and FOV: most landmarks are out of sight in big arenas)."""
-        n, N, L = len(poses), self.num_agents, self.num_landmarks
+        xp, dev, n, N, L = self.xp, self.device, poses.shape[0], self.num_agents, self.num_landmarks
         landmarks = self.scenario.landmarks[arenas]
-        near = point_visibility(poses[:, :N], alive[:, :N], stats.sight[:, :N], stats.fov[:, :N],
-                                landmarks, np.ones((n, N, L), dtype=bool)).reshape(n, N * L)
-        K = int(near.sum(axis=1).max(initial=0))
+        near = xp.reshape(point_visibility(poses[:, :N], alive[:, :N], stats.sight[:, :N], stats.fov[:, :N], landmarks,
+                                           xp.ones((n, N, L), dtype=xp.bool, device=dev)), (n, N * L))
+        K = int(xp.max(xp.sum(xp.astype(near, xp.int64), axis=1))) if n else 0
         if K == 0:
-            return near.reshape(n, N, L)
-        pick = np.argsort(~near, axis=1, kind="stable")[:, :K]  # (n, K) candidate pairs first; the rest is padding
-        points = np.concatenate([np.take_along_axis(landmarks, (pick % L)[..., None], axis=1),
-                                 np.full((n, K, 1), SIGHT_HEIGHT)], axis=-1)
-        clear = np.ones((n, N * L), dtype=bool)
-        np.put_along_axis(clear, pick, self.world.line_of_sight_to_points(pick // L, points, self._ray_ids(arenas)),
-                          axis=1)
-        return (near & clear).reshape(n, N, L)
+            return xp.reshape(near, (n, N, L))
+        pick = xp.argsort(xp.astype(~near, xp.int8), axis=1, stable=True)[:, :K]  # (n, K) candidates first
+        landmark = xp.broadcast_to((pick % L)[..., None], (n, K, 2))
+        points = xp.concat([xp.take_along_axis(landmarks, landmark, axis=1),
+                            xp.full((n, K, 1), SIGHT_HEIGHT, dtype=landmarks.dtype, device=dev)], axis=-1)
+        clear = xp.ones((n, N * L), dtype=xp.bool, device=dev)
+        put_along_axis(xp, clear, pick, self.world.line_of_sight_to_points(host(pick // L), points,
+                                                                           self._ray_ids(arenas)), axis=1)
+        return xp.reshape(near & clear, (n, N, L))
 
     def observe(self, arenas: np.ndarray | None = None) -> Obs:
         """Sense, and build every learner's observation and the engage masks of all robots, from the current state.
@@ -310,6 +353,7 @@ class VecEnv:
                 self._observe(slice(None))
             return obs
         assert self._obs is not None, "observe(arenas) updates the last observation: call observe() first"
+        arenas = self._put(arenas)
         obs, seen, mask, health_frac, state_rows, poses = self._observe(arenas)
         for k, v in obs.items():
             self._obs[k][arenas] = v
@@ -321,7 +365,7 @@ class VecEnv:
                                                           np.ndarray]:
         """The observation of some arenas, and the robots' sensing, engage masks, health fractions, true entity
         rows and poses that the built-in controllers and `state()` read."""
-        task, N, R = self.task, self.num_agents, self.num_robots
+        task, xp, dev, N, R = self.task, self.xp, self.device, self.num_agents, self.num_robots
         poses = self.world.robot_poses()[arenas]
         vel = self.world.robot_velocities()[arenas]
         alive = self.alive[arenas]
@@ -331,37 +375,37 @@ class VecEnv:
         seen = visibility(pairs, alive, stats.sight, stats.fov, clear)
         if task.opponent_full_info:
             seen[:, N:] = alive[:, N:, None]
-            seen[:, np.arange(N, R), np.arange(N, R)] = False
+            seen[:, xp.arange(N, R, device=dev), xp.arange(N, R, device=dev)] = False
         health_frac = self.health[arenas] / stats.max_health
-        cool_frac = np.clip(self.cooldown_left[arenas] / stats.cooldown, 0.0, 1.0)
-        learners = np.arange(N)
+        cool_frac = xp.clip(self.cooldown_left[arenas] / stats.cooldown, 0.0, 1.0)
+        learners, slots = self._learner_slots
         rows = entity_rows(poses, vel, health_frac, cool_frac, self.team, units, alive, stats.sight,
-                           learners, self.slots[:N])
-        sensed = seen[:, learners[:, None], self.slots[:N]]  # (n, N, R - 1)
-        landmark_seen = np.zeros((len(poses), N, self.num_landmarks), dtype=bool)
+                           learners[:, 0], slots)
+        sensed = seen[:, learners, slots]  # (n, N, R - 1)
+        landmark_seen = xp.zeros((poses.shape[0], N, self.num_landmarks), dtype=xp.bool, device=dev)
         if self.num_landmarks:
             landmark_seen = self._sense_landmarks(arenas, poses, alive, stats)
-            rows = np.concatenate([rows, point_rows(poses[:, :N], vel[:, :N], self.scenario.landmarks[arenas],
-                                                    stats.sight[:, :N])], axis=2, dtype=np.float32)
-            sensed = np.concatenate([sensed, landmark_seen], axis=2)  # (n, N, M)
+            points = point_rows(poses[:, :N], vel[:, :N], self.scenario.landmarks[arenas], stats.sight[:, :N])
+            rows = xp.concat([rows, xp.astype(points, xp.float32)], axis=2)
+            sensed = xp.concat([sensed, landmark_seen], axis=2)  # (n, N, M)
         mask = self.scenario.engage_mask(arenas, poses, pairs, alive, seen, clear, landmark_seen)
         own_v = body_frame(poses[:, :N], vel[:, :N, None, :2])[:, :, 0] / SPEED_SCALE
-        own = np.concatenate([
+        own = xp.concat([
             health_frac[:, :N, None], cool_frac[:, :N, None], own_v, vel[:, :N, 2:3] / YAW_RATE_SCALE,
-            np.sin(poses[:, :N, 2:3]), np.cos(poses[:, :N, 2:3]),
+            xp.sin(poses[:, :N, 2:3]), xp.cos(poses[:, :N, 2:3]),
             poses[:, :N, 0:1] / (task.arena_width / 2), poses[:, :N, 1:2] / (task.arena_height / 2),
-            np.eye(len(UNIT_NAMES))[units[:, :N]],
+            xp.eye(len(UNIT_NAMES), dtype=poses.dtype, device=dev)[units[:, :N]],
             stats.weapon_range[:, :N, None] / 3.0, stats.sight[:, :N, None] / 5.0,
         ], axis=-1)
         if task.lidar_rays:
-            own = np.concatenate([own, self._lidar(arenas, poses)], axis=-1)
+            own = xp.concat([own, self._lidar(arenas, poses)], axis=-1)
         own = own * alive[:, :N, None]
         obs = {
-            "own": own.astype(np.float32),
+            "own": xp.astype(own, xp.float32),
             "entities": rows * sensed[..., None],
             "entity_mask": sensed,
-            "engage_mask": mask[:, :N].copy(),  # the caller may write into it; the rules read self._mask
-            "alive": alive[:, :N].copy(),
+            "engage_mask": copy(mask[:, :N]),  # the caller may write into it; the rules read self._mask
+            "alive": copy(alive[:, :N]),
         }
         return obs, seen, mask, health_frac, rows, poses
 
@@ -369,24 +413,27 @@ class VecEnv:
         """Agent-specific global state for a centralised critic: each agent's own features and the true,
         unmasked rows of every entity, (B, N, d_own) and (B, N, M, d_ent), plus `flat` (B, N, d_state)."""
         assert self._obs is not None, "call reset() first"
-        own, ents = self._obs["own"], self._state_rows
-        flat = np.concatenate([own, ents.reshape(*ents.shape[:2], -1)], axis=-1)
-        return {"own": own, "entities": ents, "entity_mask": np.ones(ents.shape[:3], dtype=bool), "flat": flat}
+        xp, own, ents = self.xp, self._obs["own"], self._state_rows
+        flat = xp.concat([own, xp.reshape(ents, (*ents.shape[:2], -1))], axis=-1)
+        return {"own": own, "entities": ents,
+                "entity_mask": xp.ones(tuple(ents.shape[:3]), dtype=xp.bool, device=self.device), "flat": flat}
 
     # ------------------------------------------------------------------ step
     def _check_actions(self, move: np.ndarray, engage: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         B, N = self.num_envs, self.num_agents
-        move, engage = np.asarray(move), np.asarray(engage)
-        if move.shape != (B, N, 2):
-            raise ValueError(f"move: expected shape {(B, N, 2)} (arenas, agents, wheels), got {move.shape}")
-        if engage.shape != (B, N):
-            raise ValueError(f"engage: expected shape {(B, N)} (arenas, agents), got {engage.shape}")
-        return check_move(move), check_engage(engage, self.num_entities)
+        move, engage = (a if _is_tensor(a) else np.asarray(a) for a in (move, engage))
+        if tuple(move.shape) != (B, N, 2):
+            raise ValueError(f"move: expected shape {(B, N, 2)} (arenas, agents, wheels), got {tuple(move.shape)}")
+        if tuple(engage.shape) != (B, N):
+            raise ValueError(f"engage: expected shape {(B, N)} (arenas, agents), got {tuple(engage.shape)}")
+        return self._put(check_move(move)), self._put(check_engage(engage, self.num_entities))
 
     def opponent_actions(self) -> tuple[np.ndarray, np.ndarray]:
         """The opponents' moves (B, E, 2) and engagements (B, E) for this step."""
         if not self.num_opponents:
-            return np.zeros((self.num_envs, 0, 2)), np.zeros((self.num_envs, 0), dtype=np.int64)
+            xp, dev = self.xp, self.device
+            return (xp.zeros((self.num_envs, 0, 2), dtype=xp.float64, device=dev),
+                    xp.zeros((self.num_envs, 0), dtype=xp.int64, device=dev))
         return self.team_actions(1, self.task.opponent, hold=True)
 
     def team_actions(self, team: int, controller: str = "scripted", hold: bool = False) -> tuple[np.ndarray, np.ndarray]:
@@ -397,11 +444,12 @@ class VecEnv:
             raise ValueError(f"team must be 0 or 1 and controller scripted|random|static, got {team}, {controller!r}")
         N, R = self.num_agents, self.num_robots
         members = np.arange(N) if team == 0 else np.arange(N, R)
+        at = self._put(members)
         view = TeamView(
             members=members, poses=self._poses, alive=self.alive, health_frac=self._health_frac,
-            known=self._seen[:, members], mask=self._mask[:, members], slots=self.slots[members],
-            enemy=self.team != team, heals=self.stats.heals[:, members],
-            weapon_range=self.stats.weapon_range[:, members], rally=self._rally[:, team],
+            known=self._seen[:, at], mask=self._mask[:, at], slots=self.slots[members],
+            enemy=self.team != team, heals=self.stats.heals[:, at],
+            weapon_range=self.stats.weapon_range[:, at], rally=self._rally[:, team],
         )
         if controller == "static":
             return static_policy(view, self._rng)
@@ -413,8 +461,8 @@ class VecEnv:
         move, engage = scripted(view, self._difficulty, self._rng)
         if hold and self._difficulty.reaction_steps > 1:  # reaction delay: decide only every few steps
             decide = (self.steps % self._difficulty.reaction_steps == 0)[:, None]
-            move = np.where(decide[..., None], move, self._held[0])
-            engage = np.where(decide, engage, 0)
+            move = self.xp.where(decide[..., None], move, self._held[0])
+            engage = self.xp.where(decide, engage, 0)
             self._held = (move, self._held[1])
         return move, engage
 
@@ -434,44 +482,45 @@ class VecEnv:
         """
         assert self._obs is not None, "call reset() before step()"
         move, engage = self._check_actions(move, engage)
-        N = self.num_agents
+        xp, N = self.xp, self.num_agents
         opp_move, opp_engage = self.opponent_actions()
-        all_engage = np.concatenate([engage, opp_engage], axis=1)
+        all_engage = xp.concat([engage, opp_engage], axis=1)
         alive_before = self.alive
         fired, invalid, target = self.scenario.act(all_engage, self._mask)
-        faulted = self.world.step(np.concatenate([move, opp_move], axis=1))
+        faulted = self._put(self.world.step(xp.concat([move, opp_move], axis=1)))
         self.steps += 1
         alive = self.alive
         reward, ended, won, extra = self.scenario.outcome(alive_before)
-        reward = np.where(faulted, 0.0, reward)
+        reward = xp.where(faulted, 0.0, reward)
         self.episode_return += reward
         terminated = ended & ~faulted
         truncated = ((self.steps >= self.task.episode_limit) | faulted) & ~terminated
         done = terminated | truncated
         info: dict[str, Any] = {
-            "invalid_engagements": invalid[:, :N].astype(np.int64),
-            "engaged": fired[:, :N].copy(),
+            "invalid_engagements": xp.astype(invalid[:, :N], xp.int64),
+            "engaged": copy(fired[:, :N]),
             # every robot's engagement this step, opponents too: the robot index engaged, -1 for none
             "engage_target": target,
             "physics_faults": faulted,
             "episode_done": done,
             "battle_won": won & done,
-            "dead_allies": (~alive[:, :N]).sum(axis=1),
-            "dead_enemies": (~alive[:, N:]).sum(axis=1),
-            "episode_return": self.episode_return.copy(),
-            "episode_length": self.steps.copy(),
+            "dead_allies": xp.sum(xp.astype(~alive[:, :N], xp.int64), axis=1),
+            "dead_enemies": xp.sum(xp.astype(~alive[:, N:], xp.int64), axis=1),
+            "episode_return": copy(self.episode_return),
+            "episode_length": copy(self.steps),
             **extra,
         }
         obs = self._obs = self.observe()  # state() below reads the new observation
-        if done.any():
-            ids = np.flatnonzero(done)
-            info["final_obs"] = {k: v.copy() for k, v in obs.items()}
-            info["final_state"] = {k: v.copy() for k, v in self.state().items()}
+        if bool(xp.any(done)):
+            ids = np.flatnonzero(host(done))
+            info["final_obs"] = {k: copy(v) for k, v in obs.items()}
+            info["final_state"] = {k: copy(v) for k, v in self.state().items()}
             # the ended arenas' last physical state, before the reset overwrites it
-            info["final_poses"] = self.world.robot_poses()
-            info["final_health"] = self.health.copy()
-            info["final_alive"] = alive.copy()
+            info["final_poses"] = copy(self._put(self.world.robot_poses()))
+            info["final_health"] = copy(self.health)
+            info["final_alive"] = copy(alive)
             self._reset_arenas(ids)
             obs = self.observe(ids)
-        team_reward = np.repeat(reward[:, None], N, axis=1).astype(np.float32)
-        return (obs, team_reward, np.repeat(terminated[:, None], N, axis=1), np.repeat(truncated[:, None], N, axis=1), info)
+        team_reward = xp.astype(xp.broadcast_to(reward[:, None], (self.num_envs, N)), xp.float32)
+        return (obs, team_reward, copy(xp.broadcast_to(terminated[:, None], (self.num_envs, N))),
+                copy(xp.broadcast_to(truncated[:, None], (self.num_envs, N))), info)

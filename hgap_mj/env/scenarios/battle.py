@@ -6,6 +6,7 @@ from typing import Any
 
 import numpy as np
 
+from hgap_mj.env.arrays import copy, host
 from hgap_mj.env.engagement import engage_mask, resolve
 from hgap_mj.env.scenarios import Scenario
 from hgap_mj.env.sensing import PairGeometry
@@ -22,27 +23,28 @@ class Battle(Scenario):
                            env.stats.take(arenas), env.team, env.slots)
 
     def act(self, engage: np.ndarray, mask: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        env, N = self.env, self.env.num_agents
+        env, xp, N = self.env, self.env.xp, self.env.num_agents
         alive_before = env.alive
-        self._enemy_health_before = env.health[:, N:].copy()
+        self._enemy_health_before = copy(env.health[:, N:])
         env.health, fired, invalid = resolve(engage, mask, env.health, env.stats, env.slots)
-        env.cooldown_left = np.where(fired, env.stats.cooldown, env.cooldown_left - env.task.physics.control_dt)
-        env.world.disable(alive_before & (env.health <= 0))
-        target = np.where(fired, env.slots[np.arange(env.num_robots), np.maximum(engage - 1, 0)], -1)
+        env.cooldown_left = xp.where(fired, env.stats.cooldown, env.cooldown_left - env.task.physics.control_dt)
+        env.world.disable(host(alive_before & (env.health <= 0)))
+        robots = xp.arange(env.num_robots, device=env.device)
+        target = xp.where(fired, env._slots[robots, xp.clip(engage - 1, 0, None)], -1)
         return fired, invalid, target
 
     def outcome(self, alive_before: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
-        env, task, N, E = self.env, self.env.task, self.env.num_agents, self.env.num_opponents
+        env, xp, task, N, E = self.env, self.env.xp, self.env.task, self.env.num_agents, self.env.num_opponents
         alive = env.alive
-        kills = (alive_before & ~alive)[:, N:].sum(axis=1)
+        kills = xp.sum(xp.astype((alive_before & ~alive)[:, N:], xp.float64), axis=1)  # float64 in torch too
         # damage credited to the learners per enemy this episode, capped at its max health, so that enemy
         # heals cannot push an episode's return past reward_scale
-        credited = np.minimum(env._credited + np.maximum(self._enemy_health_before - env.health[:, N:], 0.0),
+        credited = xp.minimum(env._credited + xp.clip(self._enemy_health_before - env.health[:, N:], 0.0, None),
                               env.stats.max_health[:, N:])
-        damage = (credited - env._credited).sum(axis=1)
+        damage = xp.sum(credited - env._credited, axis=1)
         env._credited = credited
-        won = ~alive[:, N:].any(axis=1)
-        lost = ~alive[:, :N].any(axis=1)
-        max_reward = env.stats.max_health[:, N:].sum(axis=1) + task.reward_kill * E + task.reward_win
-        raw = damage + task.reward_kill * kills + task.reward_win * (won & ~lost)
+        won = ~xp.any(alive[:, N:], axis=1)
+        lost = ~xp.any(alive[:, :N], axis=1)
+        max_reward = xp.sum(env.stats.max_health[:, N:], axis=1) + task.reward_kill * E + task.reward_win
+        raw = damage + task.reward_kill * kills + task.reward_win * xp.astype(won & ~lost, xp.float64)
         return raw / max_reward * task.reward_scale, won | lost, won & ~lost, {}

@@ -23,6 +23,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from hgap_mj.env.arrays import add_at, copy, host
 from hgap_mj.env.opponents import steer
 from hgap_mj.env.scenarios import Scenario
 from hgap_mj.env.sensing import PairGeometry
@@ -49,24 +50,26 @@ class Spread(Scenario):
         self.num_landmarks = env.task.num_landmarks
         super().__init__(env)
         self._radius = np.array([get_unit(name).chassis_radius for name in UNIT_NAMES])  # per unit type
-        self._claims = np.full((env.num_envs, env.num_agents), -1)
-        self.distance_sum = np.zeros(env.num_envs)  # (B,) the distance term's sum at the end of the last step
+        self._claims = env._put(np.full((env.num_envs, env.num_agents), -1))
+        self.distance_sum = env._put(np.zeros(env.num_envs))  # (B,) the distance term's sum at the end of the last step
 
     def reset(self, ids: np.ndarray, rng: np.random.Generator) -> None:
         """Scatter each arena's landmarks, far enough apart that all of them can be covered at once."""
-        gap = 2 * self.env.task.spread_radius + 0.4  # two of the largest chassis fit on neighbouring landmarks
-        for b in ids:
-            self.landmarks[b] = scatter_points(self.env.task, self.num_landmarks, gap, LANDMARK_CLEARANCE, rng)
-        self.distance_sum[ids] = self.distances(ids).min(axis=1).sum(axis=1)
+        env, xp = self.env, self.env.xp
+        gap = 2 * env.task.spread_radius + 0.4  # two of the largest chassis fit on neighbouring landmarks
+        points = [scatter_points(env.task, self.num_landmarks, gap, LANDMARK_CLEARANCE, rng) for _ in ids]
+        at = env._put(ids)
+        self.landmarks[at] = env._put(np.stack(points).reshape(len(ids), self.num_landmarks, 2))
+        self.distance_sum[at] = xp.sum(xp.min(self.distances(at), axis=1), axis=1)
 
     def place_landmarks(self, points: np.ndarray) -> dict[str, np.ndarray]:
         """Put every arena's landmarks at `points` (B, L, 2) and return the new observation: hand-made scenes for
         tests and demos, after `VecEnv.reset_to` (which draws landmarks of its own)."""
-        points = np.asarray(points, dtype=np.float64)
-        if points.shape != self.landmarks.shape or not np.isfinite(points).all():
-            raise ValueError(f"landmarks must be finite with shape {self.landmarks.shape}, got {points.shape}")
-        self.landmarks[...] = points
-        self.distance_sum[...] = self.distances().min(axis=1).sum(axis=1)
+        points, xp = np.asarray(host(points), dtype=np.float64), self.env.xp
+        if points.shape != tuple(self.landmarks.shape) or not np.isfinite(points).all():
+            raise ValueError(f"landmarks must be finite with shape {tuple(self.landmarks.shape)}, got {points.shape}")
+        self.landmarks[...] = self.env._put(points)
+        self.distance_sum[...] = xp.sum(xp.min(self.distances(), axis=1), axis=1)
         self.env._obs = self.env.observe()
         return self.env._obs
 
@@ -76,70 +79,80 @@ class Spread(Scenario):
     def engage_mask(self, arenas: np.ndarray | slice, poses: np.ndarray, pairs: PairGeometry, alive: np.ndarray,
                     seen: np.ndarray, clear: np.ndarray, landmark_seen: np.ndarray) -> np.ndarray:
         """Claims only: robot columns are never valid, a landmark column is valid while that landmark is sensed."""
-        B, R = alive.shape
-        return np.concatenate([np.ones((B, R, 1), bool), np.zeros((B, R, R - 1), bool), landmark_seen], axis=-1)
+        xp, dev, (B, R) = self.env.xp, self.env.device, tuple(alive.shape)
+        none = xp.ones((B, R, 1), dtype=xp.bool, device=dev)
+        return xp.concat([none, xp.zeros((B, R, R - 1), dtype=xp.bool, device=dev), landmark_seen], axis=-1)
 
     def act(self, engage: np.ndarray, mask: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Record this step's claims (landmark index per learner, -1 for none); no robot is engaged."""
-        allowed = np.take_along_axis(mask, engage[..., None], axis=-1)[..., 0]
+        xp = self.env.xp
+        allowed = xp.take_along_axis(mask, engage[..., None], axis=-1)[..., 0]
         fired = allowed & (engage > 0)
-        self._claims = np.where(fired, engage - self._first_landmark_column(), -1)
-        return fired, ~allowed, np.full(engage.shape, -1)
+        self._claims = xp.where(fired, engage - self._first_landmark_column(), -1)
+        return fired, ~allowed, xp.full(tuple(engage.shape), -1, dtype=xp.int64, device=self.env.device)
 
     def distances(self, arenas: np.ndarray | slice = slice(None)) -> np.ndarray:
         """(n, N, L) distance (m) from each learner to each landmark of `arenas` (all by default)."""
         xy = self.env.robot_poses()[arenas, : self.env.num_agents, :2]
-        return np.linalg.norm(xy[:, :, None] - self.landmarks[arenas, None], axis=-1)
+        return self.env.xp.linalg.vector_norm(xy[:, :, None] - self.landmarks[arenas, None], axis=-1)
 
     def collisions(self) -> np.ndarray:
         """(B,) robot pairs in contact: both chassis report contact with another robot and they are that close."""
-        world = self.env.world
-        touching = world.robot_contacts() > 0  # (B, R)
-        i, j = self.env._pairs[:, 0], self.env._pairs[:, 1]
-        xy = world.robot_poses()[..., :2]
-        radii = self._radius[world.units]  # (B, R)
-        close = np.linalg.norm(xy[:, i] - xy[:, j], axis=-1) <= radii[:, i] + radii[:, j] + CONTACT_SLACK
-        return (touching[:, i] & touching[:, j] & close).sum(axis=1)
+        env, xp = self.env, self.env.xp
+        touching = env._put(env.world.robot_contacts()) > 0  # (B, R)
+        i, j = env._pair_rows
+        xy = env.robot_poses()[..., :2]
+        radii = env._put(self._radius[env.world.units])  # (B, R)
+        close = xp.linalg.vector_norm(xy[:, i] - xy[:, j], axis=-1) <= radii[:, i] + radii[:, j] + CONTACT_SLACK
+        return xp.sum(xp.astype(touching[:, i] & touching[:, j] & close, xp.int64), axis=1)
 
     def outcome(self, alive_before: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
-        task, B, L = self.env.task, self.env.num_envs, self.num_landmarks
+        env, xp, dev = self.env, self.env.xp, self.env.device
+        task, B, L = env.task, env.num_envs, self.num_landmarks
         dist = self.distances()
-        nearest = dist.min(axis=1)  # (B, L)
+        nearest = xp.min(dist, axis=1)  # (B, L)
         claimed = self._claims >= 0
-        on_claim = claimed & (np.take_along_axis(dist, np.maximum(self._claims, 0)[..., None], axis=-1)[..., 0]
+        on_claim = claimed & (xp.take_along_axis(dist, xp.clip(self._claims, 0, None)[..., None], axis=-1)[..., 0]
                               <= task.spread_radius)
-        claimers = np.zeros((B, L), dtype=np.int64)
-        np.add.at(claimers, (np.arange(B)[:, None].repeat(self._claims.shape[1], 1)[claimed], self._claims[claimed]), 1)
+        claimers = xp.zeros((B, L), dtype=xp.int64, device=dev)
+        arena = xp.broadcast_to(xp.arange(B, device=dev)[:, None], tuple(self._claims.shape))
+        add_at(xp, claimers, (arena[claimed], self._claims[claimed]),
+               xp.ones(int(xp.sum(xp.astype(claimed, xp.int64))), dtype=xp.int64, device=dev))
         collisions = self.collisions()
-        distance_sum = nearest.sum(axis=1)
+        distance_sum = xp.sum(nearest, axis=1)
         progress, self.distance_sum = self.distance_sum - distance_sum, distance_sum
+        def real(counts: Any) -> Any:  # float64 in both namespaces (torch would make float x int64 float32)
+            return xp.astype(counts, xp.float64)
+
         terms = {
             "distance": -task.spread_distance_weight * distance_sum,
-            "collision": -task.spread_collision_penalty * collisions,
-            "claim": task.spread_claim_bonus * on_claim.sum(axis=1),
-            "conflict": -task.spread_conflict_penalty * np.maximum(claimers - 1, 0).sum(axis=1),
+            "collision": -task.spread_collision_penalty * real(collisions),
+            "claim": task.spread_claim_bonus * real(xp.sum(xp.astype(on_claim, xp.int64), axis=1)),
+            "conflict": -task.spread_conflict_penalty * real(xp.sum(xp.clip(claimers - 1, 0, None), axis=1)),
             "progress": task.spread_progress_weight * progress,
         }
         reward = sum(terms.values())
         info = {
-            "coverage": (nearest <= task.spread_radius).mean(axis=1),
+            "coverage": xp.mean(xp.astype(nearest <= task.spread_radius, xp.float64), axis=1),
             "collisions": collisions,
-            "claims": self._claims.copy(),
+            "claims": copy(self._claims),
             **{f"reward/{k}": v for k, v in terms.items()},
         }
-        return reward, np.zeros(B, bool), np.zeros(B, bool), info
+        return reward, xp.zeros(B, dtype=xp.bool, device=dev), xp.zeros(B, dtype=xp.bool, device=dev), info
 
     def scripted(self, members: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """A greedy baseline: head for the nearest sensed landmark and claim it once on it; with none in sight,
         turn on the spot to look around."""
-        env = self.env
+        env, xp, dev = self.env, self.env.xp, self.env.device
+        members = env._put(members)
         dist = self.distances()[:, members]  # (B, K, L)
         seen = env._mask[:, members, self._first_landmark_column():]
-        target = np.where(seen, dist, np.inf).argmin(axis=-1)  # (B, K)
-        has = seen.any(axis=-1)
-        goal = np.take_along_axis(self.landmarks, target[..., None].repeat(2, -1), axis=1)  # (B, K, 2)
+        target = xp.argmin(xp.where(seen, dist, xp.inf), axis=-1)  # (B, K)
+        has = xp.any(seen, axis=-1)
+        goal = xp.take_along_axis(self.landmarks, xp.broadcast_to(target[..., None], (*target.shape, 2)), axis=1)
         poses = env.robot_poses()[:, members]
-        move = np.where(has[..., None], steer(poses, goal, np.zeros(has.shape), np.zeros(has.shape)),
-                        np.array([-0.5, 0.5]))
-        here = np.take_along_axis(dist, target[..., None], axis=-1)[..., 0] <= env.task.spread_radius
-        return move, np.where(has & here, target + self._first_landmark_column(), 0)
+        still = xp.zeros(tuple(has.shape), dtype=poses.dtype, device=dev)
+        look_around = xp.asarray([-0.5, 0.5], dtype=poses.dtype, device=dev)
+        move = xp.where(has[..., None], steer(poses, goal, still, still), look_around)
+        here = xp.take_along_axis(dist, target[..., None], axis=-1)[..., 0] <= env.task.spread_radius
+        return move, xp.where(has & here, target + self._first_landmark_column(), 0)
