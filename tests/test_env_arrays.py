@@ -9,6 +9,8 @@ import torch
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from env_helpers import use_torch_readouts
+
 from hgap_mj.env.engagement import UnitStats, engage_mask, resolve
 from hgap_mj.env.opponents import DIFFICULTIES, TeamView, random_policy, scripted, static_policy
 from hgap_mj.env.sensing import entity_rows, pair_geometry, point_rows, point_visibility, visibility
@@ -115,42 +117,6 @@ def test_the_scenes_exercise_every_rule():
     assert any((o["health"] > scene(seed)["health"]).any() for seed, o in enumerate(out))  # a heal
 
 
-class TorchReadouts:
-    """A `mujoco.batch` world whose readouts (poses, velocities, contacts, sensors, rays) are torch tensors on
-    `dev`, as a GPU backend's are: the env above it then keeps every array of its own on that device."""
-
-    def __init__(self, world, dev: str):
-        self._world, self._dev = world, dev
-
-    def __getattr__(self, name):
-        return getattr(self._world, name)
-
-    def _t(self, x):
-        return torch.as_tensor(x, device=self._dev)
-
-    def robot_poses(self):
-        return self._t(self._world.robot_poses())
-
-    def robot_velocities(self):
-        return self._t(self._world.robot_velocities())
-
-    def robot_contacts(self):
-        return self._t(self._world.robot_contacts())
-
-    def line_of_sight(self, observers, targets, ids=None):
-        return self._t(self._world.line_of_sight(observers, targets, ids))
-
-    def line_of_sight_to_points(self, observers, points, ids=None):
-        return self._t(self._world.line_of_sight_to_points(observers, points.cpu().numpy(), ids))
-
-    def ray_from_robots(self, robots, vectors, ids=None):
-        return self._t(self._world.ray_from_robots(robots, vectors.cpu().numpy(), ids))
-
-    def step(self, commands=None):
-        assert isinstance(commands, torch.Tensor) and commands.device.type == self._dev  # nothing left the device
-        return self._t(self._world.step(commands.cpu().numpy()))
-
-
 ENV_CASES = [("arena_5v5", {}, "scripted"), ("arena_5v5", {"opponent_difficulty": "hard"}, "random"),
              ("arena_5v5_fullinfo", {}, "scripted"), ("arena_hetero_5v5", {}, "scripted"),
              ("arena_3v3", {"lidar_rays": 8}, "random"), ("spread_6", {}, "scripted")]
@@ -164,13 +130,11 @@ def test_the_env_on_torch_tensors_steps_as_on_numpy(monkeypatch, dev, task, over
     (physics rows, env arrays, RNG), both take the same actions, and what they return agrees: booleans and
     integers exactly, floats to rounding. Every array the torch env returns is a tensor on `dev`."""
     import hgap_mj
-    import hgap_mj.env.vec_env as vec_env
 
     B, steps = 6, 120
     overrides = {"episode_limit": 50, **overrides}  # every arena ends an episode at least twice
     ref = hgap_mj.make_vec_env(task, B, nthread=1, seed=3, **overrides)
-    world_of = vec_env.make_world
-    monkeypatch.setattr(vec_env, "make_world", lambda *a, **k: TorchReadouts(world_of(*a, **k), dev))
+    use_torch_readouts(monkeypatch, dev)
     env = hgap_mj.make_vec_env(task, B, nthread=1, seed=3, **overrides)
     assert env.xp is not np and env.device.type == dev
     ref.reset(3)

@@ -93,3 +93,23 @@ def test_run_on_a_device_resumes_there_exactly_and_its_checkpoint_acts_on_the_cp
     assert next(actor.parameters()).device.type == "cpu"
     res = evaluate_policy(actor, env, episodes=2, seed=0)
     assert res.episodes == 2 and 0.0 <= res.win_rate <= 1.0
+
+
+@pytest.mark.parametrize("algo, config", [(MAPPO, mappo_config), (MADDPG, maddpg_config)])
+def test_training_on_an_env_whose_arrays_are_tensors_matches_the_numpy_env(monkeypatch, tmp_path: Path, algo,
+                                                                             config) -> None:
+    """MAPPO and MADDPG, their evaluations and a recording, on an env whose observations, rewards and infos are
+    torch tensors (what a world on the learner's GPU gives; here on the CPU): the run takes them as they are and
+    gives the numpy env's metrics, to the bit (torch's float64 maths differ from numpy's at most in the last
+    bits, which the float32 observations round away)."""
+    from env_helpers import use_torch_readouts
+
+    from viz.hooks import EvalRecorder
+
+    ref = train(algo, config(tmp_path / "numpy"))
+    use_torch_readouts(monkeypatch, "cpu")
+    got = train(algo, config(tmp_path / "torch"), eval_observer=EvalRecorder(every=1).evaluation)
+    assert list(Path(got["run_dir"]).glob("recordings/*.rrd"))
+    want_rows, got_rows = metric_rows(ref["run_dir"]), metric_rows(got["run_dir"])
+    assert len(got_rows) == len(want_rows) > 1
+    assert got_rows == want_rows

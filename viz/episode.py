@@ -46,6 +46,7 @@ from typing import Any
 
 import numpy as np
 
+from hgap_mj.env.arrays import host, on_host
 from hgap_mj.sim import UNIT_NAMES
 from viz.scene import SceneInfo
 
@@ -177,6 +178,7 @@ class EpisodeRecorder:
             return
         if self._cur is not None and self._cur.poses:
             self._cut()  # a reset in the middle of an episode ends it here
+        obs = on_host(obs)
         self._last_obs, self._last_hidden = obs, None
         self._begin(obs, seed)
 
@@ -195,6 +197,7 @@ class EpisodeRecorder:
         if cur is None:
             return
         a = self.arena
+        obs, reward, info = on_host(obs), on_host(reward), on_host(info)
         if actor_out is not None:
             rows = self._agent_rows
             if actor_out.attention is not None:  # the attention the policy used belongs to the state it acted on
@@ -259,27 +262,24 @@ class EpisodeRecorder:
         """The arena's current state (``obs``: the observation of it)."""
         env, a = self.env, self.arena
         snap = {
-            "poses": env.robot_poses()[a].copy(),
-            "heights": env.world.robot_heights()[a].copy(),
-            "health": env.health[a].copy(),
-            "alive": env.alive[a].copy(),
+            "poses": host(env.robot_poses())[a].copy(),
+            "heights": host(env.world.robot_heights())[a].copy(),
+            "health": host(env.health)[a].copy(),
+            "alive": host(env.alive)[a].copy(),
             "seen": self._sensed(obs),
         }
         if self.critic is not None:
-            state = env.state()
+            state = on_host(env.state())
             snap["state_own"], snap["state_entities"] = state["own"][a].copy(), state["entities"][a].copy()
         return snap
 
     def _begin(self, obs: dict[str, np.ndarray], seed: int | None) -> None:
         env, a = self.env, self.arena
         static = {
-            "landmarks": env.scenario.landmarks[a].copy(),  # drawn at the reset, fixed for the episode
-            "units": tuple(UNIT_NAMES[u] for u in env.units[a]),
-            "max_health": env.stats.max_health[a].copy(),
-            "sight": env.stats.sight[a].copy(),
-            "fov": env.stats.fov[a].copy(),
-            "weapon_range": env.stats.weapon_range[a].copy(),
-            "heals": env.stats.heals[a].copy(),
+            "landmarks": host(env.scenario.landmarks)[a].copy(),  # drawn at the reset, fixed for the episode
+            "units": tuple(UNIT_NAMES[u] for u in host(env.units)[a]),
+            **{k: host(getattr(env.stats, k))[a].copy()
+               for k in ("max_health", "sight", "fov", "weapon_range", "heals")},
         }
         self._cur = _Building(len(self.episodes), seed, static)
         self._append_state(self._snapshot(obs), self._no_target, 0.0)

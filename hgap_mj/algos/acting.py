@@ -33,13 +33,14 @@ def net_device(net: torch.nn.Module) -> torch.device:
     return next(net.parameters()).device
 
 
-def on_device(x: np.ndarray, device: torch.device) -> Tensor:
-    """A host array as a tensor on ``device`` (on the CPU: the array itself, no copy)."""
-    return torch.from_numpy(x).to(device)
+def on_device(x: np.ndarray | Tensor, device: torch.device) -> Tensor:
+    """A host array or a tensor as a tensor on ``device`` (no copy where it already is there: a numpy array on
+    the CPU, or an env's tensor on the learner's device)."""
+    return torch.as_tensor(x, device=device)
 
 
-def obs_tensors(obs: dict[str, np.ndarray], device: torch.device) -> dict[str, Tensor]:
-    """The VecEnv's ``(B, N, ...)`` arrays as ``(B*N, ...)`` tensors on ``device`` (no copy on the CPU)."""
+def obs_tensors(obs: dict[str, np.ndarray | Tensor], device: torch.device) -> dict[str, Tensor]:
+    """The VecEnv's ``(B, N, ...)`` arrays as ``(B*N, ...)`` tensors on ``device`` (no copy where they are)."""
     return {k: on_device(v, device).flatten(0, 1) for k, v in obs.items()}
 
 
@@ -55,7 +56,7 @@ def act(actor: AgentNet, obs: dict[str, Tensor], hidden: Tensor, deterministic: 
     return Acted(out, dist, dist.mode() if deterministic else dist.sample(generator))
 
 
-def reset_hidden(hidden: Tensor, done: np.ndarray, num_agents: int) -> Tensor:
+def reset_hidden(hidden: Tensor, done: np.ndarray | Tensor, num_agents: int) -> Tensor:
     """Zeroes the ``(B*N, H)`` recurrent state of the arenas whose episode ended (``done (B,)``)."""
     return hidden * episode_keep(on_device(done, hidden.device), num_agents, hidden.dtype)
 
@@ -127,7 +128,7 @@ class Runner:
     learner's device)."""
 
     env: VecEnv
-    obs: dict[str, np.ndarray]
+    obs: dict[str, np.ndarray | Tensor]
     hidden: Tensor
     starts: np.ndarray
     gen: torch.Generator

@@ -21,6 +21,7 @@ import numpy as np
 import torch
 
 from hgap_mj.env import VecEnv
+from hgap_mj.env.arrays import host
 from hgap_mj.algos.acting import act, net_device, obs_tensors, reset_hidden
 from hgap_mj.nets import AgentNet, AgentOut
 
@@ -160,11 +161,10 @@ def evaluate_policy(actor: AgentNet, env: VecEnv, episodes: int, seed: int, dete
         while (finished < per_env).any():
             step = act(actor, obs_tensors(obs, device), hidden, deterministic, gen)
             action = step.action
-            obs, reward, _, _, info = env.step(action.move.view(B, N, 2).cpu().numpy(),
-                                               action.engage.view(B, N).cpu().numpy())
+            obs, reward, _, _, info = env.step(action.move.view(B, N, 2), action.engage.view(B, N))
             if observer is not None:
                 observer.on_step(obs, reward, info, actor_out=step.out)
-            done = info["episode_done"]
+            done = host(info["episode_done"])
             for b in np.flatnonzero(done):
                 if finished[b] < per_env:
                     results[b].append((bool(info["battle_won"][b]), float(info["episode_return"][b]),

@@ -62,6 +62,7 @@ from hgap_mj.algos.checkpoint import load_weights, observation_space, restoring
 from hgap_mj.algos.experiment import ExperimentConfig
 from hgap_mj.algos.normalizers import masked_mean
 from hgap_mj.env import VecEnv
+from hgap_mj.env.arrays import host
 from hgap_mj.nets import AgentNet, JointQCritic, build_agent, build_joint_q_critic
 from hgap_mj.nets.base import unroll_steps
 
@@ -336,22 +337,24 @@ def collect(runner: Runner, actor: AgentNet, seqs: Sequences, burn_in: int, std:
     S -= 1
     stats = RolloutStats.for_env(env)
     obs, hidden, starts = runner.obs, runner.hidden, runner.starts
-    dev = seqs.own.device  # the learner's: the env's host arrays cross to it once per step, the actions back
+    # the learner's device: the env's arrays cross to it once per step (not at all from a world on that device),
+    # the actions back; the episode flags also come to the host, where the bookkeeping is
+    dev = seqs.own.device
 
     def record(t: int) -> None:
         state = env.state()
-        state_rows = torch.from_numpy(state["entities"])
-        sensed = torch.from_numpy(obs["entity_mask"])
-        if not torch.equal(torch.from_numpy(obs["entities"]), state_rows * sensed.unsqueeze(-1)):
+        state_rows = torch.as_tensor(state["entities"])
+        sensed = torch.as_tensor(obs["entity_mask"])
+        if not torch.equal(torch.as_tensor(obs["entities"]), state_rows * sensed.unsqueeze(-1)):
             raise RuntimeError("the observation's entity rows are not the state's rows times the sensing mask; "
                                "the replay buffer relies on that to store only the state")
-        seqs.own[:, t] = torch.from_numpy(obs["own"])
+        seqs.own[:, t] = torch.as_tensor(obs["own"])
         seqs.entities[:, t] = state_rows
         seqs.entity_mask[:, t] = sensed
-        seqs.engage_mask[:, t] = torch.from_numpy(obs["engage_mask"])
-        seqs.starts[:, t] = torch.from_numpy(starts)
+        seqs.engage_mask[:, t] = torch.as_tensor(obs["engage_mask"])
+        seqs.starts[:, t] = torch.as_tensor(starts)
         seqs.hidden[:, t] = hidden.view(B, N, -1)
-        seqs.active[:, t] = torch.from_numpy(obs["alive"])
+        seqs.active[:, t] = torch.as_tensor(obs["alive"])
 
     for t in range(burn_in, S):
         t0 = time.perf_counter()
@@ -364,13 +367,13 @@ def collect(runner: Runner, actor: AgentNet, seqs: Sequences, burn_in: int, std:
         seqs.move[:, t] = move.view(B, N, -1)
         seqs.engage[:, t] = engage.view(B, N)
         t1 = time.perf_counter()
-        obs, reward, terminated, _, info = env.step(seqs.move[:, t].cpu().numpy(), seqs.engage[:, t].cpu().numpy())
+        obs, reward, terminated, _, info = env.step(seqs.move[:, t], seqs.engage[:, t])
         stats.env_s += time.perf_counter() - t1
         stats.inference_s += t1 - t0
-        done, faulted = info["episode_done"], info["physics_faults"]
-        seqs.reward[:, t] = torch.from_numpy(reward[:, 0])
-        seqs.terminated[:, t] = torch.from_numpy(terminated[:, 0] & done)
-        seqs.truncated[:, t] = torch.from_numpy(done & ~terminated[:, 0])
+        done, faulted, terminated = host(info["episode_done"]), host(info["physics_faults"]), host(terminated)
+        seqs.reward[:, t] = torch.as_tensor(reward[:, 0])
+        seqs.terminated[:, t] = torch.as_tensor(terminated[:, 0] & done)
+        seqs.truncated[:, t] = torch.as_tensor(done & ~terminated[:, 0])
         seqs.active[on_device(faulted, dev), t] = False
         stats.invalid_engagements += int(info["invalid_engagements"].sum())
         stats.physics_faults += int(faulted.sum())

@@ -65,6 +65,7 @@ from hgap_mj.algos.distributed import import_ray, shard_sizes, start_workers, wo
 from hgap_mj.algos.experiment import ExperimentConfig
 from hgap_mj.algos.normalizers import ValueNorm, masked_mean, normalize_advantages
 from hgap_mj.env import VecEnv, load_task
+from hgap_mj.env.arrays import host
 from hgap_mj.nets import AgentNet, HybridActionDist, ValueCritic, build_agent, build_critic
 from hgap_mj.nets.base import unroll_steps
 
@@ -208,18 +209,20 @@ def collect_rollout(runner: Runner, actor: AgentNet, buf: Rollout,
     ``on_step(t)`` is called after every env step (the progress bar; tests inject faults with it).
     """
     env, T, B, N = runner.env, buf.length, runner.env.num_envs, runner.env.num_agents
-    dev = buf.own.device  # the learner's: the env's host arrays cross to it once per step, the actions back
+    # the learner's device: the env's arrays cross to it once per step (not at all from a world on that device),
+    # the actions back; the episode flags also come to the host, where the bookkeeping is
+    dev = buf.own.device
     stats = RolloutStats.for_env(env)
     obs, hidden, starts = runner.obs, runner.hidden, runner.starts
     state = env.state()
     for t in range(T):
         t0 = time.perf_counter()
         for key in ("own", "entities", "entity_mask", "engage_mask"):
-            getattr(buf, key)[t] = torch.from_numpy(obs[key])
-        buf.active[t] = torch.from_numpy(obs["alive"])
-        buf.starts[t] = torch.from_numpy(starts)
-        buf.state_own[t] = torch.from_numpy(state["own"])
-        buf.state_entities[t] = torch.from_numpy(state["entities"])
+            getattr(buf, key)[t] = torch.as_tensor(obs[key])
+        buf.active[t] = torch.as_tensor(obs["alive"])
+        buf.starts[t] = torch.as_tensor(starts)
+        buf.state_own[t] = torch.as_tensor(state["own"])
+        buf.state_entities[t] = torch.as_tensor(state["entities"])
         buf.hidden[t] = hidden.view(B, N, -1)
         acted_on = {k: getattr(buf, k)[t].flatten(0, 1) for k in ("own", "entities", "entity_mask", "engage_mask")}
         step = act(actor, acted_on, hidden, deterministic=False, generator=runner.gen)  # one host-to-device copy
@@ -228,15 +231,14 @@ def collect_rollout(runner: Runner, actor: AgentNet, buf: Rollout,
         buf.move[t] = action.move_raw.view(B, N, -1)
         buf.engage[t] = action.engage.view(B, N)
         t1 = time.perf_counter()
-        obs, reward, terminated, _, info = env.step(action.move.view(B, N, -1).cpu().numpy(),
-                                                    buf.engage[t].cpu().numpy())
+        obs, reward, terminated, _, info = env.step(action.move.view(B, N, -1), buf.engage[t])
         state = env.state()
         stats.env_s += time.perf_counter() - t1
         stats.inference_s += t1 - t0
-        done, faulted = info["episode_done"], info["physics_faults"]
-        buf.reward[t] = torch.from_numpy(reward)
-        buf.done[t] = torch.from_numpy(done)
-        buf.terminated[t] = torch.from_numpy(terminated[:, 0] & done)
+        done, faulted, terminated = host(info["episode_done"]), host(info["physics_faults"]), host(terminated)
+        buf.reward[t] = torch.as_tensor(reward)
+        buf.done[t] = torch.as_tensor(done)
+        buf.terminated[t] = torch.as_tensor(terminated[:, 0] & done)
         if faulted.any():  # the step's outcome is not physics: no advantage, no loss, no statistics
             buf.active[t, on_device(faulted, dev)] = False
             stats.faults.append((t, np.flatnonzero(faulted)))
@@ -254,8 +256,8 @@ def collect_rollout(runner: Runner, actor: AgentNet, buf: Rollout,
         starts = done
         if on_step is not None:
             on_step(t)
-    buf.state_own[T] = torch.from_numpy(state["own"])
-    buf.state_entities[T] = torch.from_numpy(state["entities"])
+    buf.state_own[T] = torch.as_tensor(state["own"])
+    buf.state_entities[T] = torch.as_tensor(state["entities"])
     runner.obs, runner.hidden, runner.starts = obs, hidden, starts
     return stats
 

@@ -52,3 +52,10 @@ def host(x: Any) -> np.ndarray:
     if isinstance(x, np.ndarray):
         return x
     return x.detach().cpu().numpy() if hasattr(x, "detach") else np.asarray(x)
+
+
+def on_host(tree: Any) -> Any:
+    """`tree` (an array, or a dict of them, nested) with every array as a numpy array (`host`)."""
+    if isinstance(tree, dict):
+        return {k: on_host(v) for k, v in tree.items()}
+    return host(tree) if hasattr(tree, "shape") else tree
