@@ -5,9 +5,10 @@ Shapes: B arenas, N learners, E opponents, R = N + E robots, L landmarks, M = R 
 Each arena auto-resets when its episode ends; the last observation is kept in `info["final_obs"]`.
 The task's scenario (`hgap_mj.env.scenarios`) decides what engaging means, the reward and termination.
 
-The env's arrays live where its world's state does: numpy arrays for `mujoco.batch`, torch tensors on the Warp
-device for MuJoCo Warp (`hgap_mj.env.arrays`), so a GPU world's observations never visit the host. Resets and
-the random draws stay on the host (a numpy Generator), and so does `get_state()`.
+The env's arrays live where its world's readouts do (`hgap_mj.env.arrays`): numpy arrays from a world that returns
+numpy (both backends today: the Warp world mirrors its state on the host), torch tensors on their device from one
+that returns tensors, whose observations then never visit the host. Resets and the random draws stay on the host
+(a numpy Generator), and so does `get_state()`.
 """
 
 from __future__ import annotations
