@@ -31,8 +31,8 @@ with the random controller, timed in the same run) and train_over_env, their rat
 the learner on a GPU (the trainers' ``device=cuda``).
 
 --backend warp measures MuJoCo Warp on --device (``cpu``, or ``cuda`` on a GPU machine) instead, per B: raw
-``mujoco_warp.step`` (raw_physics_steps_per_s), ``WarpWorld.step`` with its host copies of the state
-(world_physics_steps_per_s), and env_steps_per_s / env_over_physics of the env on it; with --train, the
+``mujoco_warp.step`` (raw_physics_steps_per_s), ``WarpWorld.step`` with its torch readouts of the state and
+fault flags on the device (world_physics_steps_per_s), and env_steps_per_s / env_over_physics of the env on it; with --train, the
 training loop with ``task.sim.backend=warp``.
 
 --ray times MAPPO's rollouts (the default config's 64 arenas, 100 steps each, a fresh policy) on 1 and on 2 Ray
@@ -141,11 +141,15 @@ def bench_warp_world(task: str, num_envs: int, seconds: float, device: str) -> d
                 mjw.step(world.model, world.data)
             wp.synchronize_device(world.device)
 
-    rates = _best_rates({"raw": raw, "world": lambda _i: world.step(commands)}, 2 * seconds)
+    def stepped(_i: int) -> None:
+        world.step(commands)
+        world.synchronize()
+
+    rates = _best_rates({"raw": raw, "stepped": stepped}, 2 * seconds)
     physics = spec.substeps * num_envs
-    return {"raw_physics_steps_per_s": rates["raw"] * physics, "world_physics_steps_per_s": rates["world"] * physics,
-            "world_over_raw": rates["world"] / rates["raw"],
-            "sim_seconds_per_wall_second": rates["world"] * physics * spec.timestep}
+    return {"raw_physics_steps_per_s": rates["raw"] * physics, "world_physics_steps_per_s": rates["stepped"] * physics,
+            "world_over_raw": rates["stepped"] / rates["raw"],
+            "sim_seconds_per_wall_second": rates["stepped"] * physics * spec.timestep}
 
 
 def bench_model(task: str) -> dict[str, float]:
@@ -450,6 +454,7 @@ def bench_env(task: str, num_envs: int, seconds: float, nthread: int, sim: dict 
         nonlocal physics
         t = time.perf_counter()
         out = step(*a, **k)
+        env.world.synchronize()
         physics += time.perf_counter() - t
         return out
 

@@ -9,6 +9,7 @@ import pytest
 
 import hgap_mj
 from conftest import WARP_DEVICE, needs_warp
+from hgap_mj.arrays import host, on_host
 from hgap_mj.sim.backend import make_world
 
 LIVING_XY_TOLERANCE = 1e-4
@@ -35,17 +36,17 @@ def test_warp_and_batch_agree_over_100_steps_of_arena_5v5():
         move = np.where((envs[0].steps < 45)[:, None, None], ahead, 0.0)
         mask = obs[0]["engage_mask"][..., 1:]
         engage = np.where(mask.any(-1), mask.argmax(-1) + 1, 0)
-        out = [env.step(move, engage) for env in envs]
+        out = [on_host(env.step(move, engage)) for env in envs]
         (o0, _, te0, tr0, i0), (o1, _, te1, tr1, i1) = out
         obs = [o0, o1]
         for key in ("entity_mask", "engage_mask"):
             assert np.array_equal(o0[key], o1[key]), (t, key)
         assert np.array_equal(i0["engaged"], i1["engaged"]), t
-        assert np.array_equal(envs[0].health, envs[1].health), t
+        assert np.array_equal(envs[0].health, host(envs[1].health)), t
         assert np.array_equal(te0, te1) and np.array_equal(tr0, tr1), t
         assert np.array_equal(i0["episode_done"], i1["episode_done"]), t
         alive = envs[0].alive
-        gap = np.abs(envs[0].robot_poses()[..., :2] - envs[1].robot_poses()[..., :2]).max(-1)
+        gap = np.abs(envs[0].robot_poses()[..., :2] - host(envs[1].robot_poses())[..., :2]).max(-1)
         assert gap[alive].max() < LIVING_XY_TOLERANCE, (t, gap.max())
         engagements += int(i0["engaged"].sum())
         wreck_steps += int((~alive).any())
@@ -68,13 +69,13 @@ def test_warp_world_rays_match_the_batch_world_ones():
     robots = np.broadcast_to(np.arange(40) % 10, (3, 40))
     for w in worlds:
         w.disable(wrecks)
-    every = [w.ray_from_robots(robots, vectors) for w in worlds]
-    some = [w.ray_from_robots(robots[:2], vectors[:2], np.array([0, 2])) for w in worlds]
+    every = [host(w.ray_from_robots(robots, vectors)) for w in worlds]
+    some = [host(w.ray_from_robots(robots[:2], vectors[:2], np.array([0, 2]))) for w in worlds]
     for a, b in (every, some):
         np.testing.assert_array_equal(a < 0, b < 0)
         np.testing.assert_allclose(a, b, atol=1e-5)
     i, j = np.triu_indices(10, 1)
-    np.testing.assert_array_equal(*(w.line_of_sight(i, j) for w in worlds))
+    np.testing.assert_array_equal(*(host(w.line_of_sight(i, j)) for w in worlds))
 
 
 def test_an_unknown_backend_or_a_device_it_cannot_use_is_named():
@@ -118,3 +119,26 @@ def test_a_warp_wreck_drags_with_half_the_weight_of_its_own_unit():
     mass = [arena.model.body_subtreemass[arena.chassis_body[0]], tank.model.body_subtreemass[tank.chassis_body[0]]]
     assert mass[1] > 1.5 * mass[0]
     np.testing.assert_allclose(friction, WRECK_FRICTION * np.array(mass) * -arena.model.opt.gravity[2], rtol=1e-5)
+
+
+@needs_warp
+def test_the_warp_env_computes_on_the_device_and_reads_no_state_to_the_host(monkeypatch):
+    """Between resets, a step of an env on the warp backend reads no Warp array back to the host: the world's
+    readouts, rays and fault flags are torch views of its device arrays, and every array the env returns is a
+    tensor on that device. (Resets write from the host, so the episodes here are longer than the steps.)"""
+    import torch
+    import warp as wp
+
+    env = hgap_mj.make_vec_env("arena_5v5_obstacles", 3, nthread=1, seed=0, episode_limit=50,
+                               sim={"backend": "warp", "device": WARP_DEVICE})
+    env.reset(0)
+    dev = torch.device(wp.device_to_torch(WARP_DEVICE))
+    monkeypatch.setattr(wp.array, "numpy", lambda self: pytest.fail("a step read a Warp array to the host"))
+    seen = 0
+    for _ in range(25):
+        obs, reward, term, trunc, info = env.step(*env.team_actions(0, "scripted"))
+        arrays = [*obs.values(), reward, term, trunc, *(v for v in info.values() if not isinstance(v, dict))]
+        assert all(isinstance(a, torch.Tensor) and a.device == dev for a in arrays)
+        seen += int(obs["entity_mask"].sum())
+    assert not bool(info["episode_done"].any())
+    assert seen > 0  # robots sensed each other through rays cast on the device (the arena has obstacles)

@@ -10,6 +10,7 @@ from pettingzoo.test import parallel_api_test
 
 import hgap_mj
 from nets_helpers import tree_equal
+from hgap_mj.arrays import host, on_host
 from hgap_mj.env import VecEnv, load_task
 from hgap_mj.sim import get_unit
 
@@ -38,11 +39,11 @@ def test_every_task_resets_and_steps_finite(task):
 def _rollout(task: str, seed: int, steps: int = 300, backend: dict | None = None):
     env = hgap_mj.make_vec_env(task, 2, seed=seed, sim=backend or {})
     obs, _ = env.reset(seed)
-    trace = [obs]
+    trace = [on_host(obs)]
     for _ in range(steps):
         move, engage = env.team_actions(0, "random")
         obs, reward, term, trunc, info = env.step(move, engage)
-        trace.append((obs, reward, term, trunc, {k: v for k, v in info.items() if not isinstance(v, dict)}))
+        trace.append(on_host((obs, reward, term, trunc, {k: v for k, v in info.items() if not isinstance(v, dict)})))
     return trace
 
 
@@ -60,8 +61,8 @@ def test_set_state_of_get_state_continues_bit_identically(task, backend):
             move = rng.uniform(-1, 1, (env.num_envs, env.num_agents, 2))
             engage = rng.integers(0, env.num_entities + 1, (env.num_envs, env.num_agents))
             obs, reward, term, trunc, info = env.step(move, engage)
-            out.append((obs, reward, term, trunc, {k: v for k, v in info.items() if not isinstance(v, dict)},
-                        env.state()["entities"].copy()))
+            out.append(on_host((obs, reward, term, trunc, {k: v for k, v in info.items() if not isinstance(v, dict)},
+                                env.state()["entities"])))
         return out
 
     a = hgap_mj.make_vec_env(task, 4, seed=3, episode_limit=60, sim=backend)
@@ -104,13 +105,13 @@ def test_sight_radius_fov_and_occlusion(backend):
     poses = [(-2.0, 0.0, 0.0), (-1.0, 0.0, 0.0), (-3.5, 0.0, 0.0), (-2.0, 1.8, 0.0), (1.3, 0.0, 0.0)]
     env = _scene(("trooper", "trooper"), ("trooper", "trooper", "trooper"), poses, backend,
                  obstacles=({"kind": "cylinder", "x": -2.0, "y": 0.9, "size": [0.3]},))
-    mask = env.observe()["entity_mask"][0, 0]  # slots: ally A, enemies B, C, D
+    mask = host(env.observe()["entity_mask"])[0, 0]  # slots: ally A, enemies B, C, D
     assert mask.tolist() == [True, False, False, False]
 
 
 def test_masked_rows_are_zero_and_sensed_rows_follow_body_frame(backend):
     env = _scene(("trooper",), ("trooper", "trooper"), [(0.0, 0.0, 0.0), (1.0, 0.5, 0.3), (-2.0, 0.0, 0.0)], backend)
-    obs = env.observe()
+    obs = on_host(env.observe())
     cols = env.feature_names()["entities"]
     assert obs["entity_mask"][0, 0].tolist() == [True, False]
     assert not obs["entities"][0, 0, 1].any()
@@ -121,20 +122,20 @@ def test_masked_rows_are_zero_and_sensed_rows_follow_body_frame(backend):
     # rotate the observer by +90°: the target now lies to its right (negative body y) and ahead
     yaw = math.pi / 2
     env.reset_to(np.array([[(0.0, 0.0, yaw), (1.0, 0.5, 0.3), (-2.0, 0.0, 0.0)]]))
-    row = env.observe()["entities"][0, 0, 0]
+    row = host(env.observe()["entities"])[0, 0, 0]
     c, s = math.cos(yaw), math.sin(yaw)
     expected = np.array([c * 1.0 + s * 0.5, -s * 1.0 + c * 0.5]) / sight
     np.testing.assert_allclose(row[[cols.index("rel_x"), cols.index("rel_y")]], expected, atol=2e-3)
     np.testing.assert_allclose(row[cols.index("rel_sin_heading")], math.sin(0.3 - yaw), atol=2e-3)
     # move the observer 0.5 m forward along its heading: the target's body-frame x shrinks by 0.5
     env.reset_to(np.array([[(0.0, 0.5, yaw), (1.0, 0.5, 0.3), (-2.0, 0.0, 0.0)]]))
-    row2 = env.observe()["entities"][0, 0, 0]
+    row2 = host(env.observe()["entities"])[0, 0, 0]
     np.testing.assert_allclose(row2[cols.index("rel_x")] * sight, expected[0] * sight - 0.5, atol=2e-3)
 
 
 def test_lidar_sees_walls(backend):
     env = _scene(("trooper",), ("trooper",), [(0.0, 0.0, 0.0), (-3.0, 2.0, 0.0)], backend, lidar_rays=4, lidar_range=5.0)
-    lidar = env.observe()["own"][0, 0, -4:]
+    lidar = host(env.observe()["own"])[0, 0, -4:]
     # rays ahead (+x), left (+y), behind, right: walls at 4, 3, 4, 3 m, minus the sensor's offset of 0
     np.testing.assert_allclose(lidar * 5.0, [4.0, 3.0, 4.0, 3.0], atol=0.02)
 
@@ -233,7 +234,7 @@ def test_blow_up_resets_only_that_arena(backend):
     assert info["physics_faults"].tolist() == [False, True, False]
     assert trunc[1].all() and not term[1].any() and not trunc[[0, 2]].any()
     assert env.steps[1] == 0  # reset
-    np.testing.assert_array_equal(env.robot_poses()[[0, 2]], ref.robot_poses()[[0, 2]])
+    np.testing.assert_array_equal(host(env.robot_poses())[[0, 2]], host(ref.robot_poses())[[0, 2]])
 
 
 # ------------------------------------------------------------- bad input
@@ -331,9 +332,10 @@ def test_final_state_matches_final_obs(backend):
     env.reset(0)
     for _ in range(3):
         *_, info = env.step(np.full((2, 3, 2), 0.5), np.zeros((2, 3), dtype=np.int64))
+    info = on_host(info)
     assert info["episode_done"].all()
     np.testing.assert_array_equal(info["final_state"]["own"], info["final_obs"]["own"])
-    assert not np.array_equal(info["final_obs"]["own"], env.observe()["own"])  # the arenas were reset
+    assert not np.array_equal(info["final_obs"]["own"], host(env.observe()["own"]))  # the arenas were reset
 
 
 def test_auto_reset_observes_only_the_reset_arenas_and_equals_observing_all():
@@ -367,9 +369,9 @@ def test_auto_reset_gives_the_opponents_the_new_episodes_engage_masks(backend):
     assert env._mask[0, 1, 1]  # the opponent could shoot the learner
     *_, info = env.step(np.zeros((1, 1, 2)), np.zeros((1, 1), dtype=np.int64))
     assert info["episode_done"][0] and info["final_obs"]["engage_mask"][0, 0, 1]
-    fresh = env._mask.copy()
+    fresh = host(env._mask).copy()
     env.observe()
-    np.testing.assert_array_equal(fresh, env._mask)
+    np.testing.assert_array_equal(fresh, host(env._mask))
     assert not fresh[0, 1, 1]  # the new layout puts the teams out of each other's reach
 
 

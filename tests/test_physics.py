@@ -9,6 +9,7 @@ import mujoco
 import numpy as np
 import pytest
 
+from hgap_mj.arrays import host
 from hgap_mj.sim import ArenaSpec, BatchedWorld, Obstacle, RobotSpec, SimConfig, World, build_arena, get_unit, make_world
 from hgap_mj.sim.units import WHEEL_RADIUS
 
@@ -25,7 +26,7 @@ def drive(w: World, command, seconds: float) -> list[np.ndarray]:
     poses = []
     for _ in range(round(seconds / SIM.control_dt)):
         w.step(cmd)
-        poses.append(w.robot_poses().copy())
+        poses.append(host(w.robot_poses()).copy())
     return poses
 
 
@@ -38,7 +39,7 @@ def test_drives_straight_at_wheel_speed(backend):
     expected = WHEEL_RADIUS * get_unit("trooper").top_wheel_speed
     assert abs(speed - expected) / expected < 0.05, (speed, expected)
     assert abs(poses[-1, 1] - poses[0, 1]) < 0.02 * (poses[-1, 0] - poses[0, 0])
-    assert np.all(w.robot_up() > 0.99)
+    assert np.all(host(w.robot_up()) > 0.99)
 
 
 def test_turns_in_place(backend):
@@ -62,8 +63,8 @@ def test_top_speed_and_hard_braking_stay_stable(unit, backend):
     for cmd in ([-1, -1], [0, 0], [1, 1], [0, 0]):  # reverse hard, brake, sprint, brake
         for _ in range(round(1.0 / SIM.control_dt)):
             w.step(np.broadcast_to(np.asarray(cmd, float), (1, 1, 2)))
-            heights.append(w.robot_heights()[0, 0])
-            assert w.robot_up()[0, 0] > 0.98  # no tipping
+            heights.append(host(w.robot_heights())[0, 0])
+            assert host(w.robot_up())[0, 0] > 0.98  # no tipping
     assert np.ptp(heights) < 0.002  # no bounce or jitter beyond 2 mm
 
 
@@ -72,9 +73,9 @@ def test_wall_stops_robot_upright(backend):
     radius = get_unit("scout").chassis_radius
     for _ in range(round(8.0 / SIM.control_dt)):
         w.step(np.ones((1, 1, 2)))
-        assert w.robot_poses()[0, 0, 0] + radius < 2.0 + 0.01  # never through the east wall
-    assert w.robot_poses()[0, 0, 0] + radius > 2.0 - 0.02  # it reached the wall
-    assert w.robot_up()[0, 0] > 0.98
+        assert host(w.robot_poses())[0, 0, 0] + radius < 2.0 + 0.01  # never through the east wall
+    assert host(w.robot_poses())[0, 0, 0] + radius > 2.0 - 0.02  # it reached the wall
+    assert host(w.robot_up())[0, 0] > 0.98
 
 
 def test_head_on_collision_does_not_interpenetrate(backend):
@@ -83,11 +84,11 @@ def test_head_on_collision_does_not_interpenetrate(backend):
     gaps = []
     for _ in range(round(6.0 / SIM.control_dt)):
         w.step(np.ones((1, 2, 2)))
-        p = w.robot_poses()[0]
+        p = host(w.robot_poses())[0]
         gaps.append(np.hypot(*(p[0, :2] - p[1, :2])) - 2 * radius)
     assert min(gaps) > -0.01, min(gaps)
     assert gaps[-1] < 0.02  # they met and are pushing
-    assert np.all(w.robot_up() > 0.98)
+    assert np.all(host(w.robot_up()) > 0.98)
 
 
 def test_wreck_resists_gentle_push_and_blocks_rays(backend):
@@ -100,12 +101,12 @@ def test_wreck_resists_gentle_push_and_blocks_rays(backend):
     w.disable(np.array([[False, True, False]]))
     assert not w.line_of_sight(np.array([2]), np.array([0]))[0, 0]
     assert w.line_of_sight(np.array([2]), np.array([1]))[0, 0]  # the wreck itself is seen
-    start = w.robot_poses()[0, 1].copy()
+    start = host(w.robot_poses())[0, 1].copy()
     cmd = np.zeros((1, 3, 2))
     cmd[0, 0] = 0.3
     for _ in range(round(6.0 / SIM.control_dt)):
         w.step(cmd)
-    p = w.robot_poses()[0]
+    p = host(w.robot_poses())[0]
     assert p[0, 0] > -0.5  # the pusher reached the wreck
     assert np.hypot(*(p[1, :2] - start[:2])) < 0.02
     assert abs(p[1, 2] - start[2]) < 0.05
@@ -128,7 +129,7 @@ def test_determinism_across_runs_and_threads():
         w = _5v5(4, nthread)
         for c in cmds:
             w.step(c)
-        finals.append(w.robot_poses().copy())
+        finals.append(host(w.robot_poses()).copy())
     assert np.array_equal(finals[0], finals[1]) and np.array_equal(finals[1], finals[2])
 
 
@@ -140,13 +141,13 @@ def test_reset_mid_batch_leaves_other_arenas_unchanged(backend):
         w.step(c)
         if t == 100:
             w.reset(np.array([1]))
-    assert np.array_equal(ref.robot_poses()[[0, 2]], w.robot_poses()[[0, 2]])
-    assert not np.array_equal(ref.robot_poses()[1], w.robot_poses()[1])
+    assert np.array_equal(host(ref.robot_poses())[[0, 2]], host(w.robot_poses())[[0, 2]])
+    assert not np.array_equal(host(ref.robot_poses())[1], host(w.robot_poses())[1])
     # a reset arena replays bit-exactly from spawn
     fresh = _5v5(3, 2, backend)
     for c in cmds[101:]:
         fresh.step(c)
-    assert np.array_equal(fresh.robot_poses()[1], w.robot_poses()[1])
+    assert np.array_equal(host(fresh.robot_poses())[1], host(w.robot_poses())[1])
 
 
 def test_batch_ray_agrees_with_mj_ray():
@@ -229,8 +230,8 @@ def test_set_units_matches_a_model_built_with_those_units(backend):
     for c in cmds:
         swapped.step(c)
         built.step(c[1:])
-    np.testing.assert_allclose(swapped.robot_poses()[1], built.robot_poses()[0], atol=atol)
-    assert not np.allclose(swapped.robot_poses()[0], built.robot_poses()[0], atol=1e-3)
+    np.testing.assert_allclose(host(swapped.robot_poses())[1], host(built.robot_poses())[0], atol=atol)
+    assert not np.allclose(host(swapped.robot_poses())[0], host(built.robot_poses())[0], atol=1e-3)
 
 
 

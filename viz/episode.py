@@ -46,7 +46,7 @@ from typing import Any
 
 import numpy as np
 
-from hgap_mj.env.arrays import host, on_host
+from hgap_mj.arrays import host, on_host
 from hgap_mj.sim import UNIT_NAMES
 from viz.scene import SceneInfo
 

@@ -21,7 +21,7 @@ import numpy as np
 import torch
 
 from hgap_mj.env import VecEnv
-from hgap_mj.env.arrays import host
+from hgap_mj.arrays import host
 from hgap_mj.algos.acting import act, net_device, obs_tensors, reset_hidden
 from hgap_mj.nets import AgentNet, AgentOut
 

@@ -62,7 +62,7 @@ from hgap_mj.algos.checkpoint import load_weights, observation_space, restoring
 from hgap_mj.algos.experiment import ExperimentConfig
 from hgap_mj.algos.normalizers import masked_mean
 from hgap_mj.env import VecEnv
-from hgap_mj.env.arrays import host
+from hgap_mj.arrays import host
 from hgap_mj.nets import AgentNet, JointQCritic, build_agent, build_joint_q_critic
 from hgap_mj.nets.base import unroll_steps
 

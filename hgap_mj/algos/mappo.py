@@ -65,7 +65,7 @@ from hgap_mj.algos.distributed import import_ray, shard_sizes, start_workers, wo
 from hgap_mj.algos.experiment import ExperimentConfig
 from hgap_mj.algos.normalizers import ValueNorm, masked_mean, normalize_advantages
 from hgap_mj.env import VecEnv, load_task
-from hgap_mj.env.arrays import host
+from hgap_mj.arrays import host
 from hgap_mj.nets import AgentNet, HybridActionDist, ValueCritic, build_agent, build_critic
 from hgap_mj.nets.base import unroll_steps
 

@@ -12,7 +12,7 @@ import dataclasses
 
 import numpy as np
 
-from hgap_mj.env.arrays import add_at, device, namespace
+from hgap_mj.arrays import add_at, device, namespace
 from hgap_mj.env.sensing import PairGeometry
 
 

@@ -4,7 +4,7 @@ The scripted controller attack-moves toward the nearest known enemy (or the enem
 none), turns to face its chosen target, fires or heals when the rules allow, and focuses fire on the
 lowest health. Difficulty sets its reaction delay (decisions held for several steps), aim noise and
 trigger discipline. Everything is vectorised over arenas and team members, on numpy arrays or torch tensors
-(`hgap_mj.env.arrays`); the random draws come from a numpy Generator either way, so one seed gives one stream.
+(`hgap_mj.arrays`); the random draws come from a numpy Generator either way, so one seed gives one stream.
 """
 
 from __future__ import annotations
@@ -13,7 +13,7 @@ import dataclasses
 
 import numpy as np
 
-from hgap_mj.env.arrays import device, namespace
+from hgap_mj.arrays import device, namespace
 from hgap_mj.env.sensing import wrap_angle
 
 

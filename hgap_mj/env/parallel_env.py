@@ -13,6 +13,7 @@ import numpy as np
 from gymnasium import spaces
 from pettingzoo import ParallelEnv
 
+from hgap_mj.arrays import host, on_host
 from hgap_mj.env.task import TaskSpec
 from hgap_mj.env.vec_env import VecEnv, check_engage, check_move
 
@@ -69,7 +70,7 @@ class ArenaParallelEnv(ParallelEnv):
         return {a: dict(extra) for a in self.agents}
 
     def reset(self, seed: int | None = None, options: dict | None = None):
-        obs, _ = self.vec.reset(seed)
+        obs = on_host(self.vec.reset(seed)[0])  # PettingZoo's boundary is numpy, whatever the backend
         self.agents = list(self.possible_agents)
         # the keys every step returns (TorchRL builds its info spec from the reset's infos)
         start = {"invalid_engagements": 0, **dict(zip(EPISODE_INFO, (False, 0, 0, 0.0, 0))),
@@ -107,7 +108,7 @@ class ArenaParallelEnv(ParallelEnv):
             e = check_engage(act["engage"], M, f"engage of {a}").reshape(())
             if a in self.agents:  # a done agent's action is checked, then ignored
                 move[0, self._index[a]], engage[0, self._index[a]] = m, e
-        obs, reward, term, trunc, info = self.vec.step(move, engage)
+        obs, reward, term, trunc, info = on_host(self.vec.step(move, engage))
         done = bool(info["episode_done"][0])
         view = info["final_obs"] if done else obs
         alive = view["alive"][0]
@@ -123,7 +124,7 @@ class ArenaParallelEnv(ParallelEnv):
         return observations, rewards, terminations, truncations, infos
 
     def state(self) -> np.ndarray:
-        return self.vec.state()["flat"][0].reshape(-1).astype(np.float32)
+        return host(self.vec.state()["flat"][0]).reshape(-1).astype(np.float32)
 
     def robot_poses(self) -> np.ndarray:
-        return self.vec.robot_poses()[0]
+        return host(self.vec.robot_poses()[0])

@@ -2,7 +2,7 @@
 
 Everything is vectorised over arenas (B), observers (R) and entities; the only loop-free ray work is
 one `mujoco.batch` ray query for all robot pairs. The functions take numpy arrays or torch tensors (on any
-device) and compute in their namespace (`hgap_mj.env.arrays`).
+device) and compute in their namespace (`hgap_mj.arrays`).
 """
 
 from __future__ import annotations
@@ -11,7 +11,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from hgap_mj.env.arrays import device, namespace
+from hgap_mj.arrays import device, namespace
 from hgap_mj.sim import UNIT_NAMES
 
 SPEED_SCALE = 1.0  # m/s: relative speeds are divided by this

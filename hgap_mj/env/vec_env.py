@@ -5,7 +5,7 @@ Shapes: B arenas, N learners, E opponents, R = N + E robots, L landmarks, M = R 
 Each arena auto-resets when its episode ends; the last observation is kept in `info["final_obs"]`.
 The task's scenario (`hgap_mj.env.scenarios`) decides what engaging means, the reward and termination.
 
-The env's arrays live where its world's readouts do (`hgap_mj.env.arrays`): numpy arrays from a world that returns
+The env's arrays live where its world's readouts do (`hgap_mj.arrays`): numpy arrays from a world that returns
 numpy (both backends today: the Warp world mirrors its state on the host), torch tensors on their device from one
 that returns tensors, whose observations then never visit the host. Resets and the random draws stay on the host
 (a numpy Generator), and so does `get_state()`.
@@ -18,7 +18,7 @@ from typing import Any
 
 import numpy as np
 
-from hgap_mj.env.arrays import copy, device, host, namespace, put_along_axis
+from hgap_mj.arrays import copy, device, host, namespace, put_along_axis
 from hgap_mj.env.engagement import UnitStats
 from hgap_mj.env.opponents import DIFFICULTIES, TeamView, random_policy, scripted, static_policy
 from hgap_mj.env.scenarios import make_scenario
@@ -147,28 +147,28 @@ class VecEnv:
              + [j for j in range(R) if self.team[j] != self.team[i]] for i in range(R)], dtype=np.int64
         ).reshape(R, R - 1)
         self._pairs = np.array([(i, j) for i in range(R) for j in range(i + 1, R)], dtype=np.int64).reshape(-1, 2)
-        self._pair_rows = self._put(self._pairs[:, 0]), self._put(self._pairs[:, 1])
-        self._learner_slots = self._put(np.arange(N)[:, None]), self._put(self.slots[:N])
-        self._slots = self._put(self.slots)
-        self._lidar_dirs = self._put(lidar_directions(task.lidar_rays))
+        self._pair_rows = self.put(self._pairs[:, 0]), self.put(self._pairs[:, 1])
+        self._learner_slots = self.put(np.arange(N)[:, None]), self.put(self.slots[:N])
+        self._slots = self.put(self.slots)
+        self._lidar_dirs = self.put(lidar_directions(task.lidar_rays))
         self._rng = np.random.default_rng(seed)
         self._difficulty = DIFFICULTIES[task.opponent_difficulty]
         units = np.array([[UNIT_NAMES.index(u) for u in (*task.learner_units, *task.opponent_units)]] * B)
-        self.units = self._put(units)
+        self.units = self.put(units)
         self.stats = self._stats(units)
         self.health = copy(self.stats.max_health)
-        self.cooldown_left = self._put(np.zeros((B, R)))
-        self.steps = self._put(np.zeros(B, dtype=np.int64))
-        self.episode_return = self._put(np.zeros(B))
+        self.cooldown_left = self.put(np.zeros((B, R)))
+        self.steps = self.put(np.zeros(B, dtype=np.int64))
+        self.episode_return = self.put(np.zeros(B))
         # damage credited to the learners per enemy this episode, capped at its max health, so that enemy
         # heals cannot push an episode's return past reward_scale
-        self._credited = self._put(np.zeros((B, E)))
-        self._held = (self._put(np.zeros((B, E, 2))), self._put(np.zeros((B, E), dtype=np.int64)))
-        self._rally = self._put(np.zeros((B, 2, 2)))  # per team: where to head when no enemy is known
+        self._credited = self.put(np.zeros((B, E)))
+        self._held = (self.put(np.zeros((B, E, 2))), self.put(np.zeros((B, E), dtype=np.int64)))
+        self._rally = self.put(np.zeros((B, 2, 2)))  # per team: where to head when no enemy is known
         self._obs: Obs | None = None
         self.scenario = make_scenario(self)
 
-    def _put(self, x: Any) -> Any:
+    def put(self, x: Any) -> Any:
         """`x` (a numpy array or a tensor) as an array of this env's kind, on its device."""
         return host(x) if self.xp is np else self.xp.asarray(x, device=self.device)
 
@@ -176,7 +176,7 @@ class VecEnv:
     @property
     def alive(self) -> np.ndarray:
         """(B, R) bool."""
-        return self._put(~self.world.disabled)
+        return self.put(~self.world.disabled)
 
     def feature_names(self) -> dict[str, list[str]]:
         """Column names of `own` and `entities`."""
@@ -193,7 +193,7 @@ class VecEnv:
 
     def robot_poses(self) -> np.ndarray:
         """(B, R, 3) x, y, yaw of every robot, learners first."""
-        return self._put(self.world.robot_poses())
+        return self.put(self.world.robot_poses())
 
     def _stats(self, units: np.ndarray) -> UnitStats:
         """The UnitStats of unit types `units` (B, R), a host array, as arrays of this env's kind."""
@@ -204,7 +204,7 @@ class VecEnv:
 
         sight = col("sight_radius") if self.task.sight_radius is None else np.full(units.shape, self.task.sight_radius)
         fov = col("fov") if self.task.fov_deg is None else np.full(units.shape, np.radians(self.task.fov_deg))
-        return UnitStats(*map(self._put, (col("health"), col("weapon_range"), col("damage"), col("cooldown"),
+        return UnitStats(*map(self.put, (col("health"), col("weapon_range"), col("damage"), col("cooldown"),
                                           col("firing_arc"), sight, fov, col("heals").astype(bool))))
 
     # ----------------------------------------------------------------- reset
@@ -225,13 +225,13 @@ class VecEnv:
     def _reset_arenas(self, ids: np.ndarray, poses: np.ndarray | None = None) -> None:
         if ids.size == 0:
             return
-        task, rng, at = self.task, self._rng, self._put(ids)
+        task, rng, at = self.task, self._rng, self.put(ids)
         if task.unit_pool:
             probs = np.asarray(task.unit_probs) if task.unit_probs else None
             pool = np.array([UNIT_NAMES.index(u) for u in task.unit_pool])
             units = rng.choice(pool, size=(len(ids), self.num_robots), p=probs)
             self.world.set_units(ids, units)
-            self.units[at] = self._put(units)
+            self.units[at] = self.put(units)
             fresh = self._stats(units)
             for f in fresh.__dataclass_fields__:
                 getattr(self.stats, f)[at] = getattr(fresh, f)
@@ -247,8 +247,8 @@ class VecEnv:
         N = self.num_agents
         if self.num_opponents:
             # the learners' side heads for the opponents' spawn
-            self._rally[at, 0] = self._put(poses[:, N:, :2].mean(axis=1))
-            self._rally[at, 1] = self._put(poses[:, :N, :2].mean(axis=1))
+            self._rally[at, 0] = self.put(poses[:, N:, :2].mean(axis=1))
+            self._rally[at, 1] = self.put(poses[:, :N, :2].mean(axis=1))
         self.scenario.reset(ids, rng)
 
     # ----------------------------------------------------------------- state
@@ -287,12 +287,12 @@ class VecEnv:
                 raise ValueError(f"env state {k!r}: expected shape {expected} (this env), got {np.shape(state[k])}")
         self.world.set_state({k.removeprefix("world/"): v for k, v in state.items() if k.startswith("world/")})
         for k in self._ARRAYS:
-            setattr(self, k, self._put(np.array(state[k], dtype=host(getattr(self, k)).dtype)))
-        self._held = (self._put(np.array(state["held_move"], dtype=float)),
-                      self._put(np.array(state["held_engage"], dtype=np.int64)))
+            setattr(self, k, self.put(np.array(state[k], dtype=host(getattr(self, k)).dtype)))
+        self._held = (self.put(np.array(state["held_move"], dtype=float)),
+                      self.put(np.array(state["held_engage"], dtype=np.int64)))
         for k in self.scenario.state_keys:
             now = host(getattr(self.scenario, k))
-            setattr(self.scenario, k, self._put(np.array(state[f"scenario/{k}"], dtype=now.dtype)))
+            setattr(self.scenario, k, self.put(np.array(state[f"scenario/{k}"], dtype=now.dtype)))
         self.stats = self._stats(host(self.units))
         rng = np.random.default_rng()
         rng.bit_generator.state = state["rng"]
@@ -354,7 +354,7 @@ class VecEnv:
                 self._observe(slice(None))
             return obs
         assert self._obs is not None, "observe(arenas) updates the last observation: call observe() first"
-        arenas = self._put(arenas)
+        arenas = self.put(arenas)
         obs, seen, mask, health_frac, state_rows, poses = self._observe(arenas)
         for k, v in obs.items():
             self._obs[k][arenas] = v
@@ -427,7 +427,7 @@ class VecEnv:
             raise ValueError(f"move: expected shape {(B, N, 2)} (arenas, agents, wheels), got {tuple(move.shape)}")
         if tuple(engage.shape) != (B, N):
             raise ValueError(f"engage: expected shape {(B, N)} (arenas, agents), got {tuple(engage.shape)}")
-        return self._put(check_move(move)), self._put(check_engage(engage, self.num_entities))
+        return self.put(check_move(move)), self.put(check_engage(engage, self.num_entities))
 
     def opponent_actions(self) -> tuple[np.ndarray, np.ndarray]:
         """The opponents' moves (B, E, 2) and engagements (B, E) for this step."""
@@ -445,7 +445,7 @@ class VecEnv:
             raise ValueError(f"team must be 0 or 1 and controller scripted|random|static, got {team}, {controller!r}")
         N, R = self.num_agents, self.num_robots
         members = np.arange(N) if team == 0 else np.arange(N, R)
-        at = self._put(members)
+        at = self.put(members)
         view = TeamView(
             members=members, poses=self._poses, alive=self.alive, health_frac=self._health_frac,
             known=self._seen[:, at], mask=self._mask[:, at], slots=self.slots[members],
@@ -488,7 +488,7 @@ class VecEnv:
         all_engage = xp.concat([engage, opp_engage], axis=1)
         alive_before = self.alive
         fired, invalid, target = self.scenario.act(all_engage, self._mask)
-        faulted = self._put(self.world.step(xp.concat([move, opp_move], axis=1)))
+        faulted = self.put(self.world.step(xp.concat([move, opp_move], axis=1)))
         self.steps += 1
         alive = self.alive
         reward, ended, won, extra = self.scenario.outcome(alive_before)
@@ -517,7 +517,7 @@ class VecEnv:
             info["final_obs"] = {k: copy(v) for k, v in obs.items()}
             info["final_state"] = {k: copy(v) for k, v in self.state().items()}
             # the ended arenas' last physical state, before the reset overwrites it
-            info["final_poses"] = copy(self._put(self.world.robot_poses()))
+            info["final_poses"] = copy(self.put(self.world.robot_poses()))
             info["final_health"] = copy(self.health)
             info["final_alive"] = copy(alive)
             self._reset_arenas(ids)

@@ -2,8 +2,10 @@
 
 Two backends implement it: `BatchedWorld` (`mujoco.batch`, threads on the CPU, the default) and `WarpWorld`
 (MuJoCo Warp, on a GPU or the CPU; the `warp` extra). Everything is batched over
-B arenas and R robots as numpy arrays; a backend owns its model, state and ray casting, and the env above
-it only sees robots (poses, velocities, sensors, wrecks) and lines of sight.
+B arenas and R robots; a backend owns its model, state and ray casting, and the env above it only sees robots
+(poses, velocities, sensors, wrecks) and lines of sight. Readouts, rays and fault flags are numpy arrays from
+`BatchedWorld` and torch tensors on the Warp device from `WarpWorld`; ids, wrecks, unit types and reset poses
+are numpy on the host for both.
 """
 
 from __future__ import annotations
@@ -77,6 +79,9 @@ class World(Protocol):
 
     def set_state(self, state: dict[str, np.ndarray]) -> None:
         """Restore a `get_state()`: the next steps are bit-identical."""
+
+    def synchronize(self) -> None:
+        """Wait for the work queued on the world's device (timing: a GPU world's calls return before it is done)."""
 
 
 BACKENDS = ("batch", "warp")

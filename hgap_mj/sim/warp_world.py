@@ -15,16 +15,21 @@ MuJoCo Warp can batch over worlds (`geom_group` and `geom_priority` cannot be):
   4 mm). Living robots' physics is the CPU model's, unchanged.
 * Wheel brakes, unit types (masses, sizes, gains) and resets are per world, as on the CPU.
 
-State lives on the device in float32; this world mirrors `qpos` and `qvel` on the host after each change, in
-float64, for the env above it (`ArenaWorld`'s readout).
+State lives on the device in float32. The readouts are torch tensors on that device (`wp.to_torch` of the
+state, widened to float64 there, so the env's maths is the CPU backend's), and so are the rays' inputs and
+outputs (`wp.from_torch`), the wheel commands (written into a torch view of `ctrl`) and the fault flags: the env
+above computes on the device and nothing crosses to the host in a step but the checks' single flags. Resets,
+wrecks and unit types are written from the host, as the env's random draws are.
 
 Needs the `warp` extra: ``pip install -e ".[warp]"``.
 """
 
 from __future__ import annotations
 
+import array_api_compat.torch as torch_xp
 import mujoco
 import numpy as np
+import torch
 
 from hgap_mj.sim.builder import ArenaModel
 from hgap_mj.sim.spec import SimConfig
@@ -88,13 +93,21 @@ class WarpWorld(ArenaWorld):
         # a free joint's dofs: x, y, z in the world frame, then rotations about the body's x, y, z
         self._drag_dofs = np.stack([arena.qvel_adr, arena.qvel_adr + 1, arena.qvel_adr + 5], axis=-1)  # (R, 3)
         self._ray_groups = tuple(int(g in (SIGHT_GROUP, LIVE_GROUP)) for g in range(6))
+        self.xp, self._device = torch_xp, wp.device_to_torch(self.device)
+        self._geom_body = self._put(self.mjmodel.geom_bodyid)
+        self._ctrl = wp.to_torch(self.data.ctrl)  # a view: writing it sets the device's controls
         self.reset()
 
     # ------------------------------------------------------------------ helpers
+    def _put(self, x: np.ndarray) -> torch.Tensor:
+        if isinstance(x, np.ndarray) and not x.flags.writeable:  # a broadcast view: torch wants its own memory
+            x = x.copy()
+        return torch.as_tensor(x, device=self._device)
+
     def _sync(self) -> None:
-        """Refresh the host mirrors of the state after the device changed it."""
-        self._qpos = self.data.qpos.numpy().astype(np.float64)
-        self._qvel = self.data.qvel.numpy().astype(np.float64)
+        """Refresh the float64 readouts of the state after the device changed it (on the device)."""
+        self._qpos = wp.to_torch(self.data.qpos).to(torch.float64)
+        self._qvel = wp.to_torch(self.data.qvel).to(torch.float64)
 
     def _push(self, *fields: str) -> None:
         """Copy the host versions of per-world model fields to the device."""
@@ -175,27 +188,29 @@ class WarpWorld(ArenaWorld):
         Raises:
             ValueError: commands of the wrong shape, NaN/inf, or outside [-1, 1]; the state is unchanged.
         """
+        if commands is not None:
+            self._ctrl[:, self._act] = self._wheel_targets(commands).to(self._ctrl.dtype)
         with wp.ScopedDevice(self.device):
-            if commands is not None:
-                ctrl = self.data.ctrl.numpy()
-                ctrl[:, self._act] = self._wheel_targets(commands)
-                self.data.ctrl.assign(ctrl)
             for _ in range(self.sim.substeps):
                 mjw.step(self.model, self.data)
         self._sync()
-        faulted = ~np.isfinite(self._qpos).all(axis=1) | ~np.isfinite(self._qvel).all(axis=1)
-        return faulted | (self.data.nefc.numpy() > self._njmax)
+        finite = torch.isfinite(self._qpos).all(dim=1) & torch.isfinite(self._qvel).all(dim=1)
+        return ~finite | (wp.to_torch(self.data.nefc) > self._njmax)
+
+    def synchronize(self) -> None:
+        wp.synchronize_device(self.device)
 
     # ---------------------------------------------------------------- readout
-    def _sensor_values(self) -> np.ndarray:
-        return self.data.sensordata.numpy()
+    def _sensor_values(self) -> torch.Tensor:
+        return wp.to_torch(self.data.sensordata)
 
     # ------------------------------------------------------------------- rays
-    def _cast(self, origins: np.ndarray, vectors: np.ndarray, ids: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
+    def _cast(self, origins: torch.Tensor, vectors: torch.Tensor,
+              ids: np.ndarray | None) -> tuple[torch.Tensor, torch.Tensor]:
         """One batched ray query, rows (n, K, 3) for worlds `ids` (all if None); no body excluded."""
         if ids is not None:  # Warp casts in every world: the others get rays that hit nothing, then are dropped
-            full_o = np.zeros((self.num_envs, *origins.shape[1:]))
-            full_v = np.zeros_like(full_o)
+            full_o = origins.new_zeros((self.num_envs, *origins.shape[1:]))
+            full_v = torch.zeros_like(full_o)
             full_v[..., 2] = 1e-3
             full_o[ids], full_v[ids] = origins, vectors
             dist, geom = self._cast(full_o, full_v, None)
@@ -205,13 +220,13 @@ class WarpWorld(ArenaWorld):
             dist = wp.empty((B, K), dtype=float)
             geom = wp.empty((B, K), dtype=int)
             normal = wp.empty((B, K), dtype=wp.vec3)
-            mjw.rays(self.model, self.data, wp.array(origins.astype(np.float32), dtype=wp.vec3),
-                     wp.array(vectors.astype(np.float32), dtype=wp.vec3), self._ray_groups, True,
+            mjw.rays(self.model, self.data, wp.from_torch(origins.to(torch.float32).contiguous(), dtype=wp.vec3),
+                     wp.from_torch(vectors.to(torch.float32).contiguous(), dtype=wp.vec3), self._ray_groups, True,
                      wp.full(K, -1, dtype=int), dist, geom, normal)
-            return dist.numpy().astype(np.float64), geom.numpy()
+            return wp.to_torch(dist).to(torch.float64), wp.to_torch(geom).to(torch.int64)
 
-    def ray(self, origins: np.ndarray, vectors: np.ndarray, exclude_body: np.ndarray,
-            ids: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    def ray(self, origins: torch.Tensor, vectors: torch.Tensor, exclude_body: np.ndarray,
+            ids: np.ndarray | None = None) -> tuple[torch.Tensor, torch.Tensor]:
         """Rays against sight-blocking geoms (walls, obstacles, wrecks), as `BatchedWorld.ray`.
 
         Warp excludes one body per ray for all worlds, and these exclusions differ per world; so a ray that
@@ -219,11 +234,12 @@ class WarpWorld(ArenaWorld):
         is invisible anyway) resumes just past that hit, once, the chassis being convex.
         """
         ids = None if ids is None else check_ids(ids, self.num_envs)
+        origins, vectors = self._put(origins), self._put(vectors)
         dist, geom = self._cast(origins, vectors, ids)
-        own = (geom >= 0) & (self.mjmodel.geom_bodyid[geom] == exclude_body)
+        own = (geom >= 0) & (self._geom_body[geom.clamp(min=0)] == self._put(exclude_body))
         if not own.any():
             return dist, geom
-        skip = np.where(own, dist + RAY_RESUME, 0.0)[..., None]
+        skip = torch.where(own, dist + RAY_RESUME, 0.0)[..., None]
         more, geom2 = self._cast(origins + skip * vectors, vectors, ids)
-        dist = np.where(own, np.where(more >= 0, skip[..., 0] + more, -1.0), dist)
-        return dist, np.where(own, geom2, geom)
+        dist = torch.where(own, torch.where(more >= 0, skip[..., 0] + more, -1.0), dist)
+        return dist, torch.where(own, geom2, geom)

@@ -1,7 +1,8 @@
 """B copies of one compiled arena, stepped in C on a thread pool by mujoco.batch.
 
 The world is the physics layer: it knows robots, wheels and rays, nothing of RL.
-All inputs and outputs are numpy arrays batched over arenas (B) and robots (R).
+All inputs and outputs are arrays batched over arenas (B) and robots (R): numpy here; `ArenaWorld`'s readouts
+and lines of sight compute in the namespace of their backend's state (torch tensors for `WarpWorld`).
 """
 
 from __future__ import annotations
@@ -13,6 +14,7 @@ import mujoco
 import mujoco.batch  # noqa: F401  (the submodule is not imported by `import mujoco`)
 import numpy as np
 
+from hgap_mj.arrays import copy, host, namespace
 from hgap_mj.sim.builder import ArenaModel, WHEEL_RADIUS, SPAWN_CLEARANCE, build_arena
 from hgap_mj.sim.spec import ArenaSpec, RobotSpec, SimConfig
 from hgap_mj.sim.units import UNIT_NAMES
@@ -86,13 +88,14 @@ def has_fixed_occluders(arena: ArenaModel) -> bool:
 def yaw_from_quat(quat: np.ndarray) -> np.ndarray:
     """Yaw (radians) of (..., 4) unit quaternions in MuJoCo's (w, x, y, z) order."""
     w, x, y, z = quat[..., 0], quat[..., 1], quat[..., 2], quat[..., 3]
-    return np.arctan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+    return namespace(quat).atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
 
 
 class ArenaWorld(abc.ABC):
-    """What every backend derives on the host from its state rows: poses, velocities, sensor positions and lines
-    of sight (through the backend's `ray`). A backend keeps (B, nq) / (B, nv) float64 arrays `_qpos` / `_qvel`
-    of the current state.
+    """What every backend derives from its state rows: poses, velocities, sensor positions and lines of sight
+    (through the backend's `ray`). A backend keeps (B, nq) / (B, nv) float64 arrays `_qpos` / `_qvel` of the
+    current state, numpy arrays or tensors on its device; the readouts compute where they are, in namespace
+    `xp`, and `_put` brings the host's index and flag arrays there. Wrecks, unit types and resets stay on the host.
 
     Args: as `BatchedWorld`'s first three.
     """
@@ -120,6 +123,12 @@ class ArenaWorld(abc.ABC):
         self._root_vel = np.stack([arena.qvel_adr + k for k in range(6)], axis=-1)  # (R, 6)
         self._wheel_speed_b = np.array([[u.top_wheel_speed for u in arena.units]] * num_envs)  # (B, R)
         self._fixed_occluders = has_fixed_occluders(arena)
+        self.xp, self._device = np, "cpu"
+        self._geom_body = arena.model.geom_bodyid
+
+    def _put(self, x: np.ndarray) -> np.ndarray:
+        """Array `x` where this world's state is (for a world on the host, as a numpy array)."""
+        return np.asarray(x)
 
     @property
     def team(self) -> np.ndarray:
@@ -169,16 +178,18 @@ class ArenaWorld(abc.ABC):
         Raises:
             ValueError: wrong shape, NaN/inf, or outside [-1, 1].
         """
-        commands = np.asarray(commands, dtype=np.float64)
+        xp = self.xp
+        commands = xp.astype(self._put(commands), xp.float64)
         expected = (self.num_envs, self.num_robots, 2)
-        if commands.shape != expected:
-            raise ValueError(f"wheel commands: expected shape {expected} (arenas, robots, wheels), got {commands.shape}")
-        if not np.isfinite(commands).all():
-            bad = tuple(int(i) for i in np.argwhere(~np.isfinite(commands))[0])
-            raise ValueError(f"wheel commands must be finite; got {commands[bad]} at index {bad}")
-        if np.abs(commands).max(initial=0.0) > 1.0 + 1e-6:
+        if tuple(commands.shape) != expected:
+            raise ValueError(f"wheel commands: expected shape {expected} (arenas, robots, wheels), got {tuple(commands.shape)}")
+        if not (xp.all(xp.isfinite(commands)) and xp.all(xp.abs(commands) <= 1.0 + 1e-6)):
+            commands = host(commands)  # the checks on the host name the problem
+            if not np.isfinite(commands).all():
+                bad = tuple(int(i) for i in np.argwhere(~np.isfinite(commands))[0])
+                raise ValueError(f"wheel commands must be finite; got {commands[bad]} at index {bad}")
             raise ValueError(f"wheel commands must lie in [-1, 1]; got max |command| {np.abs(commands).max():.4g}")
-        return np.where(self.disabled[..., None], 0.0, commands) * self._wheel_speed_b[..., None]
+        return xp.where(self._put(self.disabled[..., None]), 0.0, commands) * self._put(self._wheel_speed_b[..., None])
 
     # ------------------------------------------------------------------ state
     def set_state(self, state: dict[str, np.ndarray]) -> None:
@@ -230,12 +241,15 @@ class ArenaWorld(abc.ABC):
         """Whether `set_units` may have left per-arena fields that `set_state` must rewrite even for equal units."""
         return False
 
+    def synchronize(self) -> None:
+        """Wait for the world's queued work: nothing to wait for on the host."""
+
     # ---------------------------------------------------------------- readout
     def robot_poses(self) -> np.ndarray:
         """(B, R, 3): x, y (metres) and yaw (radians) of every robot."""
         pos = self._qpos[:, self._root_pos[:, :2]]
         yaw = yaw_from_quat(self._qpos[:, self._root_quat])
-        return np.concatenate([pos, yaw[..., None]], axis=-1)
+        return self.xp.concat([pos, yaw[..., None]], axis=-1)
 
     def robot_heights(self) -> np.ndarray:
         """(B, R): chassis body origin height (metres)."""
@@ -253,7 +267,7 @@ class ArenaWorld(abc.ABC):
 
     def sensor_positions(self) -> np.ndarray:
         """(B, R, 3): each robot's sight origin in world coordinates."""
-        pos = self._qpos[:, self._root_pos].copy()
+        pos = copy(self._qpos[:, self._root_pos])
         pos[..., 2] += SENSOR_HEIGHT
         return pos
 
@@ -269,8 +283,8 @@ class ArenaWorld(abc.ABC):
         adr = self.arena.contact_sensors
         if adr is None:
             raise RuntimeError("this arena has no contact sensors; build it with ArenaSpec(robot_contacts=True)")
-        data = self._sensor_values()
-        return np.rint(data[:, adr[:, 0]] - data[:, adr[:, 1]]).astype(np.int64)
+        xp, data = self.xp, self._sensor_values()
+        return xp.astype(xp.round(data[:, adr[:, 0]] - data[:, adr[:, 1]]), xp.int64)
 
     @abc.abstractmethod
     def _sensor_values(self) -> np.ndarray:
@@ -301,7 +315,7 @@ class ArenaWorld(abc.ABC):
     def _sensors_of(self, robots: np.ndarray, ids: np.ndarray | None) -> np.ndarray:
         """(n, K, 3) sensor positions of robots `robots` (n, K) in arenas `ids` (all if None)."""
         sensors = self.sensor_positions() if ids is None else self.sensor_positions()[ids]
-        return np.take_along_axis(sensors, robots[..., None], axis=1)
+        return sensors[self._put(np.arange(len(robots))[:, None]), self._put(robots)]
 
     def line_of_sight_to_points(self, observers: np.ndarray, points: np.ndarray,
                                 ids: np.ndarray | None = None) -> np.ndarray:
@@ -316,8 +330,9 @@ class ArenaWorld(abc.ABC):
             (n, K) bool: true where the segment from the observer's sensor to the point is clear of walls,
             obstacles and wrecks.
         """
-        observers = np.broadcast_to(observers, points.shape[:2])
-        clear = np.ones(points.shape[:2], dtype=bool)
+        xp = self.xp
+        observers = np.broadcast_to(host(observers), points.shape[:2])
+        clear = xp.ones(tuple(points.shape[:2]), dtype=xp.bool, device=self._device)
         rows, cast = self._occludable(ids)
         if rows is None:
             return clear
@@ -339,7 +354,8 @@ class ArenaWorld(abc.ABC):
             (n, K) bool: true where the segment from observer k's sensor to target k's sensor is clear
             of walls, obstacles and wrecks other than the target itself.
         """
-        clear = np.ones((self.num_envs if ids is None else len(ids), len(observers)), dtype=bool)
+        xp = self.xp
+        clear = xp.ones((self.num_envs if ids is None else len(ids), len(observers)), dtype=xp.bool, device=self._device)
         rows, cast = self._occludable(ids)
         if rows is None:
             return clear
@@ -348,8 +364,8 @@ class ArenaWorld(abc.ABC):
         vectors = sensors[:, targets] - origins
         exclude = np.broadcast_to(self.arena.chassis_body[observers], origins.shape[:2])
         dist, geom = self.ray(origins, vectors, exclude, cast)
-        hit_body = self.arena.model.geom_bodyid[geom]
-        clear[rows] = ~((dist >= 0) & (dist < 1) & (hit_body != self.arena.chassis_body[targets]))
+        hit_body = self._geom_body[xp.where(geom >= 0, geom, 0)]  # a miss (-1) is masked by its distance
+        clear[rows] = ~((dist >= 0) & (dist < 1) & (hit_body != self._put(self.arena.chassis_body[targets])))
         return clear
 
     def _occludable(self, ids: np.ndarray | None) -> tuple[np.ndarray | slice | None, np.ndarray | None]:

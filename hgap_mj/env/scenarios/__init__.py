@@ -35,7 +35,7 @@ class Scenario:
 
     def __init__(self, env: "VecEnv"):
         self.env = env
-        self.landmarks = env._put(np.zeros((env.num_envs, self.num_landmarks, 2)))
+        self.landmarks = env.put(np.zeros((env.num_envs, self.num_landmarks, 2)))
 
     def reset(self, ids: np.ndarray, rng: np.random.Generator) -> None:
         """Draw the per-arena state of arenas `ids` (n,) for a new episode (after the robots are placed)."""

@@ -6,7 +6,7 @@ from typing import Any
 
 import numpy as np
 
-from hgap_mj.env.arrays import copy, host
+from hgap_mj.arrays import copy, host
 from hgap_mj.env.engagement import engage_mask, resolve
 from hgap_mj.env.scenarios import Scenario
 from hgap_mj.env.sensing import PairGeometry

@@ -23,7 +23,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from hgap_mj.env.arrays import add_at, copy, host
+from hgap_mj.arrays import add_at, copy, host
 from hgap_mj.env.opponents import steer
 from hgap_mj.env.scenarios import Scenario
 from hgap_mj.env.sensing import PairGeometry
@@ -50,16 +50,16 @@ class Spread(Scenario):
         self.num_landmarks = env.task.num_landmarks
         super().__init__(env)
         self._radius = np.array([get_unit(name).chassis_radius for name in UNIT_NAMES])  # per unit type
-        self._claims = env._put(np.full((env.num_envs, env.num_agents), -1))
-        self.distance_sum = env._put(np.zeros(env.num_envs))  # (B,) the distance term's sum at the end of the last step
+        self._claims = env.put(np.full((env.num_envs, env.num_agents), -1))
+        self.distance_sum = env.put(np.zeros(env.num_envs))  # (B,) the distance term's sum at the end of the last step
 
     def reset(self, ids: np.ndarray, rng: np.random.Generator) -> None:
         """Scatter each arena's landmarks, far enough apart that all of them can be covered at once."""
         env, xp = self.env, self.env.xp
         gap = 2 * env.task.spread_radius + 0.4  # two of the largest chassis fit on neighbouring landmarks
         points = [scatter_points(env.task, self.num_landmarks, gap, LANDMARK_CLEARANCE, rng) for _ in ids]
-        at = env._put(ids)
-        self.landmarks[at] = env._put(np.stack(points).reshape(len(ids), self.num_landmarks, 2))
+        at = env.put(ids)
+        self.landmarks[at] = env.put(np.stack(points).reshape(len(ids), self.num_landmarks, 2))
         self.distance_sum[at] = xp.sum(xp.min(self.distances(at), axis=1), axis=1)
 
     def place_landmarks(self, points: np.ndarray) -> dict[str, np.ndarray]:
@@ -68,7 +68,7 @@ class Spread(Scenario):
         points, xp = np.asarray(host(points), dtype=np.float64), self.env.xp
         if points.shape != tuple(self.landmarks.shape) or not np.isfinite(points).all():
             raise ValueError(f"landmarks must be finite with shape {tuple(self.landmarks.shape)}, got {points.shape}")
-        self.landmarks[...] = self.env._put(points)
+        self.landmarks[...] = self.env.put(points)
         self.distance_sum[...] = xp.sum(xp.min(self.distances(), axis=1), axis=1)
         self.env._obs = self.env.observe()
         return self.env._obs
@@ -99,10 +99,10 @@ class Spread(Scenario):
     def collisions(self) -> np.ndarray:
         """(B,) robot pairs in contact: both chassis report contact with another robot and they are that close."""
         env, xp = self.env, self.env.xp
-        touching = env._put(env.world.robot_contacts()) > 0  # (B, R)
+        touching = env.put(env.world.robot_contacts()) > 0  # (B, R)
         i, j = env._pair_rows
         xy = env.robot_poses()[..., :2]
-        radii = env._put(self._radius[env.world.units])  # (B, R)
+        radii = env.put(self._radius[env.world.units])  # (B, R)
         close = xp.linalg.vector_norm(xy[:, i] - xy[:, j], axis=-1) <= radii[:, i] + radii[:, j] + CONTACT_SLACK
         return xp.sum(xp.astype(touching[:, i] & touching[:, j] & close, xp.int64), axis=1)
 
@@ -116,11 +116,11 @@ class Spread(Scenario):
                               <= task.spread_radius)
         claimers = xp.zeros((B, L), dtype=xp.int64, device=dev)
         arena = xp.broadcast_to(xp.arange(B, device=dev)[:, None], tuple(self._claims.shape))
-        add_at(xp, claimers, (arena[claimed], self._claims[claimed]),
-               xp.ones(int(xp.sum(xp.astype(claimed, xp.int64))), dtype=xp.int64, device=dev))
+        add_at(xp, claimers, (arena[claimed], self._claims[claimed]), xp.astype(claimed[claimed], xp.int64))
         collisions = self.collisions()
         distance_sum = xp.sum(nearest, axis=1)
         progress, self.distance_sum = self.distance_sum - distance_sum, distance_sum
+
         def real(counts: Any) -> Any:  # float64 in both namespaces (torch would make float x int64 float32)
             return xp.astype(counts, xp.float64)
 
@@ -144,7 +144,7 @@ class Spread(Scenario):
         """A greedy baseline: head for the nearest sensed landmark and claim it once on it; with none in sight,
         turn on the spot to look around."""
         env, xp, dev = self.env, self.env.xp, self.env.device
-        members = env._put(members)
+        members = env.put(members)
         dist = self.distances()[:, members]  # (B, K, L)
         seen = env._mask[:, members, self._first_landmark_column():]
         target = xp.argmin(xp.where(seen, dist, xp.inf), axis=-1)  # (B, K)

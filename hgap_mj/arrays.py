@@ -55,7 +55,9 @@ def host(x: Any) -> np.ndarray:
 
 
 def on_host(tree: Any) -> Any:
-    """`tree` (an array, or a dict of them, nested) with every array as a numpy array (`host`)."""
+    """`tree` (an array, or dicts, tuples and lists of them, nested) with every array as a numpy array (`host`)."""
     if isinstance(tree, dict):
         return {k: on_host(v) for k, v in tree.items()}
+    if isinstance(tree, (tuple, list)):
+        return type(tree)(on_host(v) for v in tree)
     return host(tree) if hasattr(tree, "shape") else tree
