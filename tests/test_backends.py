@@ -4,6 +4,8 @@ run on both backends through the `backend` fixture (test_env.py, test_physics.py
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -142,3 +144,30 @@ def test_the_warp_env_computes_on_the_device_and_reads_no_state_to_the_host(monk
         seen += int(obs["entity_mask"].sum())
     assert not bool(info["episode_done"].any())
     assert seen > 0  # robots sensed each other through rays cast on the device (the arena has obstacles)
+
+
+@needs_warp
+@pytest.mark.parametrize("algo", ["mappo", "maddpg"])
+def test_mappo_and_maddpg_train_on_the_warp_backend(tmp_path, algo):
+    """Tiny runs, with evaluations and a recording, on the warp backend's tensor env: the learner updates, its
+    losses are finite, and the recording is written."""
+    import csv
+    import math
+
+    from test_maddpg import tiny_config as maddpg_config
+    from test_mappo import tiny_config as mappo_config
+
+    from hgap_mj.algos import MADDPG, MAPPO
+    from hgap_mj.algos.experiment import train
+    from viz.hooks import EvalRecorder
+
+    algorithm, config = {"mappo": (MAPPO, mappo_config), "maddpg": (MADDPG, maddpg_config)}[algo]
+    cfg = config(tmp_path / algo)
+    cfg["task"]["sim"] = {"backend": "warp", "device": WARP_DEVICE}
+    out = train(algorithm, cfg, eval_observer=EvalRecorder(every=1).evaluation)
+    run = Path(out["run_dir"])
+    assert list(run.glob("recordings/*.rrd"))
+    with (run / "metrics.csv").open() as f:
+        rows = list(csv.DictReader(f))
+    losses = [float(v) for r in rows for k, v in r.items() if k.startswith("loss/") and v]
+    assert float(rows[-1]["stats/updates"]) > 0 and losses and all(math.isfinite(v) for v in losses)
