@@ -175,15 +175,16 @@ class WarpWorld(ArenaWorld):
             mjw.set_const(self.model, self.data)
 
     # --------------------------------------------------------------- stepping
-    def step(self, commands: np.ndarray | None = None) -> np.ndarray:
+    def step(self, commands: np.ndarray | torch.Tensor | None = None) -> torch.Tensor:
         """Advance every world by one control step (`substeps` physics steps).
 
         Args:
-            commands: optional (B, R, 2) wheel commands in [-1, 1], as `BatchedWorld.set_commands`.
+            commands: optional (B, R, 2) wheel commands in [-1, 1], as `BatchedWorld.set_commands` (an array or
+                a tensor on any device).
 
         Returns:
-            (B,) bool, worlds whose state is not finite or whose constraints overflowed the buffers; the caller
-            resets them to spawn poses.
+            (B,) bool tensor on the device: worlds whose state is not finite or whose constraints overflowed the
+            buffers; the caller resets them to spawn poses.
 
         Raises:
             ValueError: commands of the wrong shape, NaN/inf, or outside [-1, 1]; the state is unchanged.
