@@ -1,4 +1,5 @@
-"""One code path for numpy arrays and torch tensors: the env's maths asks its inputs for their array namespace.
+"""One code path for numpy arrays and torch tensors: the env's and the worlds' maths asks its inputs for their
+array namespace.
 
 numpy arrays get numpy itself, whose main namespace holds the array-API names (``atan2``, ``concat``,
 ``linalg.vector_norm``, ``astype``) since 2.1, so the numpy path costs nothing extra; torch tensors (on any

@@ -32,8 +32,9 @@ the learner on a GPU (the trainers' ``device=cuda``).
 
 --backend warp measures MuJoCo Warp on --device (``cpu``, or ``cuda`` on a GPU machine) instead, per B: raw
 ``mujoco_warp.step`` (raw_physics_steps_per_s), ``WarpWorld.step`` with its torch readouts of the state and
-fault flags on the device (world_physics_steps_per_s), and env_steps_per_s / env_over_physics of the env on it; with --train, the
-training loop with ``task.sim.backend=warp``.
+fault flags on the device (world_physics_steps_per_s), and env_steps_per_s / env_over_physics of the env on
+it, each timed to the device's completion (``World.synchronize``); with --train, the training loop with
+``task.sim.backend=warp``.
 
 --ray times MAPPO's rollouts (the default config's 64 arenas, 100 steps each, a fresh policy) on 1 and on 2 Ray
 workers (``distributed=ray``), in interleaved rounds: ray_rollout_agent_steps_per_s per worker count (the best
