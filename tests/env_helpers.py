@@ -5,6 +5,8 @@ from __future__ import annotations
 import pytest
 import torch
 
+from hgap_mj.arrays import host
+
 
 class TorchReadouts:
     """A `mujoco.batch` world whose readouts (poses, velocities, contacts, sensors, rays) are torch tensors on
@@ -28,14 +30,18 @@ class TorchReadouts:
     def robot_contacts(self):
         return self._t(self._world.robot_contacts())
 
+    @property
+    def disabled_xp(self):
+        return self._t(self._world.disabled)
+
     def line_of_sight(self, observers, targets, ids=None):
-        return self._t(self._world.line_of_sight(observers, targets, ids))
+        return self._t(self._world.line_of_sight(host(observers), host(targets), ids))
 
     def line_of_sight_to_points(self, observers, points, ids=None):
         return self._t(self._world.line_of_sight_to_points(observers, points.cpu().numpy(), ids))
 
     def ray_from_robots(self, robots, vectors, ids=None):
-        return self._t(self._world.ray_from_robots(robots, vectors.cpu().numpy(), ids))
+        return self._t(self._world.ray_from_robots(host(robots), vectors.cpu().numpy(), ids))
 
     def step(self, commands=None):
         assert isinstance(commands, torch.Tensor) and commands.device.type == self._dev  # nothing left the device

@@ -147,6 +147,45 @@ def test_the_warp_env_computes_on_the_device_and_reads_no_state_to_the_host(monk
 
 
 @needs_warp
+def test_a_warp_step_puts_no_wreck_flags_or_robot_indices_on_the_device(monkeypatch):
+    """The wreck flags, top wheel speeds and chassis bodies are kept on the world's device, refreshed when wrecks
+    or units change: a step's wheel commands, a line-of-sight query and lidar rays with device indices put no host
+    array there (on a GPU each such copy makes the host wait for the device). A new wreck reaches the device's
+    flags."""
+    import torch
+    import warp as wp
+
+    env = hgap_mj.make_vec_env("arena_5v5_obstacles", 3, nthread=1, seed=0,
+                               sim={"backend": "warp", "device": WARP_DEVICE})
+    env.reset(0)
+    world, dev = env.world, torch.device(wp.device_to_torch(WARP_DEVICE))
+    put, from_host = world._put, []
+
+    def recording_put(x):
+        if isinstance(x, np.ndarray):
+            from_host.append(x.shape)
+        return put(x)
+
+    monkeypatch.setattr(world, "_put", recording_put)
+    commands = torch.full((3, world.num_robots, 2), 0.5, dtype=torch.float64, device=dev)
+    observers, targets = (torch.as_tensor(a, device=dev) for a in ([0, 1, 2], [5, 6, 7]))
+    robots = torch.arange(4, device=dev).expand(3, 4)  # lidar: one ray from each of robots 0-3
+    rays = torch.tensor([2.0, 0.0, 0.0], dtype=torch.float64, device=dev).expand(3, 4, 3)
+    for _ in range(5):
+        world.step(commands)
+        clear = world.line_of_sight(observers, targets)
+        dist = world.ray_from_robots(robots, rays)
+    assert from_host == []
+    assert clear.shape == (3, 3) and clear.device == dev and dist.shape == (3, 4) and dist.device == dev
+    wreck = np.zeros((3, world.num_robots), dtype=bool)
+    wreck[1, 2] = True
+    world.disable(wreck)
+    assert torch.equal(world.disabled_xp.cpu(), torch.as_tensor(wreck))
+    targets = host(world._wheel_targets(commands))
+    assert (targets[1, 2] == 0).all() and (targets[0] > 0).all()
+
+
+@needs_warp
 @pytest.mark.parametrize("algo", ["mappo", "maddpg"])
 def test_mappo_and_maddpg_train_on_the_warp_backend(tmp_path, algo):
     """Tiny runs, with evaluations and a recording, on the warp backend's tensor env: the learner updates, its

@@ -146,11 +146,12 @@ class VecEnv:
             [[j for j in range(R) if j != i and self.team[j] == self.team[i]]
              + [j for j in range(R) if self.team[j] != self.team[i]] for i in range(R)], dtype=np.int64
         ).reshape(R, R - 1)
-        self._pairs = np.array([(i, j) for i in range(R) for j in range(i + 1, R)], dtype=np.int64).reshape(-1, 2)
-        self._pair_rows = self.put(self._pairs[:, 0]), self.put(self._pairs[:, 1])
+        pairs = np.array([(i, j) for i in range(R) for j in range(i + 1, R)], dtype=np.int64).reshape(-1, 2)
+        self._pair_rows = self.put(pairs[:, 0]), self.put(pairs[:, 1])  # put once: sight queries copy no indices
         self._learner_slots = self.put(np.arange(N)[:, None]), self.put(self.slots[:N])
         self._slots = self.put(self.slots)
         self._lidar_dirs = self.put(lidar_directions(task.lidar_rays))
+        self._lidar_robots = self.put(np.arange(N).repeat(task.lidar_rays))  # (N·rays,) the robot of each ray
         self._rng = np.random.default_rng(seed)
         self._difficulty = DIFFICULTIES[task.opponent_difficulty]
         units = np.array([[UNIT_NAMES.index(u) for u in (*task.learner_units, *task.opponent_units)]] * B)
@@ -176,7 +177,7 @@ class VecEnv:
     @property
     def alive(self) -> np.ndarray:
         """(B, R) bool."""
-        return self.put(~self.world.disabled)
+        return ~self.world.disabled_xp
 
     def feature_names(self) -> dict[str, list[str]]:
         """Column names of `own` and `entities`."""
@@ -308,7 +309,7 @@ class VecEnv:
         """(n, R, R) symmetric clear-line matrix from one batched ray query (every pair: rays are cheap next to the
         bookkeeping it would take to skip the pairs out of sight)."""
         xp, (i, j) = self.xp, self._pair_rows
-        ok = self.world.line_of_sight(self._pairs[:, 0], self._pairs[:, 1], self._ray_ids(arenas))
+        ok = self.world.line_of_sight(i, j, self._ray_ids(arenas))
         clear = xp.ones((ok.shape[0], self.num_robots, self.num_robots), dtype=xp.bool, device=self.device)
         clear[:, i, j] = ok
         clear[:, j, i] = ok
@@ -319,7 +320,7 @@ class VecEnv:
         xp, n, N, K = self.xp, poses.shape[0], self.num_agents, self.task.lidar_rays
         angles = poses[:, :N, 2:3] + self._lidar_dirs  # (n, N, K)
         vec = xp.stack([xp.cos(angles), xp.sin(angles), xp.zeros_like(angles)], axis=-1) * self.task.lidar_range
-        robots = np.broadcast_to(np.arange(N).repeat(K), (n, N * K))
+        robots = xp.broadcast_to(self._lidar_robots, (n, N * K))
         dist = self.world.ray_from_robots(robots, xp.reshape(vec, (n, -1, 3)), self._ray_ids(arenas))
         dist = xp.where(dist < 0, 1.0, xp.clip(dist, None, 1.0))
         return xp.reshape(dist, (n, N, K))

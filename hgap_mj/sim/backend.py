@@ -10,7 +10,7 @@ are numpy on the host for both.
 
 from __future__ import annotations
 
-from typing import Protocol
+from typing import Any, Protocol
 
 import numpy as np
 
@@ -26,6 +26,7 @@ class World(Protocol):
         team: (R,) team index of each robot (learners are team 0).
         units: (B, R) unit-type index of each robot (into `hgap_mj.sim.UNIT_NAMES`).
         disabled: (B, R) bool, wrecks.
+        disabled_xp: `disabled` where the state is (the same array on the host; a tensor on a device), kept in step.
         sim: physics timing.
     """
 
@@ -33,6 +34,7 @@ class World(Protocol):
     num_robots: int
     units: np.ndarray
     disabled: np.ndarray
+    disabled_xp: Any
     sim: SimConfig
 
     @property

@@ -94,7 +94,7 @@ class WarpWorld(ArenaWorld):
         self._drag_dofs = np.stack([arena.qvel_adr, arena.qvel_adr + 1, arena.qvel_adr + 5], axis=-1)  # (R, 3)
         self._ray_groups = tuple(int(g in (SIGHT_GROUP, LIVE_GROUP)) for g in range(6))
         self.xp, self._device = torch_xp, wp.device_to_torch(self.device)
-        self._geom_body = self._put(self.mjmodel.geom_bodyid)
+        self._geom_body, self._chassis_body = self._put(self.mjmodel.geom_bodyid), self._put(arena.chassis_body)
         self._ctrl = wp.to_torch(self.data.ctrl)  # a view: writing it sets the device's controls
         self.reset()
 
@@ -151,8 +151,7 @@ class WarpWorld(ArenaWorld):
             mjw.forward(self.model, self.data)
         self._sync()
 
-    def _set_disabled(self, ids: np.ndarray, disabled: np.ndarray) -> None:
-        self.disabled[ids] = disabled
+    def _apply_wrecks(self, ids: np.ndarray, disabled: np.ndarray) -> None:
         d = disabled[:, :, None]  # (n, R, 1)
         arena, f = self.arena, self._fields
         f["geom_rgba"][ids[:, None], arena.chassis_geom, 3] = np.where(disabled, 1.0, 0.0)

@@ -95,7 +95,9 @@ class ArenaWorld(abc.ABC):
     """What every backend derives from its state rows: poses, velocities, sensor positions and lines of sight
     (through the backend's `ray`). A backend keeps (B, nq) / (B, nv) float64 arrays `_qpos` / `_qvel` of the
     current state, numpy arrays or tensors on its device; the readouts compute where they are, in namespace
-    `xp`, and `_put` brings the host's index and flag arrays there. Wrecks, unit types and resets stay on the host.
+    `xp`, and `_put` brings the host's index and flag arrays there. Wrecks, unit types and resets stay on the host;
+    `disabled_xp` and the wheel speeds are their copies where the state is, refreshed whenever they change, so that
+    a step copies no flags to the device.
 
     Args: as `BatchedWorld`'s first three.
     """
@@ -124,11 +126,18 @@ class ArenaWorld(abc.ABC):
         self._wheel_speed_b = np.array([[u.top_wheel_speed for u in arena.units]] * num_envs)  # (B, R)
         self._fixed_occluders = has_fixed_occluders(arena)
         self.xp, self._device = np, "cpu"
-        self._geom_body = arena.model.geom_bodyid
+        self._geom_body, self._chassis_body = arena.model.geom_bodyid, arena.chassis_body
+        self._mirror_flags()
 
     def _put(self, x: np.ndarray) -> np.ndarray:
         """Array `x` where this world's state is (for a world on the host, as a numpy array)."""
         return np.asarray(x)
+
+    def _mirror_flags(self) -> None:
+        """Puts the wreck flags (`disabled_xp`) and the top wheel speeds where the state is; on the host they are
+        the arrays themselves."""
+        self.disabled_xp = self._put(self.disabled)
+        self._wheel_speed_xp = self._put(self._wheel_speed_b)
 
     @property
     def team(self) -> np.ndarray:
@@ -170,6 +179,7 @@ class ArenaWorld(abc.ABC):
             raise ValueError(f"units must be indices into {UNIT_NAMES} with shape {(len(ids), self.num_robots)}")
         self.units[ids] = units
         self._wheel_speed_b[ids] = unit_table(self.sim)["actuator_ctrlrange"][units][..., 0, 1]
+        self._mirror_flags()
         return ids, units
 
     def _wheel_targets(self, commands: np.ndarray) -> np.ndarray:
@@ -189,7 +199,7 @@ class ArenaWorld(abc.ABC):
                 bad = tuple(int(i) for i in np.argwhere(~np.isfinite(commands))[0])
                 raise ValueError(f"wheel commands must be finite; got {commands[bad]} at index {bad}")
             raise ValueError(f"wheel commands must lie in [-1, 1]; got max |command| {np.abs(commands).max():.4g}")
-        return xp.where(self._put(self.disabled[..., None]), 0.0, commands) * self._put(self._wheel_speed_b[..., None])
+        return xp.where(self.disabled_xp[..., None], 0.0, commands) * self._wheel_speed_xp[..., None]
 
     # ------------------------------------------------------------------ state
     def set_state(self, state: dict[str, np.ndarray]) -> None:
@@ -229,9 +239,15 @@ class ArenaWorld(abc.ABC):
     def set_units(self, ids: np.ndarray, units: np.ndarray) -> None:
         """Give robots of arenas `ids` the unit types `units` (n, R); call before their reset."""
 
-    @abc.abstractmethod
     def _set_disabled(self, ids: np.ndarray, disabled: np.ndarray) -> None:
         """Make robots of arenas `ids` wrecks where `disabled` (n, R), alive elsewhere."""
+        self.disabled[ids] = disabled
+        self._apply_wrecks(ids, disabled)
+        self._mirror_flags()
+
+    @abc.abstractmethod
+    def _apply_wrecks(self, ids: np.ndarray, disabled: np.ndarray) -> None:
+        """The engine's part of `_set_disabled`: wreck or revive robots of arenas `ids` as `disabled` (n, R) says."""
 
     @abc.abstractmethod
     def _restore_physics(self, state: dict[str, np.ndarray]) -> None:
@@ -302,20 +318,21 @@ class ArenaWorld(abc.ABC):
         """Rays from robots' sensors (lidar), each ignoring its own chassis.
 
         Args:
-            robots: (n, K) robot index of each ray.
+            robots: (n, K) robot index of each ray, on the host or where the state is.
             vectors: (n, K, 3) ray vectors.
             ids: the n arenas, or None for all B.
 
         Returns:
             (n, K) distance to the first sight-blocking hit in units of |vector|, -1 for a miss.
         """
-        dist, _ = self.ray(self._sensors_of(robots, ids), vectors, self.arena.chassis_body[robots], ids)
+        robots = self._put(robots)
+        dist, _ = self.ray(self._sensors_of(robots, ids), vectors, self._chassis_body[robots], ids)
         return dist
 
     def _sensors_of(self, robots: np.ndarray, ids: np.ndarray | None) -> np.ndarray:
-        """(n, K, 3) sensor positions of robots `robots` (n, K) in arenas `ids` (all if None)."""
+        """(n, K, 3) sensor positions of robots `robots` (n, K, where the state is) in arenas `ids` (all if None)."""
         sensors = self.sensor_positions() if ids is None else self.sensor_positions()[ids]
-        return sensors[self._put(np.arange(len(robots))[:, None]), self._put(robots)]
+        return sensors[self.xp.arange(robots.shape[0], device=self._device)[:, None], robots]
 
     def line_of_sight_to_points(self, observers: np.ndarray, points: np.ndarray,
                                 ids: np.ndarray | None = None) -> np.ndarray:
@@ -336,9 +353,9 @@ class ArenaWorld(abc.ABC):
         rows, cast = self._occludable(ids)
         if rows is None:
             return clear
-        observers, points = observers[rows], points[rows]
+        observers, points = self._put(observers[rows]), points[rows]
         origins = self._sensors_of(observers, cast)
-        dist, _ = self.ray(origins, points - origins, self.arena.chassis_body[observers], cast)
+        dist, _ = self.ray(origins, points - origins, self._chassis_body[observers], cast)
         clear[rows] = ~((dist >= 0) & (dist < 1))
         return clear
 
@@ -346,8 +363,8 @@ class ArenaWorld(abc.ABC):
         """Whether nothing opaque lies between robots' sensors.
 
         Args:
-            observers: (K,) robot indices.
-            targets: (K,) robot indices.
+            observers: (K,) robot indices, on the host or where the state is (the env's, put there once).
+            targets: (K,) robot indices, likewise.
             ids: the n arenas, or None for all B.
 
         Returns:
@@ -362,10 +379,10 @@ class ArenaWorld(abc.ABC):
         sensors = self.sensor_positions() if cast is None else self.sensor_positions()[cast]
         origins = sensors[:, observers]
         vectors = sensors[:, targets] - origins
-        exclude = np.broadcast_to(self.arena.chassis_body[observers], origins.shape[:2])
+        exclude = xp.broadcast_to(self._chassis_body[observers], tuple(origins.shape[:2]))
         dist, geom = self.ray(origins, vectors, exclude, cast)
         hit_body = self._geom_body[xp.where(geom >= 0, geom, 0)]  # a miss (-1) is masked by its distance
-        clear[rows] = ~((dist >= 0) & (dist < 1) & (hit_body != self._put(self.arena.chassis_body[targets])))
+        clear[rows] = ~((dist >= 0) & (dist < 1) & (hit_body != self._chassis_body[targets]))
         return clear
 
     def _occludable(self, ids: np.ndarray | None) -> tuple[np.ndarray | slice | None, np.ndarray | None]:
@@ -442,8 +459,7 @@ class BatchedWorld(ArenaWorld):
             self.batch.bind(f)[...] = state[f"physics/{f}"]
         self._warnings_seen = np.array(state["warnings_seen"], dtype=np.int64)
 
-    def _set_disabled(self, ids: np.ndarray, disabled: np.ndarray) -> None:
-        self.disabled[ids] = disabled
+    def _apply_wrecks(self, ids: np.ndarray, disabled: np.ndarray) -> None:
         d = disabled[:, :, None]  # (n, R, 1)
         self._geom_group[np.ix_(ids, self.arena.chassis_geom)] = np.where(disabled, SIGHT_GROUP, LIVE_GROUP)
         dofs = self.arena.wheel_dofs.reshape(-1)
