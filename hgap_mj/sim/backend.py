@@ -26,7 +26,7 @@ class World(Protocol):
         team: (R,) team index of each robot (learners are team 0).
         units: (B, R) unit-type index of each robot (into `hgap_mj.sim.UNIT_NAMES`).
         disabled: (B, R) bool, wrecks.
-        disabled_xp: `disabled` where the state is (the same array on the host; a tensor on a device), kept in step.
+        disabled_xp: `disabled` where the state is (the same array on the host; a tensor on a device), kept up to date.
         sim: physics timing.
     """
 

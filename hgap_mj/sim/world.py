@@ -330,7 +330,8 @@ class ArenaWorld(abc.ABC):
         return dist
 
     def _sensors_of(self, robots: np.ndarray, ids: np.ndarray | None) -> np.ndarray:
-        """(n, K, 3) sensor positions of robots `robots` (n, K, where the state is) in arenas `ids` (all if None)."""
+        """(n, K, 3) sensor positions of robots `robots` (n, K; an array where the state is) in arenas `ids`
+        (all if None)."""
         sensors = self.sensor_positions() if ids is None else self.sensor_positions()[ids]
         return sensors[self.xp.arange(robots.shape[0], device=self._device)[:, None], robots]
 
