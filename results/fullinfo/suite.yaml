@@ -1,0 +1,26 @@
+name: fullinfo
+total_steps: 512000
+overrides:
+- eval.every=51200
+- eval.episodes=50
+- torch_threads=1
+- env_threads=1
+algo_overrides: {}
+model_overrides: {}
+grids:
+- tasks:
+  - arena_5v5_fullinfo
+  models:
+  - hgap
+  - hpn
+  - updet
+  - gru
+  algos:
+  - mappo
+  seeds:
+  - 0
+  - 1
+  - 2
+  label: ''
+  overrides: []
+  init_from: null
