@@ -54,7 +54,8 @@ def test_resume_keeps_the_device_and_runs_older_than_the_key_resume_on_the_cpu()
     with pytest.raises(CheckpointError, match="device: 'cuda' \\(run\\) vs 'cpu' \\(now\\)"):
         experiment.check_resume(saved, {"seed": 0, "device": "cpu"}, Path("last.pt"))
     experiment.check_resume({"seed": 0}, {"seed": 0, "device": "cpu"}, Path("last.pt"))  # before `device` existed
-    with pytest.raises(CheckpointError, match="device: None \\(run\\) vs 'cuda' \\(now\\)"):
+    with pytest.raises(CheckpointError, match="device: not in the run's config .* the run had 'cpu'.* vs 'cuda' "
+                                              "\\(now\\): pass device=cpu"):
         experiment.check_resume({"seed": 0}, {"seed": 0, "device": "cuda"}, Path("last.pt"))
 
 

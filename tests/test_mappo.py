@@ -393,6 +393,15 @@ def test_run_dir_checkpoint_roundtrip_and_exact_resume(tmp_path: Path) -> None:
         train(MAPPO, tiny_config(part, resume=True, lr_actor=1e-3))
     with pytest.raises(CheckpointError, match="torch_threads: 0 \\(run\\) vs 1 \\(now\\)"):
         train(MAPPO, tiny_config(part, resume=True, torch_threads=1))
+    with pytest.raises(CheckpointError, match="learn_processes: 0 \\(run\\) vs 1 \\(now\\)"):
+        train(MAPPO, tiny_config(part, resume=True, learn_processes=1))
+    # a run from before learn_processes existed learned in one process: it resumes with learn_processes=1
+    old = load_checkpoint(part / "checkpoints" / "last.pt")
+    del old["config"]["learn_processes"]
+    save_checkpoint(part / "checkpoints" / "last.pt", old)
+    with pytest.raises(CheckpointError, match="learn_processes: not in the run's config .* pass learn_processes=1"):
+        train(MAPPO, tiny_config(part, resume=True))
+    assert train(MAPPO, tiny_config(part, resume=True, learn_processes=1))["iterations"] == old["progress"]["iteration"]
     # a fresh run into an existing run directory is refused
     with pytest.raises(CheckpointError, match="resume=true"):
         train(MAPPO, tiny_config(part))
@@ -537,3 +546,78 @@ def test_evaluate_policy_observer_sees_the_reset_and_every_step() -> None:
     assert all(s[2][0] == 7 for s in seen["steps"] if s[1][0])
     for *_, out in seen["steps"]:  # the output that chose each step's actions, for all B·N agents
         assert out is not None and out.hidden.shape[0] == 2 * env.num_agents
+
+
+# ------------------------------------------------------------------------------ data-parallel update
+def _update_copy(actor, critic, buf, cfg, helpers: int, threads: int) -> tuple[dict, dict]:
+    """One ``ppo_update`` on copies of the nets, with ``helpers`` data-parallel helper processes."""
+    import copy
+
+    from hgap_mj.algos.data_parallel import GradientHelpers
+
+    actor, critic = copy.deepcopy(actor), copy.deepcopy(critic)
+    opt = Optimisers(torch.optim.Adam(actor.parameters(), lr=1e-3), torch.optim.Adam(critic.parameters(), lr=1e-3))
+    pool = GradientHelpers((actor, critic), mappo.ppo_loss, (cfg,), helpers, 1) if helpers else None
+    before = torch.get_num_threads()
+    torch.set_num_threads(threads)
+    try:
+        stats = ppo_update(actor, critic, opt, ValueNorm(), buf, cfg, np.random.default_rng(0), pool)
+    finally:
+        torch.set_num_threads(before)
+        if pool is not None:
+            pool.close()
+    weights = {f"actor.{k}": v.clone() for k, v in actor.state_dict().items()}
+    return weights | {f"critic.{k}": v.clone() for k, v in critic.state_dict().items()}, stats
+
+
+def test_data_parallel_update_matches_one_process_and_is_deterministic() -> None:
+    """Helpers computing slices of every minibatch give the one-process update up to float rounding (the
+    gradient is summed in another order), the same bits on every run, and the same statistics."""
+    env, cfg, actor, critic = _tiny_setup()
+    buf = _random_rollout(env, actor, T=20)
+    cfg = dataclasses.replace(cfg, minibatch_size=60)  # 2 minibatches of 4 (chunk, arena) sequences per epoch
+    one, one_stats = _update_copy(actor, critic, buf, cfg, helpers=0, threads=1)
+    two, two_stats = _update_copy(actor, critic, buf, cfg, helpers=1, threads=1)
+    again, again_stats = _update_copy(actor, critic, buf, cfg, helpers=1, threads=1)
+    three, _ = _update_copy(actor, critic, buf, cfg, helpers=2, threads=1)
+    assert two_stats == again_stats and all(torch.equal(two[k], again[k]) for k in two)
+    start = {f"actor.{k}": v for k, v in actor.state_dict().items()} | {f"critic.{k}": v for k, v in critic.state_dict().items()}
+    for net in ("actor.", "critic."):  # the update did something to both nets
+        assert max(float((one[k] - start[k]).abs().max()) for k in one if k.startswith(net)) > 1e-4, net
+    for other in (two, three):
+        for k in one:
+            torch.testing.assert_close(other[k], one[k], rtol=1e-5, atol=1e-6, msg=k)
+    for k, v in one_stats.items():
+        assert two_stats[k] == pytest.approx(v, rel=1e-5, abs=1e-7), k
+
+
+def _failing_loss(modules, mb, denom):
+    raise ValueError("no loss for this slice")
+
+
+def test_data_parallel_helper_failure_and_death_raise_clear_errors() -> None:
+    from hgap_mj.algos.data_parallel import GradientHelpers
+
+    env, cfg, actor, critic = _tiny_setup()
+    buf = _random_rollout(env, actor)
+    fields = {k: v for k, v in buf.chunks(cfg.chunk_length).items() if k in mappo.LOSS_FIELDS}
+    pool = GradientHelpers((actor, critic), _failing_loss, (), 1, 1)
+    try:
+        pool.set_data(fields)
+        pool.start(0, np.arange(2), torch.tensor(1.0))
+        with pytest.raises(RuntimeError, match="(?s)helper 0 failed.*no loss for this slice"):
+            pool.add_gradients()
+        pool.procs[0].kill()
+        with pytest.raises(RuntimeError, match="helper 0 died .*learn_processes=1"):
+            pool.start(0, np.arange(2), torch.tensor(1.0))
+            pool.add_gradients()
+    finally:
+        pool.close()
+
+
+def test_learn_processes_is_checked(monkeypatch: pytest.MonkeyPatch) -> None:
+    with pytest.raises(ValueError, match="learn_processes must be >= 0"):
+        MAPPOConfig.from_any({"learn_processes": -1})
+    monkeypatch.setattr(experiment, "device_problem", lambda name: None)  # as on a machine with a GPU
+    with pytest.raises(ValueError, match="learn_processes=2 splits minibatches between CPU processes"):
+        MAPPOConfig(learn_processes=2, device="cuda").validate()

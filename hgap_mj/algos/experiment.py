@@ -317,6 +317,9 @@ class Algorithm(Protocol):
     def value_critic(self) -> tuple[ValueCritic | None, ValueNorm | None]:
         """A state-value critic and its normaliser, for recordings' value plots; ``(None, None)`` if it has none."""
 
+    def close(self) -> None:
+        """Releases what the algorithm started beside this process (MAPPO's data-parallel helpers); idempotent."""
+
 
 # ============================================================================ runs and checkpoints
 def to_plain(x: Any) -> Any:
@@ -390,7 +393,7 @@ def find_run_to_resume(task: str, algo: str, model: str, seed: int) -> Path:
 TASK_DEFAULTS = to_plain(dataclasses.asdict(TaskSpec()))
 """Every task key's default: a key that TaskSpec gained after a run started (``task.sim``) is absent from the run's
 config, and resuming it at its default continues the same run."""
-NEWER_DEFAULTS = {"device": "cpu", "distributed": "none", "num_workers": 1}
+NEWER_DEFAULTS = {"device": "cpu", "distributed": "none", "num_workers": 1, "learn_processes": 1}
 """Config keys added after runs were started, with the value those runs had: such a run resumes at that value."""
 
 
@@ -409,6 +412,9 @@ def check_resume(saved: dict[str, Any], now: dict[str, Any], path: Path) -> None
             diff += [f"{k}.{sub}: {a.get(sub)!r} (run) vs {b.get(sub)!r} (now)"
                      for sub in sorted(set(a) | set(b)) if a.get(sub) != b.get(sub)
                      and not (k == "task" and sub not in a and b.get(sub) == TASK_DEFAULTS.get(sub))]
+        elif k not in saved and k in NEWER_DEFAULTS:
+            diff.append(f"{k}: not in the run's config (it predates the key; the run had {NEWER_DEFAULTS[k]!r}) vs "
+                        f"{b!r} (now): pass {k}={NEWER_DEFAULTS[k]}")
         else:
             diff.append(f"{k}: {a!r} (run) vs {b!r} (now)")
     if diff:
@@ -643,6 +649,7 @@ def train(algorithm: type[Algorithm], config: Any, callback: Callable[[int, dict
               f"continue with: python -m train.{algo.name} resume=true run_dir={run_dir}")
         raise
     finally:
+        algo.close()
         if previous_sigterm is not None:
             signal.signal(signal.SIGTERM, previous_sigterm)
         bar.close()

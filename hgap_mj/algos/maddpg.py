@@ -575,6 +575,9 @@ class MADDPG:
             "perf/env_s": stats.env_s, "perf/inference_s": stats.inference_s, "perf/learn_s": learn_s,
         }
 
+    def close(self) -> None:
+        """Nothing to release: MADDPG learns in this process."""
+
     def state_dict(self) -> dict[str, Any]:
         """Critic, targets, optimisers, the rollout state, the pending sequences and the exploration noise
         (``state_keys``); not the

@@ -61,9 +61,10 @@ from torch import Tensor
 from hgap_mj.algos.acting import RolloutStats, Runner, act, on_device, reset_hidden
 from hgap_mj.algos.buffers import Rollout, compute_gae, minibatch_units
 from hgap_mj.algos.checkpoint import CheckpointError, load_weights, observation_space, restoring
+from hgap_mj.algos.data_parallel import GradientHelpers
 from hgap_mj.algos.distributed import import_ray, shard_sizes, start_workers, worker_seed
 from hgap_mj.algos.experiment import ExperimentConfig
-from hgap_mj.algos.normalizers import ValueNorm, masked_mean, normalize_advantages
+from hgap_mj.algos.normalizers import ValueNorm, normalize_advantages
 from hgap_mj.env import VecEnv, load_task
 from hgap_mj.arrays import host
 from hgap_mj.nets import AgentNet, HybridActionDist, ValueCritic, build_agent, build_critic
@@ -123,6 +124,11 @@ class MAPPOConfig(ExperimentConfig):
     """Running value normalisation (the critic predicts normalised values)."""
     target_kl: float | None = None
     """Stop the epochs of an iteration early once the approximate KL exceeds this (None: never)."""
+    learn_processes: int = 0
+    """Processes that share each minibatch's actor gradient on the CPU (``algos.data_parallel``): P - 1 spawned
+    helpers take near-equal slices of its sequences, each process with 1/P of the torch threads. 1: this process
+    alone; 0: 2 on the CPU when torch has at least 2 threads, else 1. On 2 cores, 2 processes learned an
+    iteration 1.5x faster than 1 process at 2 threads (README). Results depend on it, so a resume must keep it."""
 
     def validate(self) -> None:
         """Checks value ranges (types are checked by OmegaConf).
@@ -144,6 +150,10 @@ class MAPPOConfig(ExperimentConfig):
         for name in ("value_clip_coef", "value_loss_coef", "ent_coef_move", "ent_coef_engage", "weight_decay"):
             need(getattr(self, name) >= 0, f"{name} must be >= 0, got {getattr(self, name)}")
         need(self.target_kl is None or self.target_kl > 0, f"target_kl must be > 0 or null, got {self.target_kl}")
+        need(self.learn_processes >= 0, f"learn_processes must be >= 0, got {self.learn_processes}")
+        need(self.learn_processes <= 1 or torch.device(self.device).type == "cpu",
+             f"learn_processes={self.learn_processes} splits minibatches between CPU processes; with "
+             f"device={self.device} use learn_processes=1 (or 0)")
 
 
 METRICS = (
@@ -377,78 +387,114 @@ class Optimisers:
     critic: torch.optim.Adam
 
 
+LOSS_FIELDS = ("own", "entities", "entity_mask", "starts", "hidden", "engage_mask", "move", "engage", "logp",
+               "advantages", "active", "state_own", "state_entities", "targets", "values")
+"""The chunked rollout fields ``ppo_loss`` reads (``targets``: the returns, normalised)."""
+
+
+def ppo_loss(nets: tuple[AgentNet, ValueCritic], mb: dict[str, Tensor], cfg: MAPPOConfig, denom: Tensor
+             ) -> tuple[Tensor, dict[str, Tensor]]:
+    """PPO's loss on a minibatch, or on a slice of one. Actor: clipped surrogate minus the per-part entropy bonus
+    (the engage mask restricts the categorical); critic: clipped Huber loss on normalised returns, for alive
+    agents only (it is feed-forward, so dead agents' states are simply left out). Every term is a sum over the
+    active agent steps divided by ``denom``, the active count of the whole minibatch, so that the slices' losses
+    and gradients add up to the minibatch's. Returns the loss (actor + ``value_loss_coef`` · critic) and its
+    terms and statistics, reduced the same way."""
+    actor, critic = nets
+    mean, log_std, logits = unroll_steps(actor, mb["own"], mb["entities"], mb["entity_mask"], mb["starts"],
+                                         mb["hidden"][:, 0])
+    dist = HybridActionDist(mean, log_std, logits, mb["engage_mask"])
+    logp = dist.log_prob(mb["move"], mb["engage"]).total
+    entropy = dist.entropy()
+    logratio = logp - mb["logp"]
+    ratio = logratio.exp()
+    adv = mb["advantages"]
+    surrogate = torch.min(ratio * adv, ratio.clamp(1 - cfg.clip_coef, 1 + cfg.clip_coef) * adv)
+    active = mb["active"]
+    weight = active.to(surrogate.dtype)
+
+    def active_mean(x: Tensor) -> Tensor:
+        return (x * weight).sum() / denom
+
+    policy_loss = -active_mean(surrogate)
+    entropy_move = active_mean(entropy.move)
+    entropy_engage = active_mean(entropy.engage)
+    actor_loss = policy_loss - cfg.ent_coef_move * entropy_move - cfg.ent_coef_engage * entropy_engage
+
+    value_loss = torch.zeros((), device=adv.device)
+    if active.any():
+        values = critic_values(critic, mb["state_own"][active], mb["state_entities"][active], batch=1 << 30)
+        target, v_old = mb["targets"][active], mb["values"][active]
+        value_loss_raw = huber(target - values, cfg.huber_delta)
+        if cfg.value_clip_coef > 0:
+            clipped = v_old + (values - v_old).clamp(-cfg.value_clip_coef, cfg.value_clip_coef)
+            value_loss_raw = torch.max(value_loss_raw, huber(target - clipped, cfg.huber_delta))
+        value_loss = value_loss_raw.sum() / denom
+    with torch.no_grad():
+        terms = {"loss/policy": policy_loss.detach(), "loss/value": value_loss.detach(),
+                 "loss/entropy_move": entropy_move.detach(), "loss/entropy_engage": entropy_engage.detach(),
+                 "stats/approx_kl": active_mean((ratio - 1) - logratio),
+                 "stats/clipfrac": active_mean(((ratio - 1).abs() > cfg.clip_coef).float()),
+                 "stats/move_std": active_mean(dist.move_std.mean(-1))}
+    return actor_loss + cfg.value_loss_coef * value_loss, terms
+
+
 def ppo_update(actor: AgentNet, critic: ValueCritic, opt: Optimisers, value_norm: ValueNorm | None, buf: Rollout,
-               cfg: MAPPOConfig, rng: np.random.Generator) -> dict[str, float]:
-    """PPO epochs over chunked recurrent minibatches; returns the mean of each loss term and statistic."""
+               cfg: MAPPOConfig, rng: np.random.Generator, helpers: GradientHelpers | None = None
+               ) -> dict[str, float]:
+    """PPO epochs over chunked recurrent minibatches; returns the mean of each loss term and statistic.
+
+    With ``helpers`` (``learn_processes`` > 1), each minibatch's sequences are split in near-equal slices: the
+    helpers compute the gradients of ``ppo_loss`` on all but the first while this process computes the first,
+    then adds theirs to its own, in helper order, and clips and steps.
+    """
     N = buf.own.shape[2]
     L = cfg.chunk_length
     ch = buf.chunks(L)  # every field as (U, L, N, ...)
+    ch["targets"] = value_norm.normalize(ch["returns"]) if value_norm is not None else ch["returns"]
+    ch = {k: ch[k] for k in LOSS_FIELDS}
     U = ch["own"].shape[0]
     num_mb = max(1, round(U * L * N / cfg.minibatch_size))
+    if helpers is not None:
+        helpers.set_data(ch)
     sums: dict[str, float] = {}
     updates = skipped = 0
     stop = False
     for _epoch in range(cfg.epochs):
         for idx_np in minibatch_units(U, num_mb, rng):
             idx = on_device(idx_np, buf.own.device)
-            mb = {k: v[idx] for k, v in ch.items()}
-            active = mb["active"]
-
-            # ---- actor: clipped surrogate + per-part entropy bonus, with the engage mask
-            mean, log_std, logits = unroll_steps(actor, mb["own"], mb["entities"], mb["entity_mask"], mb["starts"],
-                                                 mb["hidden"][:, 0])
-            dist = HybridActionDist(mean, log_std, logits, mb["engage_mask"])
-            logp = dist.log_prob(mb["move"], mb["engage"]).total
-            entropy = dist.entropy()
-            logratio = logp - mb["logp"]
-            ratio = logratio.exp()
-            adv = mb["advantages"]
-            surrogate = torch.min(ratio * adv, ratio.clamp(1 - cfg.clip_coef, 1 + cfg.clip_coef) * adv)
-            policy_loss = -masked_mean(surrogate, active)
-            entropy_move = masked_mean(entropy.move, active)
-            entropy_engage = masked_mean(entropy.engage, active)
-            actor_loss = policy_loss - cfg.ent_coef_move * entropy_move - cfg.ent_coef_engage * entropy_engage
+            active = ch["active"][idx]
+            denom = active.to(torch.float32).sum().clamp(min=1.0)
+            slices = np.array_split(idx_np, 1 + len(helpers)) if helpers is not None else [idx_np]
+            for k, part in enumerate(slices[1:]):
+                helpers.start(k, part, denom)
+            mine = idx if helpers is None else on_device(slices[0], buf.own.device)
+            loss, terms = ppo_loss((actor, critic), {k: v[mine] for k, v in ch.items()}, cfg, denom)
             opt.actor.zero_grad(set_to_none=True)
-            actor_loss.backward()
+            opt.critic.zero_grad(set_to_none=True)
+            loss.backward()
+            loss_value = float(loss.detach())
+            terms = {k: float(v) for k, v in terms.items()}
+            if helpers is not None:  # their slices' gradients join this one's, in a fixed order
+                for part_loss, part_terms in helpers.add_gradients():
+                    loss_value += part_loss
+                    terms = {k: v + part_terms[k] for k, v in terms.items()}
             grad_actor = torch.nn.utils.clip_grad_norm_(actor.parameters(), cfg.max_grad_norm)
-
-            # ---- critic: clipped Huber loss on normalised returns, evaluated for alive agents only
-            # (the critic is feed-forward, so dead agents' states are simply left out: same loss, less compute)
-            value_loss, grad_critic = torch.zeros(()), torch.zeros(())
-            if active.any():
-                values = critic_values(critic, mb["state_own"][active], mb["state_entities"][active], batch=1 << 30)
-                returns = mb["returns"][active]
-                target = value_norm.normalize(returns) if value_norm is not None else returns
-                v_old = mb["values"][active]
-                value_loss_raw = huber(target - values, cfg.huber_delta)
-                if cfg.value_clip_coef > 0:
-                    clipped = v_old + (values - v_old).clamp(-cfg.value_clip_coef, cfg.value_clip_coef)
-                    value_loss_raw = torch.max(value_loss_raw, huber(target - clipped, cfg.huber_delta))
-                value_loss = value_loss_raw.mean()
-                opt.critic.zero_grad(set_to_none=True)
-                (cfg.value_loss_coef * value_loss).backward()
-                grad_critic = torch.nn.utils.clip_grad_norm_(critic.parameters(), cfg.max_grad_norm)
+            grad_critic = torch.nn.utils.clip_grad_norm_(critic.parameters(), cfg.max_grad_norm)
+            move_std = terms.pop("stats/move_std")  # of the last minibatch, not a mean over them
 
             # a non-finite loss or gradient skips the whole update (it would poison the weights) and is counted
-            if not all(math.isfinite(float(x.detach())) for x in (actor_loss, value_loss, grad_actor, grad_critic)):
+            if not all(math.isfinite(float(x)) for x in (loss_value, grad_actor, grad_critic)):
                 skipped += 1
                 continue
             opt.actor.step()
             if active.any():
                 opt.critic.step()
-
-            with torch.no_grad():
-                approx_kl = masked_mean((ratio - 1) - logratio, active)
-                clipfrac = masked_mean(((ratio - 1).abs() > cfg.clip_coef).float(), active)
-            terms = {
-                "loss/policy": policy_loss, "loss/value": value_loss, "loss/entropy_move": entropy_move,
-                "loss/entropy_engage": entropy_engage, "stats/approx_kl": approx_kl, "stats/clipfrac": clipfrac,
-                "stats/grad_norm_actor": grad_actor, "stats/grad_norm_critic": grad_critic,
-            }
+            terms.update({"stats/grad_norm_actor": float(grad_actor), "stats/grad_norm_critic": float(grad_critic)})
             for k, v in terms.items():
-                sums[k] = sums.get(k, 0.0) + float(v.detach())
+                sums[k] = sums.get(k, 0.0) + v
             updates += 1
-            if cfg.target_kl is not None and float(approx_kl) > cfg.target_kl:
+            if cfg.target_kl is not None and terms["stats/approx_kl"] > cfg.target_kl:
                 stop = True
                 break
         if stop:
@@ -456,7 +502,7 @@ def ppo_update(actor: AgentNet, critic: ValueCritic, opt: Optimisers, value_norm
     out = {k: v / updates for k, v in sums.items()} if updates else {}
     out["stats/updates"] = updates
     out["stats/skipped_updates"] = skipped
-    out["stats/move_std"] = float(masked_mean(dist.move_std.mean(-1), active).detach())
+    out["stats/move_std"] = move_std
     return out
 
 
@@ -486,6 +532,8 @@ class MAPPO:
         self.buf = Rollout.allocate(cfg.rollout_length, env.num_envs, env.num_agents, env.num_entities, env.own_dim,
                                     env.entity_dim, self.actor.hidden_dim, device)
         self.steps_per_iteration = cfg.rollout_length * env.num_envs
+        self.learn_processes = cfg.learn_processes or (2 if device.type == "cpu" and torch.get_num_threads() >= 2 else 1)
+        self.helpers: GradientHelpers | None = None  # started by the first update, so that the weights are final
 
     def rollouts(self) -> Runner | RayRollouts:
         """What steps the arenas: the local runner, or the Ray workers (whose state is saved in its place)."""
@@ -516,7 +564,19 @@ class MAPPO:
         # ---- PPO update
         t_learn = time.perf_counter()
         actor.train(), critic.train()
-        losses = ppo_update(actor, critic, opt, value_norm, buf, cfg, shuffle_rng(cfg.seed, iteration))
+        rng = shuffle_rng(cfg.seed, iteration)
+        if self.learn_processes == 1:
+            losses = ppo_update(actor, critic, opt, value_norm, buf, cfg, rng)
+        else:  # P processes with 1/P of the threads each
+            threads = torch.get_num_threads()
+            per_process = max(1, threads // self.learn_processes)
+            if self.helpers is None:
+                self.helpers = GradientHelpers((actor, critic), ppo_loss, (cfg,), self.learn_processes - 1, per_process)
+            torch.set_num_threads(per_process)
+            try:
+                losses = ppo_update(actor, critic, opt, value_norm, buf, cfg, rng, self.helpers)
+            finally:
+                torch.set_num_threads(threads)
         learn_s = time.perf_counter() - t_learn
         dt = time.perf_counter() - it_start
         return {
@@ -531,6 +591,12 @@ class MAPPO:
             "perf/env_s": stats.env_s, "perf/inference_s": stats.inference_s + (t_learn - t_values),
             "perf/learn_s": learn_s,
         }
+
+    def close(self) -> None:
+        """Stops the data-parallel helpers, if any (idempotent; a later iteration starts them again)."""
+        if self.helpers is not None:
+            self.helpers.close()
+            self.helpers = None
 
     def state_dict(self) -> dict[str, Any]:
         """Critic, optimisers, value normaliser and the rollout state (``state_keys``)."""
