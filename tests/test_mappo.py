@@ -549,8 +549,9 @@ def test_evaluate_policy_observer_sees_the_reset_and_every_step() -> None:
 
 
 # ------------------------------------------------------------------------------ data-parallel update
-def _update_copy(actor, critic, buf, cfg, helpers: int, threads: int) -> tuple[dict, dict]:
-    """One ``ppo_update`` on copies of the nets, with ``helpers`` data-parallel helper processes."""
+def _update_copy(actor, critic, bufs, cfg, helpers: int, threads: int) -> tuple[dict, dict]:
+    """One ``ppo_update`` per rollout of ``bufs`` on copies of the nets, with ``helpers`` data-parallel helper
+    processes (started once, as in a run: later updates refill the shared fields in place)."""
     import copy
 
     from hgap_mj.algos.data_parallel import GradientHelpers
@@ -561,7 +562,8 @@ def _update_copy(actor, critic, buf, cfg, helpers: int, threads: int) -> tuple[d
     before = torch.get_num_threads()
     torch.set_num_threads(threads)
     try:
-        stats = ppo_update(actor, critic, opt, ValueNorm(), buf, cfg, np.random.default_rng(0), pool)
+        for i, buf in enumerate(bufs):
+            stats = ppo_update(actor, critic, opt, ValueNorm(), buf, cfg, np.random.default_rng(i), pool)
     finally:
         torch.set_num_threads(before)
         if pool is not None:
@@ -574,12 +576,12 @@ def test_data_parallel_update_matches_one_process_and_is_deterministic() -> None
     """Helpers computing slices of every minibatch give the one-process update up to float rounding (the
     gradient is summed in another order), the same bits on every run, and the same statistics."""
     env, cfg, actor, critic = _tiny_setup()
-    buf = _random_rollout(env, actor, T=20)
+    bufs = [_random_rollout(env, actor, T=20, seed=s) for s in (0, 1)]  # two updates, on different rollouts
     cfg = dataclasses.replace(cfg, minibatch_size=60)  # 2 minibatches of 4 (chunk, arena) sequences per epoch
-    one, one_stats = _update_copy(actor, critic, buf, cfg, helpers=0, threads=1)
-    two, two_stats = _update_copy(actor, critic, buf, cfg, helpers=1, threads=1)
-    again, again_stats = _update_copy(actor, critic, buf, cfg, helpers=1, threads=1)
-    three, _ = _update_copy(actor, critic, buf, cfg, helpers=2, threads=1)
+    one, one_stats = _update_copy(actor, critic, bufs, cfg, helpers=0, threads=1)
+    two, two_stats = _update_copy(actor, critic, bufs, cfg, helpers=1, threads=1)
+    again, again_stats = _update_copy(actor, critic, bufs, cfg, helpers=1, threads=1)
+    three, _ = _update_copy(actor, critic, bufs, cfg, helpers=2, threads=1)
     assert two_stats == again_stats and all(torch.equal(two[k], again[k]) for k in two)
     start = {f"actor.{k}": v for k, v in actor.state_dict().items()} | {f"critic.{k}": v for k, v in critic.state_dict().items()}
     for net in ("actor.", "critic."):  # the update did something to both nets

@@ -14,6 +14,7 @@ slices whose gradients add up to the whole minibatch's gradient.
 from __future__ import annotations
 
 import contextlib
+import signal
 import traceback
 from collections.abc import Callable
 from typing import Any
@@ -31,13 +32,17 @@ def _serve(conn: Any, modules: tuple[nn.Module, ...], grads: list[Tensor], loss_
            threads: int) -> None:
     """A helper's loop: ``("data", fields)`` replaces the fields minibatches are drawn from; ``("slice", index,
     denom)`` computes the loss of ``fields[index]``, writes its gradient into ``grads`` and answers the terms."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the main process's to handle: it saves, then closes us
     torch.set_num_threads(threads)
     for m in modules:
         m.train()
     params = [p for m in modules for p in m.parameters()]
     fields: dict[str, Tensor] = {}
     while True:
-        msg = conn.recv()
+        try:
+            msg = conn.recv()
+        except EOFError:  # the main process is gone
+            return
         if msg[0] == "close":
             return
         if msg[0] == "data":
@@ -71,6 +76,7 @@ class GradientHelpers:
             m.share_memory()
         self.params = [p for m in modules for p in m.parameters()]
         self.grads = [[torch.zeros_like(p).share_memory_() for p in self.params] for _ in range(num_helpers)]
+        self.shared: dict[str, Tensor] = {}
         self.conns, self.procs = [], []
         for grads in self.grads:
             mine, theirs = ctx.Pipe()
@@ -84,9 +90,17 @@ class GradientHelpers:
         return len(self.procs)
 
     def set_data(self, fields: dict[str, Tensor]) -> None:
-        """The fields the next minibatches index (sent once; pickling moves them to shared memory)."""
+        """The fields the next minibatches index: copied into shared tensors the helpers already hold when the
+        layout is unchanged (every update of a run), else moved into new ones and sent."""
+        same = self.shared.keys() == fields.keys() and all(
+            (v.shape, v.dtype) == (self.shared[k].shape, self.shared[k].dtype) for k, v in fields.items())
+        if same:
+            for k, v in fields.items():
+                self.shared[k].copy_(v)
+            return
+        self.shared = {k: v.clone().share_memory_() for k, v in fields.items()}
         for conn in self.conns:
-            conn.send(("data", fields))
+            conn.send(("data", self.shared))
 
     def start(self, k: int, index: np.ndarray, denom: Tensor) -> None:
         """Helper ``k`` starts on the minibatch slice ``fields[index]``.

@@ -38,6 +38,11 @@ Details, after the MAPPO reference implementation (``marlbenchmark/on-policy``):
 * **Exact resume**: ``state_dict`` holds the critic, both optimisers, the value normaliser and the
   ``Runner`` (env state, hidden states, action RNG; with Ray, every worker's); minibatch shuffling is derived
   from ``(seed, iteration)``.
+* **Data-parallel updates** (``learn_processes``; 2 by default on a CPU with 2+ threads): helper processes
+  (``algos.data_parallel``) compute ``ppo_loss``'s gradient on slices of every minibatch, with the nets'
+  parameters in shared memory; the main process adds their gradients to its own slice's in a fixed order,
+  clips and steps. Each loss term is a sum over a slice divided by the whole minibatch's count, so the slices
+  add up to the minibatch (up to float rounding; a seed still fixes every bit).
 * **Distributed rollouts** (``distributed=ray num_workers=K``): K Ray actors (``RolloutWorker``) step a shard of
   the arenas each, with a CPU copy of the actor that takes the learner's weights before every rollout; their
   rollouts fill the learner's buffer side by side, and everything after the rollout is unchanged. Worker 0 is
@@ -127,8 +132,10 @@ class MAPPOConfig(ExperimentConfig):
     learn_processes: int = 0
     """Processes that share each minibatch's actor gradient on the CPU (``algos.data_parallel``): P - 1 spawned
     helpers take near-equal slices of its sequences, each process with 1/P of the torch threads. 1: this process
-    alone; 0: 2 on the CPU when torch has at least 2 threads, else 1. On 2 cores, 2 processes learned an
-    iteration 1.5x faster than 1 process at 2 threads (README). Results depend on it, so a resume must keep it."""
+    alone; 0: 2 on the CPU when torch has at least 2 threads, else 1. On 2 cores, 2 processes of 1 thread learned
+    an iteration in 17.5 s against 20.2-21.2 s for one process of 2 threads (README). Results depend on it, so a
+    resume must keep it. A script that trains must guard its top level with ``if __name__ == "__main__":``,
+    as spawned processes import it."""
 
     def validate(self) -> None:
         """Checks value ranges (types are checked by OmegaConf).
