@@ -9,6 +9,7 @@ from pathlib import Path
 
 import pytest
 import torch
+import yaml
 
 import hgap_mj
 from hgap_mj.algos.checkpoint import MAX_ARCH_SIZE, CheckpointError, load_checkpoint, save_checkpoint
@@ -110,6 +111,15 @@ def test_another_algorithms_checkpoint_is_never_resumed_but_its_actor_transfers(
     assert all(torch.equal(v, ckpt["actor"][k]) for k, v in algo.actor.state_dict().items())
     assert all(torch.equal(v, critic[k]) for k, v in algo.critic.state_dict().items())
     assert not all(torch.equal(v, ckpt["critic_state"][k]) for k, v in algo.critic.state_dict().items())
+
+
+def test_a_resumed_fine_tune_still_records_the_checkpoint_it_began_from(finished_run: Path, tmp_path: Path) -> None:
+    source = str(finished_run / "checkpoints" / "last.pt")
+    run = tmp_path / "ft"
+    train(MAPPO, tiny_config(run, init_from=source, total_steps=40))
+    train(MAPPO, tiny_config(run, resume=True))  # init_from may not be passed again; the run keeps its own
+    assert yaml.safe_load((run / "config.yaml").read_text())["init_from"] == source
+    assert load_checkpoint(run / "checkpoints" / "last.pt")["config"]["init_from"] == source
 
 
 def test_task_mismatch_on_resume_names_the_differing_keys(finished_run: Path, tmp_path: Path) -> None:

@@ -426,7 +426,8 @@ def check_resume(saved: dict[str, Any], now: dict[str, Any], path: Path) -> None
 
 
 def resume_run(run_dir: Path, algo: Algorithm, resolved: dict[str, Any]) -> dict[str, Any]:
-    """Loads ``run_dir``'s last.pt into ``algo`` and torch's RNG; returns the checkpoint's progress.
+    """Loads ``run_dir``'s last.pt into ``algo`` and torch's RNG, sets ``resolved``'s init_from to the run's own;
+    returns the checkpoint's progress.
 
     Raises:
         CheckpointError: No last.pt, another algorithm's run, another config, or a state that does not fit.
@@ -444,6 +445,7 @@ def resume_run(run_dir: Path, algo: Algorithm, resolved: dict[str, Any]) -> dict
             "(init_from=<checkpoint> starts from its actor)")
     check_layout(ckpt, last, (*algo.state_keys, "rng"))
     check_resume(ckpt["config"], resolved, last)
+    resolved["init_from"] = ckpt["config"].get("init_from")  # the weights the run began from, kept across resumes
     load_weights(algo.actor, ckpt["actor"], last, "actor")
     algo.load_state_dict(ckpt, last)
     torch.set_rng_state(ckpt["rng"]["torch"])
