@@ -15,7 +15,7 @@ from nets_helpers import (
 from torch.nn import functional as F
 
 from hgap_mj.nets.graph_attention import LEAKY_SLOPE, EntityGraphEncoder, HyperGATv2Layer, NodeScatter
-from hgap_mj.nets.layers import FactorisedHyperLinear, HyperLinear
+from hgap_mj.nets.layers import FactorisedHyperLinear, HyperLinear, OuterProductLinear
 
 
 @settings(max_examples=20, deadline=None)
@@ -35,6 +35,28 @@ def test_hyper_linear_is_a_per_row_generated_linear_map(rows: int, seed: int, fa
         assert int(torch.linalg.matrix_rank(weight).max()) <= 2
     if rows >= 2 and not torch.equal(*F.relu(layer.trunk(x[:2]))):  # rows get their own matrices
         assert not torch.allclose(weight[0], weight[1])
+
+
+@settings(max_examples=20, deadline=None)
+@given(rows=st.integers(0, 6), in_width=st.integers(1, 7), hidden_width=st.integers(1, 7), out=st.integers(1, 5),
+       seed=st.integers(0, 2**31 - 1))
+def test_outer_product_linear_backward_is_the_products_gradient(rows: int, in_width: int, hidden_width: int,
+                                                                out: int, seed: int) -> None:
+    """H_tran's product ``(x̂ ⊗ ĝ) table`` with its own (padded-GEMM) backward: the gradient of every input, by
+    finite differences and against autograd of the plain product, at widths that need and need no padding."""
+    torch.manual_seed(seed)
+    args = [torch.randn(rows, in_width, dtype=torch.float64, requires_grad=True),
+            torch.randn(rows, hidden_width, dtype=torch.float64, requires_grad=True),
+            torch.randn(in_width * hidden_width, out, dtype=torch.float64, requires_grad=True)]
+    assert torch.autograd.gradcheck(OuterProductLinear.apply, args)
+    grad = torch.randn(rows, out, dtype=torch.float64)
+    mine = torch.autograd.grad(OuterProductLinear.apply(*args), args, grad)
+    plain = torch.autograd.grad((args[0].unsqueeze(-1) * args[1].unsqueeze(-2)).flatten(-2) @ args[2], args, grad)
+    for a, b in zip(mine, plain, strict=True):
+        torch.testing.assert_close(a, b)
+    x_only = torch.autograd.grad(OuterProductLinear.apply(args[0].detach(), *args[1:]), args[1:], grad)
+    for a, b in zip(x_only, plain[1:], strict=True):  # rows that need no gradient (raw features) leave the rest
+        torch.testing.assert_close(a, b)
 
 
 def naive_layer(layer: HyperGATv2Layer, tau, own, entities, mask):

@@ -117,8 +117,33 @@ class HyperLinear(nn.Module):
 
     def forward(self, x: Tensor) -> Tensor:
         """Maps rows ``x (..., in)`` to ``W(x)ᵀ x + b(x)``, shape ``(..., out)``."""
-        outer = F.pad(x, (0, 1), value=1.0).unsqueeze(-1) * self._hidden(x).unsqueeze(-2)
-        return outer.flatten(-2) @ self.table
+        rows = x.reshape(-1, self.in_dim)
+        y = OuterProductLinear.apply(F.pad(rows, (0, 1), value=1.0), self._hidden(rows), self.table)
+        return y.view(*x.shape[:-1], self.out_dim)
+
+
+class OuterProductLinear(torch.autograd.Function):
+    """``y = (x̂ ⊗ ĝ) table`` for rows ``x̂ (n, I)``, ``ĝ (n, H)`` and ``table (I·H, out)``: autograd's own
+    product, except that the backward's ``∂y/∂(x̂ ⊗ ĝ)`` GEMM gets a width padded to a multiple of 8 (its
+    ``I·H`` = 19·17 columns took twice the time of 328 on an AVX2 CPU, the largest GEMM of HGAP's backward)
+    and the outer product's gradient goes straight to the factors that need one."""
+
+    @staticmethod
+    def forward(ctx, x_hat: Tensor, g_hat: Tensor, table: Tensor) -> Tensor:  # noqa: D102
+        outer = (x_hat.unsqueeze(-1) * g_hat.unsqueeze(-2)).flatten(-2)
+        ctx.save_for_backward(x_hat, g_hat, outer, table)
+        return outer @ table
+
+    @staticmethod
+    def backward(ctx, grad: Tensor) -> tuple[Tensor | None, Tensor | None, Tensor | None]:  # noqa: D102
+        x_hat, g_hat, outer, table = ctx.saved_tensors
+        width = outer.shape[-1]
+        padded = F.pad(table.t(), (0, -width % 8))
+        d_outer = (grad @ padded)[:, :width].unflatten(-1, (x_hat.shape[-1], g_hat.shape[-1]))
+        need_x, need_g, need_table = ctx.needs_input_grad
+        return ((d_outer * g_hat.unsqueeze(-2)).sum(-1) if need_x else None,
+                (d_outer * x_hat.unsqueeze(-1)).sum(-2) if need_g else None,
+                outer.t() @ grad if need_table else None)
 
 
 class FactorisedHyperLinear(nn.Module):
