@@ -2,13 +2,16 @@
 
 from __future__ import annotations
 
+import copy
 import json
 
+import pytest
+import torch
 from nets_helpers import (
     AGENT_NAMES,
 )
 
-from hgap_mj.nets import bench_nets
+from hgap_mj.nets import bench_nets, build_agent
 
 
 def test_bench_prints_a_table_and_writes_json(tmp_path, capsys) -> None:
@@ -23,3 +26,32 @@ def test_bench_prints_a_table_and_writes_json(tmp_path, capsys) -> None:
     assert all(r["forward_ms"] > 0 and r["forward_backward_ms"] > 0 for r in rows)
     hgap = {r["entities"]: r["params"] for r in rows if r["net"] == "hgap"}
     assert hgap[3] == hgap[5]
+
+
+def test_nets_picks_rows_and_an_unknown_label_is_refused(capsys) -> None:
+    rows = bench_nets.run(4, [3], 0.7, reps=1, rounds=1, nets=["hgap", "hgap autograd-product"])
+    assert [r.net for r in rows] == ["hgap", "hgap autograd-product"]
+    assert rows[0].params == rows[1].params
+    assert "| — |" in bench_nets.format_table(rows)  # no gru row to compare with
+    with pytest.raises(SystemExit):
+        bench_nets.main(["--nets", "hgpa", "--batch", "4", "--entities", "3"])
+    assert "--nets hgpa: no such net" in capsys.readouterr().err
+
+
+def test_the_autograd_product_variant_is_the_same_function_with_the_same_gradients() -> None:
+    """The A/B row differs from HGAP only in how H_tran's product is differentiated."""
+    space = bench_nets.synthetic_space(6)
+    names = {"own": [f"own_{i}" for i in range(bench_nets.OWN_DIM)], "entities": list(bench_nets.ENTITY_COLUMNS)}
+    torch.manual_seed(0)
+    mine = build_agent("hgap", space, feature_names=names).double()
+    plain = bench_nets.autograd_product(copy.deepcopy(mine))
+    assert any(type(m) is bench_nets.AutogradProductHyperLinear for m in plain.modules())
+    own, entities, mask = (x.double() if x.is_floating_point() else x for x in bench_nets.synthetic_inputs(8, 6, 0.6))
+    grads = []
+    for net in (mine, plain):
+        out = net(own, entities, mask, net.initial_state(8).double())
+        loss = out.move_mean.square().sum() + out.engage_logits.sum() + out.hidden.sum()
+        grads.append(torch.autograd.grad(loss, list(net.parameters()), materialize_grads=True))
+        grads[-1] = (out.move_mean.detach(), *grads[-1])
+    for a, b in zip(*grads, strict=True):
+        torch.testing.assert_close(a, b)

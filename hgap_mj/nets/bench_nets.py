@@ -1,7 +1,7 @@
 """Forward and forward+backward timings and parameter counts of the agent networks and critics.
 
-Run ``python -m hgap_mj.nets.bench_nets [--json PATH]`` (``--batch 4100 --unroll 10``: as in one PPO minibatch). Inputs are synthetic, in the env's
-observation layout: ``B`` = 64 arenas × 5 agents, ``M`` entity rows of which a fraction
+Run ``python -m hgap_mj.nets.bench_nets [--json PATH]`` (``--batch 4100 --unroll 10``: as in one PPO minibatch;
+``--nets hgap "hgap autograd-product"``: only those rows). Inputs are synthetic, in the env's observation layout: ``B`` = 64 arenas × 5 agents, ``M`` entity rows of which a fraction
 ``--sensed`` is sensed (unsensed rows zero, as the env gives them). Times are per call, on
 ``--threads`` torch threads: the best of ``--rounds`` interleaved blocks of ``--reps`` calls.
 """
@@ -19,9 +19,11 @@ import gymnasium as gym
 import numpy as np
 import torch
 from torch import Tensor, nn
+from torch.nn import functional as F
 
 from hgap_mj.nets.base import unroll_steps
 from hgap_mj.nets.factory import AGENTS, CRITICS, build_agent, build_critic
+from hgap_mj.nets.layers import HyperLinear
 
 OWN_DIM = 24
 """Synthetic ``d_own`` (the env's is 12–40)."""
@@ -30,8 +32,32 @@ ENTITY_COLUMNS = (
     "team_ally team_enemy team_landmark unit_trooper unit_scout unit_tank unit_sniper unit_medic alive"
 ).split()
 """The env's entity columns (``env.feature_names()["entities"]``)."""
-VARIANTS: tuple[tuple[str, dict[str, int]], ...] = (("hgap", {"hyper_hidden_dim": 64}),)
-"""Non-default configs also timed, to show what a knob costs."""
+
+
+class AutogradProductHyperLinear(HyperLinear):
+    """``HyperLinear`` whose product ``(x̂ ⊗ ĝ) table`` is differentiated by autograd instead of
+    ``OuterProductLinear``'s padded backward: the same function, timed beside it to show what that backward gains."""
+
+    def forward(self, x: Tensor) -> Tensor:  # noqa: D102
+        rows = x.reshape(-1, self.in_dim)
+        outer = (F.pad(rows, (0, 1), value=1.0).unsqueeze(-1) * self._hidden(rows).unsqueeze(-2)).flatten(-2)
+        return (outer @ self.table).view(*x.shape[:-1], self.out_dim)
+
+
+def autograd_product(net: nn.Module) -> nn.Module:
+    """``net`` with every ``HyperLinear`` turned into an ``AutogradProductHyperLinear`` (same parameters)."""
+    for module in net.modules():
+        if type(module) is HyperLinear:
+            module.__class__ = AutogradProductHyperLinear
+    return net
+
+
+VARIANTS: tuple[tuple[str, str, dict[str, int], Callable[[nn.Module], nn.Module] | None], ...] = (
+    ("hgap hyper_hidden_dim=64", "hgap", {"hyper_hidden_dim": 64}, None),
+    ("hgap autograd-product", "hgap", {}, autograd_product),
+)
+"""Other forms of the agent nets also timed, to show what a knob or an implementation choice costs:
+``(label, net, config, transform of the built net)``."""
 
 
 @dataclass
@@ -103,17 +129,33 @@ def make_case(label: str, net: nn.Module, step: Callable[[], Tensor], num_entiti
     return Case(label, num_entities, sum(p.numel() for p in net.parameters()), forward, forward_backward)
 
 
-def build_cases(batch: int, entity_counts: list[int], sensed: float, unroll: int = 1) -> list[Case]:
-    """Every agent network (plus ``VARIANTS``) and value critic at each entity count; with ``unroll`` L > 1 the
-    agents run as PPO trains them, ``unroll_steps`` over ``batch // L`` sequences of L steps."""
+def build_cases(batch: int, entity_counts: list[int], sensed: float, unroll: int = 1,
+                nets: list[str] | None = None) -> list[Case]:
+    """Every agent network (plus ``VARIANTS``) and value critic at each entity count, or the ones labelled in
+    ``nets``; with ``unroll`` L > 1 the agents run as PPO trains them, ``unroll_steps`` over ``batch // L``
+    sequences of L steps.
+
+    Raises:
+        ValueError: A label in ``nets`` that is no case's, naming the labels there are.
+    """
+    agents: list[tuple[str, str, dict[str, int], Callable[[nn.Module], nn.Module] | None]] = [
+        (name, name, {}, None) for name in AGENTS] + list(VARIANTS)
+    labels = [a[0] for a in agents] + [f"critic:{name}" for name in CRITICS]
+    unknown = sorted(set(nets or ()) - set(labels))
+    if unknown:
+        raise ValueError(f"--nets {' '.join(unknown)}: no such net; choose from {', '.join(map(repr, labels))}")
+    wanted = set(nets or labels)
     feature_names = {"own": [f"own_{i}" for i in range(OWN_DIM)], "entities": list(ENTITY_COLUMNS)}
     cases = []
     for m in entity_counts:
         space = synthetic_space(m)
         inputs = synthetic_inputs(batch, m, sensed)
-        agents: list[tuple[str, dict[str, int]]] = [(name, {}) for name in AGENTS] + list(VARIANTS)
-        for name, cfg in agents:
+        for label, name, cfg, transform in agents:
+            if label not in wanted:
+                continue
             agent = build_agent(name, space, feature_names=feature_names, **cfg)
+            if transform is not None:
+                agent = transform(agent)
             hidden = agent.initial_state(batch)
 
             def agent_step(
@@ -127,9 +169,10 @@ def build_cases(batch: int, entity_counts: list[int], sensed: float, unroll: int
                 out = agent(*inputs, hidden)
                 return out.move_mean.sum() + out.engage_logits.sum() + out.hidden.sum()
 
-            label = name + "".join(f" {k}={v}" for k, v in cfg.items())
             cases.append(make_case(label, agent, agent_step, m))
         for name in CRITICS:
+            if f"critic:{name}" not in wanted:
+                continue
             critic = build_critic(name, space)
 
             def critic_step(critic: nn.Module = critic, inputs: tuple[Tensor, ...] = inputs) -> Tensor:
@@ -139,14 +182,15 @@ def build_cases(batch: int, entity_counts: list[int], sensed: float, unroll: int
     return cases
 
 
-def run(batch: int, entity_counts: list[int], sensed: float, reps: int, rounds: int, unroll: int = 1) -> list[BenchRow]:
+def run(batch: int, entity_counts: list[int], sensed: float, reps: int, rounds: int, unroll: int = 1,
+        nets: list[str] | None = None) -> list[BenchRow]:
     """Times every case; each time is the best over ``rounds`` of a block of ``reps`` calls.
 
     Rounds interleave all cases, and the best round is kept (as ``timeit`` recommends): on a
     shared 2-core machine, other processes slow whole stretches of calls, and a descheduled
     OpenMP thread stalls its partner, so means and medians mostly measure the neighbours.
     """
-    cases = build_cases(batch, entity_counts, sensed, unroll)
+    cases = build_cases(batch, entity_counts, sensed, unroll, nets)
     for case in cases:  # warm-up (allocator, oneDNN primitive caches)
         block_ms(case.forward, 3)
         block_ms(case.forward_backward, 3)
@@ -160,7 +204,7 @@ def run(batch: int, entity_counts: list[int], sensed: float, reps: int, rounds: 
 
 
 def format_table(rows: list[BenchRow]) -> str:
-    """A Markdown table, with each net's forward time relative to ``gru`` at the same ``M``."""
+    """A Markdown table, with each net's forward time relative to ``gru`` at the same ``M`` (— without a gru row)."""
     gru = {r.entities: r.forward_ms for r in rows if r.net == "gru"}
     lines = [
         "| net | M | params | forward ms (no grad) | forward+backward ms | forward / gru |",
@@ -169,7 +213,7 @@ def format_table(rows: list[BenchRow]) -> str:
     for r in rows:
         lines.append(
             f"| {r.net} | {r.entities} | {r.params:,} | {r.forward_ms:.2f} | {r.forward_backward_ms:.2f} "
-            f"| {r.forward_ms / gru[r.entities]:.1f}× |"
+            + (f"| {r.forward_ms / gru[r.entities]:.1f}× |" if r.entities in gru else "| — |")
         )
     return "\n".join(lines)
 
@@ -186,13 +230,18 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--unroll", type=int, default=1,
                         help="L > 1: agents run as in PPO's update, unroll_steps over batch/L sequences of L steps "
                              "(--batch 4100 --unroll 10: one default minibatch)")
+    parser.add_argument("--nets", type=str, nargs="+", default=None,
+                        help="time only these rows, by label (e.g. hgap 'hgap autograd-product' critic:mlp)")
     parser.add_argument("--json", type=str, default=None, help="also write the rows as JSON to this path")
     args = parser.parse_args(argv)
 
     torch.set_num_threads(args.threads)
     torch.manual_seed(0)
     load = os.getloadavg()[0]
-    rows = run(args.batch, args.entities, args.sensed, args.reps, args.rounds, args.unroll)
+    try:
+        rows = run(args.batch, args.entities, args.sensed, args.reps, args.rounds, args.unroll, args.nets)
+    except ValueError as err:
+        parser.error(str(err))
     print(
         f"batch {args.batch}" + (f" as sequences of {args.unroll} steps" if args.unroll > 1 else "") + f", sensed {args.sensed:.0%}, {args.threads} torch threads, torch {torch.__version__}, "
         f"load average at start {load:.2f}" + (" (other processes running: expect noise)" if load > 0.5 else "")
