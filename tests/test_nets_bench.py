@@ -40,18 +40,16 @@ def test_nets_picks_rows_and_an_unknown_label_is_refused(capsys) -> None:
 
 def test_the_autograd_product_variant_is_the_same_function_with_the_same_gradients() -> None:
     """The A/B row differs from HGAP only in how H_tran's product is differentiated."""
-    space = bench_nets.synthetic_space(6)
-    names = {"own": [f"own_{i}" for i in range(bench_nets.OWN_DIM)], "entities": list(bench_nets.ENTITY_COLUMNS)}
     torch.manual_seed(0)
-    mine = build_agent("hgap", space, feature_names=names).double()
+    mine = build_agent("hgap", bench_nets.synthetic_space(6), feature_names=bench_nets.FEATURE_NAMES).double()
     plain = bench_nets.autograd_product(copy.deepcopy(mine))
     assert any(type(m) is bench_nets.AutogradProductHyperLinear for m in plain.modules())
     own, entities, mask = (x.double() if x.is_floating_point() else x for x in bench_nets.synthetic_inputs(8, 6, 0.6))
-    grads = []
+    results = []
     for net in (mine, plain):
         out = net(own, entities, mask, net.initial_state(8).double())
         loss = out.move_mean.square().sum() + out.engage_logits.sum() + out.hidden.sum()
-        grads.append(torch.autograd.grad(loss, list(net.parameters()), materialize_grads=True))
-        grads[-1] = (out.move_mean.detach(), *grads[-1])
-    for a, b in zip(*grads, strict=True):
+        grads = torch.autograd.grad(loss, list(net.parameters()), materialize_grads=True)
+        results.append((out.move_mean.detach(), *grads))
+    for a, b in zip(*results, strict=True):
         torch.testing.assert_close(a, b)

@@ -32,6 +32,8 @@ ENTITY_COLUMNS = (
     "team_ally team_enemy team_landmark unit_trooper unit_scout unit_tank unit_sniper unit_medic alive"
 ).split()
 """The env's entity columns (``env.feature_names()["entities"]``)."""
+FEATURE_NAMES = {"own": [f"own_{i}" for i in range(OWN_DIM)], "entities": list(ENTITY_COLUMNS)}
+"""``feature_names`` of the synthetic layout, as the env gives them to ``build_agent``."""
 
 
 class AutogradProductHyperLinear(HyperLinear):
@@ -145,7 +147,6 @@ def build_cases(batch: int, entity_counts: list[int], sensed: float, unroll: int
     if unknown:
         raise ValueError(f"--nets {' '.join(unknown)}: no such net; choose from {', '.join(map(repr, labels))}")
     wanted = set(nets or labels)
-    feature_names = {"own": [f"own_{i}" for i in range(OWN_DIM)], "entities": list(ENTITY_COLUMNS)}
     cases = []
     for m in entity_counts:
         space = synthetic_space(m)
@@ -153,7 +154,7 @@ def build_cases(batch: int, entity_counts: list[int], sensed: float, unroll: int
         for label, name, cfg, transform in agents:
             if label not in wanted:
                 continue
-            agent = build_agent(name, space, feature_names=feature_names, **cfg)
+            agent = build_agent(name, space, feature_names=FEATURE_NAMES, **cfg)
             if transform is not None:
                 agent = transform(agent)
             hidden = agent.initial_state(batch)
