@@ -1,0 +1,104 @@
+task:
+  name: arena_5v5
+  learner_units:
+  - trooper
+  - trooper
+  - trooper
+  - trooper
+  - trooper
+  opponent_units:
+  - trooper
+  - trooper
+  - trooper
+  - trooper
+  - trooper
+  unit_pool: []
+  unit_probs: []
+  arena_width: 8.0
+  arena_height: 6.0
+  obstacles: []
+  scenario: battle
+  formation: lines
+  spawn_jitter: 0.15
+  sim:
+    backend: batch
+    device: cpu
+  timestep: 0.01
+  substeps: 5
+  episode_limit: 400
+  sight_radius: null
+  fov_deg: null
+  lidar_rays: 0
+  lidar_range: 3.0
+  opponent: scripted
+  opponent_difficulty: normal
+  opponent_full_info: false
+  reward_kill: 10.0
+  reward_win: 200.0
+  reward_scale: 20.0
+  spread_radius: 0.25
+  spread_distance_weight: 1.0
+  spread_collision_penalty: 1.0
+  spread_claim_bonus: 0.5
+  spread_conflict_penalty: 0.5
+  spread_progress_weight: 100.0
+model:
+  name: gru
+  hidden_dim: 64
+  init_log_std: -0.5
+  mlp_hidden_dim: 64
+  mlp_layers: 2
+critic:
+  name: hgap
+  embed_dim: 64
+  num_layers: 1
+  num_heads: 1
+  hyper_hidden_dim: 16
+  hidden_dim: 128
+seed: 1
+total_steps: 102400
+num_envs: 64
+distributed: none
+num_workers: 1
+ray:
+  address: null
+device: cpu
+eval:
+  every: 25600
+  episodes: 50
+  num_envs: 50
+  deterministic: true
+  at_start: true
+  seed: null
+record:
+  every: 0
+  episodes: 1
+run_dir: results/algos/cells/arena_5v5-maddpg-gru-s1
+init_from: null
+resume: false
+checkpoint_every: 10
+torch_threads: 1
+env_threads: 1
+progress: false
+tensorboard: true
+sequence_length: 20
+burn_in: 10
+buffer_size: 4096
+batch_size: 32
+updates_per_iteration: 8
+learning_starts: 64
+gamma: 0.99
+reward_scale: 1.0
+n_step: 5
+tau: 0.01
+lr_actor: 0.0005
+lr_critic: 0.0005
+adam_eps: 1.0e-05
+max_grad_norm: 10.0
+huber_delta: 10.0
+noise_start: 0.7
+noise_end: 0.05
+noise_decay_steps: 51200
+noise_correlation: 0.99
+gumbel_tau: 1.0
+action_reg: 0.001
