@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import re
 
 import mujoco
 import numpy as np
@@ -312,8 +313,8 @@ def test_world_refuses_no_arenas_and_a_model_of_another_timestep():
     arena = build_arena(ArenaSpec(8.0, 6.0, (RobotSpec(0, "trooper", 0.0, 0.0),)), SIM)
     with pytest.raises(ValueError, match="num_envs must be >= 1, got 0"):
         BatchedWorld(arena, 0, SIM)
-    with pytest.raises(ValueError, match=r"model timestep 0.01 differs from SimConfig.timestep 0.005; build the arena with "
-                                         r"the same SimConfig$"):
+    with pytest.raises(ValueError, match=re.escape(f"model timestep {SIM.timestep} differs from SimConfig.timestep 0.005; "
+                                                   "build the arena with the same SimConfig") + "$"):
         BatchedWorld(arena, 1, dataclasses.replace(SIM, timestep=0.005))
 
 
