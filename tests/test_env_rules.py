@@ -403,7 +403,7 @@ def test_resetting_an_arena_that_does_not_exist_raises(ids):
 
 
 def test_the_control_step_follows_the_tasks_substeps():
-    """One robot drives forward for 1 s of control steps at 5 and at 10 physics substeps per step."""
+    """One robot drives forward for 1 s of control steps at 5 (default) and at 10 physics substeps per step."""
     def distance(substeps: int) -> float:
         env = _scene(("trooper",), ("trooper",), [(-3.0, 0.0, 0.0), FAR], substeps=substeps)
         for _ in range(20):
