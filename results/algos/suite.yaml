@@ -5,8 +5,6 @@ overrides:
 - eval.episodes=50
 - torch_threads=1
 - env_threads=1
-- task.timestep=0.01
-- task.substeps=5
 algo_overrides:
   maddpg:
   - noise_decay_steps=51200

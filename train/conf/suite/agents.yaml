@@ -10,7 +10,5 @@ overrides:
   - eval.episodes=50
   - torch_threads=1       # one core per cell: run with jobs=2 on 2 cores
   - env_threads=1
-  - task.timestep=0.01    # the physics timing these results ran at, the default until 1/60 s x 3 substeps
-  - task.substeps=5       # (same 20 Hz control): drop both lines to run at the current default
 grids:
   - {tasks: [arena_3v3, arena_5v5], algos: [mappo], models: [hgap, hpn, updet, deepset, gru], seeds: [0, 1, 2]}

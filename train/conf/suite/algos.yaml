@@ -14,8 +14,6 @@ overrides:
   - eval.episodes=50
   - torch_threads=1
   - env_threads=1
-  - task.timestep=0.01    # the physics timing these results ran at, the default until 1/60 s x 3 substeps
-  - task.substeps=5       # (same 20 Hz control): drop both lines to run at the current default
 algo_overrides:
   maddpg: [noise_decay_steps=51200]
 grids:

@@ -11,8 +11,6 @@ overrides:
   - eval.episodes=50
   - torch_threads=1
   - env_threads=1
-  - task.timestep=0.01    # the physics timing these results ran at, the default until 1/60 s x 3 substeps
-  - task.substeps=5       # (same 20 Hz control): drop both lines to run at the current default
 grids:
   - {label: sensed, tasks: [arena_5v5, arena_5v5_fullinfo], algos: [mappo], models: [hgap], seeds: [0, 1, 2]}
   - {label: complete, tasks: [arena_5v5, arena_5v5_fullinfo], algos: [mappo], models: [hgap], seeds: [0, 1, 2],
