@@ -122,8 +122,8 @@ class TaskSpec:
     formation: Literal["lines", "reflect", "surround", "random", "scatter"] = "lines"
     spawn_jitter: float = 0.15
     sim: BackendConfig = BackendConfig()
-    timestep: float = 1 / 60  # 20 Hz control in 3 physics steps (README, "Physics choices")
-    substeps: int = 3
+    timestep: float = 0.01
+    substeps: int = 5
     episode_limit: int = 400
     sight_radius: float | None = None
     fov_deg: float | None = None

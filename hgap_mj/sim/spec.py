@@ -121,8 +121,8 @@ class SimConfig:
         substeps: physics steps per control step; control period = timestep × substeps.
     """
 
-    timestep: float = 1 / 60  # 20 Hz control in 3 physics steps (README, "Physics choices")
-    substeps: int = 3
+    timestep: float = 0.01
+    substeps: int = 5
 
     @property
     def control_dt(self) -> float:
