@@ -206,17 +206,16 @@ def test_smoke_suite_writes_tables_curves_configs_and_commands(smoke: Path) -> N
     cells = _read_csv(smoke / "cells.csv", drop=())
     assert [c["cell"] for c in cells] == SMOKE_CELLS
     # Rewards come in whole shots, so a near-initial policy's returns can coincide between seeds: the return
-    # interval is open exactly where the seeds' final returns differ, and it does for one row at least.
-    seed_returns = {(c["algo"], c["model"]): set() for c in cells}
+    # interval is open where the seeds' final returns differ and a point where they do not; one row at least differs.
+    finals: dict[tuple[str, str], set[str]] = {}
     for c in cells:
-        seed_returns[c["algo"], c["model"]].add(c["final_return"])
+        finals.setdefault((c["algo"], c["model"]), set()).add(c["final_return"])
     for r in rows:
         assert 0 <= float(r["final_ci_low"]) <= float(r["final_mean"]) <= float(r["final_ci_high"]) <= 1
-        assert float(r["return_ci_low"]) <= float(r["return_mean"]) <= float(r["return_ci_high"])
-        spread = len(seed_returns[r["algo"], r["model"]]) > 1
-        assert (float(r["return_ci_low"]) < float(r["return_mean"]) < float(r["return_ci_high"])) == spread
+        low, mean, high = (float(r[k]) for k in ("return_ci_low", "return_mean", "return_ci_high"))
+        assert (low < mean < high) if len(finals[r["algo"], r["model"]]) > 1 else (low == mean == high)
         assert float(r["wall_s"]) > 0 and float(r["agent_steps_per_s"]) > 0
-    assert any(len(v) > 1 for v in seed_returns.values())
+    assert any(len(v) > 1 for v in finals.values())
     md = (smoke / "results.md").read_text()
     assert "5 of 5 cells finished; budget 640 env steps per cell" in md and "Student-t interval over seeds" in md
     assert "| arena_3v3 | maddpg | hgap | 1 |" in _section(md, "Results") and "![arena_3v3](curves_arena_3v3.png)" in md
