@@ -398,8 +398,9 @@ def test_observing_some_arenas_writes_what_observing_all_gives(task, overrides):
 @pytest.mark.parametrize("task", ["arena_5v5", "arena_hetero_5v5", "arena_5v5_obstacles"])
 def test_sight_rays_skipped_only_where_nothing_can_block(task):
     """Without obstacles only wrecks can block a line of sight (the wall planes enclose every sensor), so arenas
-    without a wreck cast no sight rays. Along scripted fights that make wrecks, every observation, sensing matrix
-    and engage mask equals that of a twin env that casts every ray in every arena."""
+    without a wreck cast no sight rays, and the rays cast skip the walls. Along scripted fights that make wrecks,
+    every observation, sensing matrix and engage mask equals that of a twin env that casts every ray in every
+    arena against every sight-blocking geom."""
     envs = [hgap_mj.make_vec_env(task, 6, seed=3, episode_limit=120) for _ in range(2)]
     envs[1].world._fixed_occluders = True  # the twin casts everywhere
     assert envs[0].world._fixed_occluders == bool(load_task(task).obstacles)

@@ -60,16 +60,10 @@ def engage_mask(
     ally = (team[slots] == team[:, None])[None]  # (1, R, M)
     heals = stats.heals[..., None]
     wanted = xp.where(heals, ally & (health[:, slots] < stats.max_health[:, slots]), ~ally)
-    ok = (
-        alive[..., None]
-        & (cooldown_left <= 0)[..., None]
-        & alive[:, slots]
-        & seen[:, rows, slots]
-        & clear[:, rows, slots]
-        & (pairs.dist[:, rows, slots] <= stats.weapon_range[..., None])
-        & (xp.abs(pairs.bearing[:, rows, slots]) <= stats.firing_arc[..., None] / 2)
-        & wanted
-    )
+    # the pair conditions over all (B, R, R) pairs, then one gather into slot order (four gathers cost more)
+    in_reach = (seen & clear & (pairs.dist <= stats.weapon_range[..., None])
+                & (xp.abs(pairs.bearing) <= stats.firing_arc[..., None] / 2) & alive[:, None, :])
+    ok = in_reach[:, rows, slots] & (alive & (cooldown_left <= 0))[..., None] & wanted
     return xp.concat([xp.ones((B, R, 1), dtype=xp.bool, device=dev), ok], axis=-1)
 
 

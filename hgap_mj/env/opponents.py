@@ -60,13 +60,14 @@ class TeamView:
 def steer(poses: np.ndarray, goal: np.ndarray, stop_at: np.ndarray, aim_noise: np.ndarray) -> np.ndarray:
     """Wheel commands (..., 2) that turn toward `goal` (..., 2) and drive until `stop_at` metres away."""
     xp = namespace(poses)
-    delta = goal - poses[..., :2]
-    dist = xp.linalg.vector_norm(delta, axis=-1)
-    err = wrap_angle(xp.atan2(delta[..., 1], delta[..., 0]) - poses[..., 2] + aim_noise)
+    dx, dy = goal[..., 0] - poses[..., 0], goal[..., 1] - poses[..., 1]
+    dist = xp.sqrt(dx * dx + dy * dy)
+    err = wrap_angle(xp.atan2(dy, dx) - poses[..., 2] + aim_noise)
     forward = xp.clip(2.0 * (dist - stop_at), -0.5, 1.0) * xp.clip(xp.cos(err), 0.0, 1.0)
     turn = xp.clip(2.5 * err, -1.0, 1.0)
-    cmd = xp.stack([forward - turn, forward + turn], axis=-1)
-    return cmd / xp.clip(xp.max(xp.abs(cmd), axis=-1, keepdims=True), 1.0, None)
+    left, right = forward - turn, forward + turn
+    scale = xp.maximum(xp.maximum(xp.abs(left), xp.abs(right)), 1.0)  # keep both wheels within [-1, 1]
+    return xp.stack([left / scale, right / scale], axis=-1)
 
 
 def scripted(view: TeamView, difficulty: Difficulty, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
@@ -75,7 +76,8 @@ def scripted(view: TeamView, difficulty: Difficulty, rng: np.random.Generator) -
     members, slots, enemy = (xp.asarray(a, device=dev) for a in (view.members, view.slots, view.enemy))
     B, K = view.known.shape[:2]
     me = view.poses[:, members]  # (B, K, 3)
-    dist = xp.linalg.vector_norm(view.poses[:, None, :, :2] - me[:, :, None, :2], axis=-1)  # (B, K, R)
+    dx, dy = view.poses[:, None, :, 0] - me[:, :, None, 0], view.poses[:, None, :, 1] - me[:, :, None, 1]
+    dist = xp.sqrt(dx * dx + dy * dy)  # (B, K, R)
     live = view.alive[:, None, :] & view.known
     is_self = xp.arange(view.alive.shape[1], device=dev)[None, None, :] == members[None, :, None]
     enemies = live & enemy[None, None, :]
@@ -88,7 +90,7 @@ def scripted(view: TeamView, difficulty: Difficulty, rng: np.random.Generator) -
     fallback = heals & allies  # healers without patients follow the nearest ally
     score = xp.where(candidates, key, xp.where(fallback, 10.0 + dist, xp.inf))
     target = xp.argmin(score, axis=-1)  # (B, K)
-    has = xp.isfinite(xp.take_along_axis(score, target[..., None], axis=-1)[..., 0])
+    has = xp.isfinite(xp.min(score, axis=-1))  # the score at target
     goal = xp.where(has[..., None], view.poses[xp.arange(B, device=dev)[:, None], target, :2], view.rally[:, None, :])
     stop = xp.where(has, 0.7 * view.weapon_range, 0.0)
     noise = rng.normal(0.0, difficulty.aim_noise, (B, K)) if difficulty.aim_noise > 0 else np.zeros((B, K))

@@ -55,11 +55,17 @@ class PairGeometry(NamedTuple):
 
 def pair_geometry(poses: np.ndarray) -> PairGeometry:
     """The PairGeometry of robots at poses (B, R, 3) x, y, yaw."""
-    xp = namespace(poses)
-    delta = poses[:, None, :, :2] - poses[:, :, None, :2]  # (B, i, j, 2)
-    dist = xp.linalg.vector_norm(delta, axis=-1)
-    bearing = wrap_angle(xp.atan2(delta[..., 1], delta[..., 0]) - poses[:, :, None, 2])
-    return PairGeometry(dist, bearing)
+    x, y = poses[..., 0], poses[..., 1]
+    return PairGeometry(*_range_bearing(x[:, None, :] - x[:, :, None], y[:, None, :] - y[:, :, None], poses[..., 2]))
+
+
+def _range_bearing(dx: np.ndarray, dy: np.ndarray, yaw: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Distance and body-frame bearing of world offsets dx, dy (B, n, K) from observers heading yaw (B, n).
+
+    The offsets come as separate contiguous arrays, not a trailing (..., 2) axis: strided views made atan2 twice as
+    slow. sqrt(dx·dx + dy·dy) is the sum `vector_norm` forms, so the distances are the same bits."""
+    xp = namespace(dx)
+    return xp.sqrt(dx * dx + dy * dy), wrap_angle(xp.atan2(dy, dx) - yaw[..., None])
 
 
 def visibility(
@@ -93,9 +99,8 @@ def point_visibility(
         clear: (B, n, L) bool line of sight from each observer's sensor to each point.
     """
     xp = namespace(poses)
-    delta = points[:, None, :, :] - poses[:, :, None, :2]  # (B, n, L, 2)
-    dist = xp.linalg.vector_norm(delta, axis=-1)
-    bearing = wrap_angle(xp.atan2(delta[..., 1], delta[..., 0]) - poses[:, :, None, 2])
+    dx, dy = points[:, None, :, 0] - poses[:, :, None, 0], points[:, None, :, 1] - poses[:, :, None, 1]  # (B, n, L)
+    dist, bearing = _range_bearing(dx, dy, poses[..., 2])
     return (dist <= sight[..., None]) & (xp.abs(bearing) <= fov[..., None] / 2) & clear & alive[..., None]
 
 
@@ -150,24 +155,27 @@ def entity_rows(
     out = xp.empty((poses.shape[0], *entities.shape, len(ENTITY_FEATURES)), dtype=xp.float32, device=dev)
     col = _COLUMN
     yaw = poses[:, observers, 2][..., None]  # (B, n, 1)
+    cos_yaw, sin_yaw = xp.cos(yaw), xp.sin(yaw)  # what body_frame_xy computes, once for both rotations
     sc = scale[:, observers][..., None]
-    rel_x, rel_y = body_frame_xy(yaw, poses[:, entities, 0] - poses[:, observers, 0][..., None],
-                                 poses[:, entities, 1] - poses[:, observers, 1][..., None])
-    rel_x, rel_y = rel_x / sc, rel_y / sc
+    dx = poses[:, entities, 0] - poses[:, observers, 0][..., None]
+    dy = poses[:, entities, 1] - poses[:, observers, 1][..., None]
+    rel_x, rel_y = (cos_yaw * dx + sin_yaw * dy) / sc, (-sin_yaw * dx + cos_yaw * dy) / sc
     out[..., col["rel_x"]], out[..., col["rel_y"]] = rel_x, rel_y
     out[..., col["dist"]] = xp.sqrt(rel_x * rel_x + rel_y * rel_y)
-    rel_vx, rel_vy = body_frame_xy(yaw, vel[:, entities, 0] - vel[:, observers, 0][..., None],
-                                   vel[:, entities, 1] - vel[:, observers, 1][..., None])
-    out[..., col["rel_vx"]] = xp.clip(rel_vx / SPEED_SCALE, -2.0, 2.0)
-    out[..., col["rel_vy"]] = xp.clip(rel_vy / SPEED_SCALE, -2.0, 2.0)
+    dvx = vel[:, entities, 0] - vel[:, observers, 0][..., None]
+    dvy = vel[:, entities, 1] - vel[:, observers, 1][..., None]
+    # minimum/maximum instead of clip: the same values (NaN propagates through both), for less
+    out[..., col["rel_vx"]] = xp.minimum(xp.maximum((cos_yaw * dvx + sin_yaw * dvy) / SPEED_SCALE, -2.0), 2.0)
+    out[..., col["rel_vy"]] = xp.minimum(xp.maximum((-sin_yaw * dvx + cos_yaw * dvy) / SPEED_SCALE, -2.0), 2.0)
     heading = poses[:, entities, 2] - yaw
     out[..., col["rel_sin_heading"]], out[..., col["rel_cos_heading"]] = xp.sin(heading), xp.cos(heading)
     out[..., col["health"]] = health_frac[:, entities]
     out[..., col["cooldown"]] = cooldown_frac[:, entities]
     same = team[entities] == team[observers][:, None]  # (n, M)
     out[..., col["team_ally"]], out[..., col["team_enemy"]], out[..., col["team_landmark"]] = same, ~same, 0.0
-    first = col[f"unit_{UNIT_NAMES[0]}"]
-    out[..., first:first + len(UNIT_NAMES)] = xp.eye(len(UNIT_NAMES), dtype=xp.float32, device=dev)[units[:, entities]]
+    unit = units[:, entities]
+    for k, name in enumerate(UNIT_NAMES):  # one column at a time: a (..., 4) one-hot write ran 3x slower
+        out[..., col[f"unit_{name}"]] = unit == k
     out[..., col["alive"]] = alive[:, entities]
     return out
 

@@ -226,8 +226,9 @@ class WarpWorld(ArenaWorld):
             return wp.to_torch(dist).to(torch.float64), wp.to_torch(geom).to(torch.int64)
 
     def ray(self, origins: torch.Tensor, vectors: torch.Tensor, exclude_body: np.ndarray,
-            ids: np.ndarray | None = None) -> tuple[torch.Tensor, torch.Tensor]:
-        """Rays against sight-blocking geoms (walls, obstacles, wrecks), as `BatchedWorld.ray`.
+            ids: np.ndarray | None = None, static: bool = True) -> tuple[torch.Tensor, torch.Tensor]:
+        """Rays against sight-blocking geoms (walls, obstacles, wrecks), as `BatchedWorld.ray`; the static geoms are
+        always cast against (`static` only allows skipping them).
 
         Warp excludes one body per ray for all worlds, and these exclusions differ per world; so a ray that
         hits the body it excludes (its robot's own wrecked chassis, which it starts inside; a living chassis

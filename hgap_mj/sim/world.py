@@ -308,10 +308,12 @@ class ArenaWorld(abc.ABC):
 
     @abc.abstractmethod
     def ray(self, origins: np.ndarray, vectors: np.ndarray, exclude_body: np.ndarray,
-            ids: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+            ids: np.ndarray | None = None, static: bool = True) -> tuple[np.ndarray, np.ndarray]:
         """Rays (n, K) from origins (n, K, 3) along vectors (n, K, 3) against sight-blocking geoms (walls,
         obstacles, wrecks) of arenas `ids` (all if None), each ignoring body exclude_body[n, k] (-1: none).
-        Returns distance in units of |vector| and geom id, both -1 for a miss."""
+        With `static` False the static geoms (walls, obstacles) may be skipped: a caller whose segments cannot
+        cross them says so to save the work. Returns distance in units of |vector| and geom id, both -1 for a
+        miss."""
 
     def ray_from_robots(self, robots: np.ndarray, vectors: np.ndarray,
                         ids: np.ndarray | None = None) -> np.ndarray:
@@ -356,7 +358,7 @@ class ArenaWorld(abc.ABC):
             return clear
         observers, points = self._put(observers[rows]), points[rows]
         origins = self._sensors_of(observers, cast)
-        dist, _ = self.ray(origins, points - origins, self._chassis_body[observers], cast)
+        dist, _ = self.ray(origins, points - origins, self._chassis_body[observers], cast, self._fixed_occluders)
         clear[rows] = ~((dist >= 0) & (dist < 1))
         return clear
 
@@ -381,7 +383,8 @@ class ArenaWorld(abc.ABC):
         origins = sensors[:, observers]
         vectors = sensors[:, targets] - origins
         exclude = xp.broadcast_to(self._chassis_body[observers], tuple(origins.shape[:2]))
-        dist, geom = self.ray(origins, vectors, exclude, cast)
+        # between two sensors, the walls never block (has_fixed_occluders): without obstacles only wrecks can
+        dist, geom = self.ray(origins, vectors, exclude, cast, self._fixed_occluders)
         hit_body = self._geom_body[xp.where(geom >= 0, geom, 0)]  # a miss (-1) is masked by its distance
         clear[rows] = ~((dist >= 0) & (dist < 1) & (hit_body != self._chassis_body[targets]))
         return clear
@@ -532,7 +535,7 @@ class BatchedWorld(ArenaWorld):
         return bool(self._unit_fields)
 
     def ray(self, origins: np.ndarray, vectors: np.ndarray, exclude_body: np.ndarray,
-            ids: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+            ids: np.ndarray | None = None, static: bool = True) -> tuple[np.ndarray, np.ndarray]:
         """Cast rays against sight-blocking geoms (walls, obstacles, wrecks) in every arena, or in arenas `ids`.
 
         Args:
@@ -540,8 +543,9 @@ class BatchedWorld(ArenaWorld):
             vectors: (n, K, 3) ray vectors; distances are returned in units of |vector|.
             exclude_body: (n, K) body id each ray ignores, or -1.
             ids: the arenas, or None for all.
+            static: include the static geoms (walls, obstacles): mj_ray's flg_static.
 
         Returns:
             dist (n, K), -1 for a miss; geom id (n, K), -1 for a miss.
         """
-        return self.batch.ray(origins, vectors, self._ray_groups, True, exclude_body, ids=ids)
+        return self.batch.ray(origins, vectors, self._ray_groups, static, exclude_body, ids=ids)
