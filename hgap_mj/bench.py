@@ -4,6 +4,7 @@
     python -m hgap_mj.bench --train [--algo mappo|maddpg] [--train-iterations 6] [--learner-device cuda] [--json bench.json]
     python -m hgap_mj.bench --soak [--soak-episodes 10000] | --soak-train 40
     python -m hgap_mj.bench --profile [--envs 64] [--profile-steps 1000]
+    python -m hgap_mj.bench --task-override timestep=0.016666666666666666 substeps=3 [any of the above but --ray, --soak]
     python -m hgap_mj.bench --backend warp [--device cuda] [--envs 1024 4096 16384] [--train]
     python -m hgap_mj.bench --ray [--ray-workers 1 2] [--ray-rounds 3] [--json bench.json]
 
@@ -22,6 +23,8 @@ meaningful; absolute rates depend on the machine. Per arena count B it reports:
   wall second: a VMAS step is 0.1 s, ours `control_dt`).
 
 It prints the core count and the load average first: figures taken beside other jobs are not measurements.
+``--task-override KEY=VALUE ...`` measures a variant of the task (TaskSpec keys, as the trainers' ``task.KEY=VALUE``):
+the world, env, peer, profile and --train figures all run on it, and the JSON records it as ``task_overrides``.
 
 With --train it instead runs the default config of ``--algo`` (MAPPO unless told; ``python -m train.<algo>`` with
 no overrides but the budget) for a fixed number of iterations and reports, the first iteration left out as
@@ -90,11 +93,12 @@ def _best_rates(fns: dict[str, Callable[[int], None]], seconds: float, rounds: i
     return best
 
 
-def bench_world(task: str, num_envs: int, seconds: float, nthread: int) -> dict[str, float]:
-    """Raw Batch.step against BatchedWorld.step on the task's compiled arena."""
+def bench_world(task: str, num_envs: int, seconds: float, nthread: int,
+                overrides: dict | None = None) -> dict[str, float]:
+    """Raw Batch.step against BatchedWorld.step on the task's compiled arena (``overrides``: TaskSpec keys)."""
     from hgap_mj.env.task import load_task
 
-    spec = load_task(task)
+    spec = load_task(task, **(overrides or {}))
     arena, sim = spec.build_arena(), spec.physics
     rng = np.random.default_rng(0)
     commands = rng.uniform(-1, 1, (64, num_envs, arena.num_robots, 2))
@@ -123,7 +127,8 @@ def bench_world(task: str, num_envs: int, seconds: float, nthread: int) -> dict[
     }
 
 
-def bench_warp_world(task: str, num_envs: int, seconds: float, device: str) -> dict[str, float]:
+def bench_warp_world(task: str, num_envs: int, seconds: float, device: str,
+                     overrides: dict | None = None) -> dict[str, float]:
     """Raw `mujoco_warp.step` against `WarpWorld.step` on the task's compiled arena, on a Warp device."""
     import mujoco_warp as mjw
     import warp as wp
@@ -131,7 +136,7 @@ def bench_warp_world(task: str, num_envs: int, seconds: float, device: str) -> d
     from hgap_mj.env.task import load_task
     from hgap_mj.sim.warp_world import WarpWorld
 
-    spec = load_task(task)
+    spec = load_task(task, **(overrides or {}))
     world = WarpWorld(spec.build_arena(), num_envs, spec.physics, device)
     commands = np.random.default_rng(0).uniform(-1, 1, (num_envs, world.num_robots, 2))
     world.step(commands)  # compiles (or loads) the kernels and sets the commands
@@ -153,11 +158,11 @@ def bench_warp_world(task: str, num_envs: int, seconds: float, device: str) -> d
             "sim_seconds_per_wall_second": rates["stepped"] * physics * spec.timestep}
 
 
-def bench_model(task: str) -> dict[str, float]:
+def bench_model(task: str, overrides: dict | None = None) -> dict[str, float]:
     """Contacts per resting robot and the cost of one physics step, one arena on one thread."""
     from hgap_mj.env.task import load_task
 
-    spec = load_task(task)
+    spec = load_task(task, **(overrides or {}))
     arena = spec.build_arena()
     model, data = arena.model, mujoco.MjData(arena.model)
     world = BatchedWorld(arena, 1, spec.physics, 1)
@@ -185,6 +190,9 @@ def main(argv: list[str] | None = None) -> dict:
     parser = argparse.ArgumentParser(prog="python -m hgap_mj.bench", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--task", default="arena_5v5", help="task preset to measure (default arena_5v5)")
+    parser.add_argument("--task-override", nargs="+", default=[], metavar="KEY=VALUE",
+                        help="TaskSpec keys to change, as the trainers' task.KEY=VALUE (values parse as YAML), e.g. "
+                             "timestep=0.016666666666666666 substeps=3")
     parser.add_argument("--envs", type=int, nargs="+", default=[1, 16, 64], help="arena counts B")
     parser.add_argument("--seconds", type=float, default=3.0, help="timing window per figure")
     parser.add_argument("--threads", type=int, default=0, help="mujoco.batch threads, and torch threads with --soak-train (0: all cores)")
@@ -209,9 +217,13 @@ def main(argv: list[str] | None = None) -> dict:
                         help="torch device of the learner with --train (the trainers' device=): cpu, cuda or cuda:<index>")
     args = parser.parse_args(argv)
     sim = {"backend": args.backend, "device": args.device}
+    task_overrides = parse_overrides(parser, args.task, args.task_override)
+    overrides = {**task_overrides, "sim": sim}
     if args.train:
         return _report(bench_train(args.task, args.train_iterations, args.seconds, args.algo, sim,
-                                   args.learner_device), args.json)
+                                   args.learner_device, task_overrides), args.json)
+    if task_overrides and (args.ray or args.soak or args.soak_train):
+        parser.error("--task-override applies to the env, world, profile and --train figures, not --ray or the soaks")
     if args.ray:
         return _report(bench_ray(args.task, args.ray_workers, args.ray_rounds), args.json)
     if args.soak:
@@ -224,14 +236,14 @@ def main(argv: list[str] | None = None) -> dict:
     print(f"{os.cpu_count()} cores, load average {load[0]:.2f} {load[1]:.2f} {load[2]:.2f} (1, 5, 15 min): "
           "figures taken beside other jobs are not measurements")
     if args.profile:
-        return _report(bench_profile(args.task, max(args.envs), args.profile_steps, nthread), args.json)
-    results: dict = {"task": args.task, "cores": os.cpu_count(), "threads": nthread, "load_average": list(load),
-                     "mujoco": mujoco.__version__, "backend": args.backend, "device": args.device,
-                     "model": bench_model(args.task)}
+        return _report(bench_profile(args.task, max(args.envs), args.profile_steps, nthread, overrides), args.json)
+    results: dict = {"task": args.task, "task_overrides": task_overrides, "cores": os.cpu_count(), "threads": nthread,
+                     "load_average": list(load), "mujoco": mujoco.__version__, "backend": args.backend,
+                     "device": args.device, "model": bench_model(args.task, task_overrides)}
     for b in args.envs:
-        results[f"B={b}"] = (bench_world(args.task, b, args.seconds, nthread) if args.backend == "batch"
-                             else bench_warp_world(args.task, b, args.seconds, args.device))
-    _extend(results, args, nthread, sim)
+        results[f"B={b}"] = (bench_world(args.task, b, args.seconds, nthread, task_overrides) if args.backend == "batch"
+                             else bench_warp_world(args.task, b, args.seconds, args.device, task_overrides))
+    _extend(results, args, nthread, overrides)
 
     print(f"task {args.task}, {results['cores']} cores, {nthread} threads, mujoco {mujoco.__version__}")
     for k, v in results["model"].items():
@@ -243,6 +255,26 @@ def main(argv: list[str] | None = None) -> dict:
     for k, v in results.get("peer", {}).items():
         print(f"  {k:32s} {v:12.3f}")
     return _report({}, args.json, results)
+
+
+def parse_overrides(parser: argparse.ArgumentParser, task: str, items: list[str]) -> dict:
+    """``KEY=VALUE`` strings as a dict of TaskSpec overrides (values parsed as YAML), checked by loading ``task``
+    with them: a malformed item, or a key or value the task refuses, stops with the task's message."""
+    import yaml
+
+    from hgap_mj.env.task import load_task
+
+    overrides = {}
+    for item in items:
+        key, eq, value = item.partition("=")
+        if not eq or not key:
+            parser.error(f"--task-override takes KEY=VALUE items, got {item!r}")
+        overrides[key] = yaml.safe_load(value)
+    try:
+        load_task(task, **overrides)
+    except ValueError as e:
+        parser.error(f"--task-override: {e}")
+    return overrides
 
 
 def _report(flat: dict, path: str | None, results: dict | None = None) -> dict:
@@ -257,10 +289,10 @@ def _report(flat: dict, path: str | None, results: dict | None = None) -> dict:
 
 
 def bench_train(task: str, iterations: int, seconds: float, algo: str = "mappo", sim: dict | None = None,
-                learner_device: str = "cpu") -> dict:
+                learner_device: str = "cpu", overrides: dict | None = None) -> dict:
     """The default config of ``algo`` for ``iterations`` timed iterations, and the same env under random actions
     (``sim``: the task's physics backend and device, default the batch backend; ``learner_device``: the trainer's
-    ``device``)."""
+    ``device``; ``overrides``: other TaskSpec keys, the trainers' ``task.KEY=VALUE``)."""
     import math
     import tempfile
 
@@ -270,6 +302,7 @@ def bench_train(task: str, iterations: int, seconds: float, algo: str = "mappo",
 
     load_at_start = os.getloadavg()[0]
     sim = sim or {"backend": "batch", "device": "cpu"}
+    overrides = overrides or {}
     algorithm = {"mappo": MAPPO, "maddpg": MADDPG}[algo]
     cfg = algorithm.config_cls()
     env_steps = (cfg.rollout_length if algorithm is MAPPO else cfg.sequence_length) * cfg.num_envs
@@ -277,7 +310,7 @@ def bench_train(task: str, iterations: int, seconds: float, algo: str = "mappo",
     warmup = 1 if algorithm is MAPPO else max(1, math.ceil(cfg.learning_starts / cfg.num_envs))
     rows: list[dict] = []
     with tempfile.TemporaryDirectory() as tmp:
-        train(algorithm, {"task": {"name": task, "sim": sim}, "device": learner_device,
+        train(algorithm, {"task": {"name": task, "sim": sim, **overrides}, "device": learner_device,
                           "total_steps": (warmup + iterations) * env_steps,
                           "run_dir": f"{tmp}/run", "progress": False, "tensorboard": False,
                           "eval": {"at_start": False, "every": 0, "episodes": 1, "num_envs": 1}},
@@ -285,7 +318,7 @@ def bench_train(task: str, iterations: int, seconds: float, algo: str = "mappo",
     timed = rows[warmup:]
     # wall time between iteration ends: everything included (logging, checkpoint snapshots and writes)
     wall = (rows[-1]["t"] - rows[warmup - 1]["t"]) / len(timed)
-    env = hgap_mj.make_vec_env(task, cfg.num_envs, seed=0, sim=sim)
+    env = hgap_mj.make_vec_env(task, cfg.num_envs, seed=0, sim=sim, **overrides)
     env.reset(0)
     per_iter_agent_steps = env_steps * env.num_agents
 
@@ -295,7 +328,8 @@ def bench_train(task: str, iterations: int, seconds: float, algo: str = "mappo",
     env_rate = _rate(random_step, seconds) * cfg.num_envs * env.num_agents
     train_rate = per_iter_agent_steps / wall
     return {
-        "task": task, "algo": algo, **sim, "learner_device": learner_device, "cores": os.cpu_count(),
+        "task": task, "task_overrides": overrides, "algo": algo, **sim, "learner_device": learner_device,
+        "cores": os.cpu_count(),
         "load_average_at_start": load_at_start,
         "iterations_timed": len(timed), "agent_steps_per_iteration": per_iter_agent_steps,
         "train_agent_steps_per_s": train_rate,
@@ -434,20 +468,21 @@ def bench_soak_train(task: str, iterations: int, threads: int = 0) -> dict:
             "rss_growth_second_half_mib": rss[-1] - rss[half], "rss_per_iteration_mib": [round(r, 1) for r in rss]}
 
 
-def _env_stepper(task: str, num_envs: int, nthread: int, sim: dict | None = None):
-    """(step(i), env): VecEnv.step with random wheel commands and no engagements."""
+def _env_stepper(task: str, num_envs: int, nthread: int, overrides: dict | None = None):
+    """(step(i), env): VecEnv.step with random wheel commands and no engagements (``overrides``: TaskSpec keys)."""
     import hgap_mj
 
-    env = hgap_mj.make_vec_env(task, num_envs, nthread=nthread, seed=0, sim=sim or {})
+    env = hgap_mj.make_vec_env(task, num_envs, nthread=nthread, seed=0, **(overrides or {}))
     env.reset(0)
     moves = np.random.default_rng(0).uniform(-1, 1, (64, num_envs, env.num_agents, 2))
     engage = np.zeros((num_envs, env.num_agents), dtype=np.int64)
     return (lambda i: env.step(moves[i % 64], engage)), env
 
 
-def bench_env(task: str, num_envs: int, seconds: float, nthread: int, sim: dict | None = None) -> dict[str, float]:
+def bench_env(task: str, num_envs: int, seconds: float, nthread: int,
+              overrides: dict | None = None) -> dict[str, float]:
     """VecEnv.step (sensing, engagement, opponents, rewards) against the physics it contains."""
-    step_env, env = _env_stepper(task, num_envs, nthread, sim)
+    step_env, env = _env_stepper(task, num_envs, nthread, overrides)
     physics = 0.0
     step = env.world.step
 
@@ -475,13 +510,14 @@ def bench_env(task: str, num_envs: int, seconds: float, nthread: int, sim: dict 
     }
 
 
-def bench_profile(task: str, num_envs: int, steps: int, nthread: int) -> dict[str, float]:
+def bench_profile(task: str, num_envs: int, steps: int, nthread: int,
+                  overrides: dict | None = None) -> dict[str, float]:
     """Where VecEnv.step's time goes, in ms per env step (of all B arenas): each section is timed by a wrapper
     around it (random learner moves, the task's opponents), over `steps` steps after a warm-up. Nested sections
     (`observe/...`) are part of `observe`; `other` is the step's time outside every top-level section."""
     import hgap_mj.env.vec_env as vec_env_module
 
-    step_env, env = _env_stepper(task, num_envs, nthread)
+    step_env, env = _env_stepper(task, num_envs, nthread, overrides)
     spent: dict[str, float] = {}
 
     def timed(name: str, fn: Callable) -> Callable:
@@ -525,10 +561,11 @@ def _vmas_stepper(num_envs: int):
     return (lambda i: env.step([env.get_random_action(a) for a in env.agents])), float(env.world.dt)
 
 
-def bench_peer(task: str, num_envs: int, seconds: float, nthread: int) -> dict[str, float]:
+def bench_peer(task: str, num_envs: int, seconds: float, nthread: int,
+               overrides: dict | None = None) -> dict[str, float]:
     """Our env and VMAS at the same B, in interleaved timing windows (best of 3 each), so that a load change on
     the machine hits both alike. Rates in env-steps/s, and simulated seconds per wall second (summed over arenas)."""
-    ours, env = _env_stepper(task, num_envs, nthread)
+    ours, env = _env_stepper(task, num_envs, nthread, overrides)
     vmas_step, vmas_dt = _vmas_stepper(num_envs)
     rates = _best_rates({"ours": ours, "vmas": vmas_step}, 2 * seconds)
     ours_rate, vmas_rate = rates["ours"] * num_envs, rates["vmas"] * num_envs
@@ -542,12 +579,12 @@ def bench_peer(task: str, num_envs: int, seconds: float, nthread: int) -> dict[s
     }
 
 
-def _extend(results: dict, args: argparse.Namespace, nthread: int, sim: dict) -> None:
+def _extend(results: dict, args: argparse.Namespace, nthread: int, overrides: dict) -> None:
     """Env-level figures per B and the peer comparison at the largest B."""
     for b in args.envs:
-        results[f"B={b}"].update(bench_env(args.task, b, args.seconds, nthread, sim))
+        results[f"B={b}"].update(bench_env(args.task, b, args.seconds, nthread, overrides))
     if args.peer == "vmas":
-        results["peer"] = bench_peer(args.task, max(args.envs), args.seconds, nthread)
+        results["peer"] = bench_peer(args.task, max(args.envs), args.seconds, nthread, overrides)
 
 
 if __name__ == "__main__":

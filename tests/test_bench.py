@@ -21,6 +21,26 @@ def test_bench_reports_physics_env_and_load_figures(tmp_path, capsys):
     assert fig["env_over_physics"] >= 1.0  # the env step contains the physics step
 
 
+def test_bench_task_override_measures_the_variant_and_records_it(tmp_path):
+    """--task-override reaches the model, world and env figures (the control rate stays 20 Hz at 1/60 s x 3)."""
+    results = bench.main(["--envs", "2", "--seconds", "0.05", "--task", "arena_3v3",
+                          "--task-override", "timestep=0.016666666666666666", "substeps=3"])
+    assert results["task_overrides"] == {"timestep": 1 / 60, "substeps": 3}
+    assert results["model"]["substeps"] == 3 and results["model"]["timestep_s"] == 1 / 60
+    assert results["model"]["control_hz"] == pytest.approx(20.0)
+    fig = results["B=2"]
+    # one control step is 3 physics steps now: raw physics steps per s are 3x the raw env steps per s
+    assert fig["raw_physics_steps_per_s"] == pytest.approx(3 * fig["raw_env_steps_per_s"])
+
+
+@pytest.mark.parametrize("item, message", [("nope=1", "unknown task key"), ("substeps", "KEY=VALUE"),
+                                           ("substeps=abc", "substeps")])
+def test_bench_task_override_refuses_bad_items_before_any_work(item, message, capsys):
+    with pytest.raises(SystemExit):
+        bench.main(["--task-override", item])
+    assert message in capsys.readouterr().err
+
+
 def test_bench_profile_splits_an_env_step_into_sections_that_add_up(capsys):
     prof = bench.main(["--profile", "--envs", "3", "--profile-steps", "40"])
     assert "load average" in capsys.readouterr().out
