@@ -35,8 +35,12 @@ def wrap_angle(a: np.ndarray) -> np.ndarray:
 def body_frame_xy(yaw: np.ndarray, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """World-frame vector components x, y rotated into the frame of observers heading `yaw` (broadcast)."""
     xp = namespace(yaw)
-    c, s = xp.cos(yaw), xp.sin(yaw)
-    return c * x + s * y, -s * x + c * y
+    return rotate(xp.cos(yaw), xp.sin(yaw), x, y)
+
+
+def rotate(cos_yaw: np.ndarray, sin_yaw: np.ndarray, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """`body_frame_xy` with the observers' cos and sin of yaw given, for callers that rotate several vectors."""
+    return cos_yaw * x + sin_yaw * y, -sin_yaw * x + cos_yaw * y
 
 
 def body_frame(poses: np.ndarray, vectors: np.ndarray) -> np.ndarray:
@@ -155,18 +159,19 @@ def entity_rows(
     out = xp.empty((poses.shape[0], *entities.shape, len(ENTITY_FEATURES)), dtype=xp.float32, device=dev)
     col = _COLUMN
     yaw = poses[:, observers, 2][..., None]  # (B, n, 1)
-    cos_yaw, sin_yaw = xp.cos(yaw), xp.sin(yaw)  # what body_frame_xy computes, once for both rotations
+    cos_yaw, sin_yaw = xp.cos(yaw), xp.sin(yaw)  # once for both rotations
     sc = scale[:, observers][..., None]
     dx = poses[:, entities, 0] - poses[:, observers, 0][..., None]
     dy = poses[:, entities, 1] - poses[:, observers, 1][..., None]
-    rel_x, rel_y = (cos_yaw * dx + sin_yaw * dy) / sc, (-sin_yaw * dx + cos_yaw * dy) / sc
+    rel_x, rel_y = rotate(cos_yaw, sin_yaw, dx, dy)
+    rel_x, rel_y = rel_x / sc, rel_y / sc
     out[..., col["rel_x"]], out[..., col["rel_y"]] = rel_x, rel_y
     out[..., col["dist"]] = xp.sqrt(rel_x * rel_x + rel_y * rel_y)
     dvx = vel[:, entities, 0] - vel[:, observers, 0][..., None]
     dvy = vel[:, entities, 1] - vel[:, observers, 1][..., None]
-    # minimum/maximum instead of clip: the same values (NaN propagates through both), for less
-    out[..., col["rel_vx"]] = xp.minimum(xp.maximum((cos_yaw * dvx + sin_yaw * dvy) / SPEED_SCALE, -2.0), 2.0)
-    out[..., col["rel_vy"]] = xp.minimum(xp.maximum((-sin_yaw * dvx + cos_yaw * dvy) / SPEED_SCALE, -2.0), 2.0)
+    rel_vx, rel_vy = rotate(cos_yaw, sin_yaw, dvx, dvy)
+    out[..., col["rel_vx"]] = xp.clip(rel_vx / SPEED_SCALE, -2.0, 2.0)
+    out[..., col["rel_vy"]] = xp.clip(rel_vy / SPEED_SCALE, -2.0, 2.0)
     heading = poses[:, entities, 2] - yaw
     out[..., col["rel_sin_heading"]], out[..., col["rel_cos_heading"]] = xp.sin(heading), xp.cos(heading)
     out[..., col["health"]] = health_frac[:, entities]
