@@ -259,7 +259,8 @@ def main(argv: list[str] | None = None) -> dict:
 
 def parse_overrides(parser: argparse.ArgumentParser, task: str, items: list[str]) -> dict:
     """``KEY=VALUE`` strings as a dict of TaskSpec overrides (values parsed as YAML), checked by loading ``task``
-    with them: a malformed item, or a key or value the task refuses, stops with the task's message."""
+    with them: a malformed item, ``sim`` (``--backend``/``--device`` set it), or a key or value the task refuses
+    stops with a message naming it."""
     import yaml
 
     from hgap_mj.env.task import load_task
@@ -269,6 +270,8 @@ def parse_overrides(parser: argparse.ArgumentParser, task: str, items: list[str]
         key, eq, value = item.partition("=")
         if not eq or not key:
             parser.error(f"--task-override takes KEY=VALUE items, got {item!r}")
+        if key == "sim":  # the bench sets it from its own flags, which would silently win
+            parser.error("--task-override sim=...: choose the physics backend with --backend and --device")
         overrides[key] = yaml.safe_load(value)
     try:
         load_task(task, **overrides)

@@ -34,11 +34,18 @@ def test_bench_task_override_measures_the_variant_and_records_it(tmp_path):
 
 
 @pytest.mark.parametrize("item, message", [("nope=1", "unknown task key"), ("substeps", "KEY=VALUE"),
-                                           ("substeps=abc", "substeps")])
+                                           ("substeps=abc", "substeps"), ("sim={backend: warp}", "--backend")])
 def test_bench_task_override_refuses_bad_items_before_any_work(item, message, capsys):
     with pytest.raises(SystemExit):
         bench.main(["--task-override", item])
     assert message in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("mode", [["--ray"], ["--soak"], ["--soak-train", "1"]])
+def test_bench_task_override_is_refused_where_the_bench_builds_its_own_configs(mode, capsys):
+    with pytest.raises(SystemExit):
+        bench.main([*mode, "--task-override", "substeps=3"])
+    assert "not --ray or the soaks" in capsys.readouterr().err
 
 
 def test_bench_profile_splits_an_env_step_into_sections_that_add_up(capsys):
