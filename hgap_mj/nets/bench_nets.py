@@ -19,7 +19,6 @@ import gymnasium as gym
 import numpy as np
 import torch
 from torch import Tensor, nn
-from torch.nn import functional as F
 
 from hgap_mj.nets.base import unroll_steps
 from hgap_mj.nets.factory import AGENTS, CRITICS, build_agent, build_critic
@@ -40,10 +39,8 @@ class AutogradProductHyperLinear(HyperLinear):
     """``HyperLinear`` whose product ``(x̂ ⊗ ĝ) table`` is differentiated by autograd instead of
     ``OuterProductLinear``'s padded backward: the same function, timed beside it to show what that backward gains."""
 
-    def forward(self, x: Tensor) -> Tensor:  # noqa: D102
-        rows = x.reshape(-1, self.in_dim)
-        outer = (F.pad(rows, (0, 1), value=1.0).unsqueeze(-1) * self._hidden(rows).unsqueeze(-2)).flatten(-2)
-        return (outer @ self.table).view(*x.shape[:-1], self.out_dim)
+    def _product(self, x_hat: Tensor, g_hat: Tensor) -> Tensor:
+        return (x_hat.unsqueeze(-1) * g_hat.unsqueeze(-2)).flatten(-2) @ self.table
 
 
 def autograd_product(net: nn.Module) -> nn.Module:

@@ -115,11 +115,14 @@ class HyperLinear(nn.Module):
         params = torch.einsum("...h,iho->...io", self._hidden(x), table)
         return params[..., : self.in_dim, :], params[..., self.in_dim, :]
 
+    def _product(self, x_hat: Tensor, g_hat: Tensor) -> Tensor:
+        """``(x̂ ⊗ ĝ) table`` for rows ``x̂ (n, in+1)`` and ``ĝ (n, hh+1)``."""
+        return OuterProductLinear.apply(x_hat, g_hat, self.table)
+
     def forward(self, x: Tensor) -> Tensor:
         """Maps rows ``x (..., in)`` to ``W(x)ᵀ x + b(x)``, shape ``(..., out)``."""
         rows = x.reshape(-1, self.in_dim)
-        y = OuterProductLinear.apply(F.pad(rows, (0, 1), value=1.0), self._hidden(rows), self.table)
-        return y.view(*x.shape[:-1], self.out_dim)
+        return self._product(F.pad(rows, (0, 1), value=1.0), self._hidden(rows)).view(*x.shape[:-1], self.out_dim)
 
 
 class OuterProductLinear(torch.autograd.Function):
