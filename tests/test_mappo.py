@@ -180,6 +180,37 @@ def _runner(env, actor, seed: int = 0) -> Runner:
                         torch.Generator().manual_seed(seed))
 
 
+def test_rollouts_and_evaluations_act_on_one_torch_thread(monkeypatch) -> None:
+    """MAPPO's and MADDPG's rollouts and the evaluations act on one torch thread (``acting_threads``: idle OpenMP
+    workers would spin against the env's physics threads), and the thread count the updates use comes back."""
+    from hgap_mj.algos import acting, evaluation, maddpg
+
+    seen: list[int] = []
+
+    def counting_act(*args, **kwargs):
+        seen.append(torch.get_num_threads())
+        return acting.act(*args, **kwargs)
+
+    for module in (mappo, maddpg, evaluation):
+        monkeypatch.setattr(module, "act", counting_act)
+    B, T = 2, 4
+    env = hgap_mj.make_vec_env("arena_3v3", B, nthread=1, opponent="static", episode_limit=5)
+    N = env.num_agents
+    actor = CounterActor(env.num_entities)
+    buf = Rollout.allocate(T, B, N, env.num_entities, env.own_dim, env.entity_dim, actor.hidden_dim)
+    seqs = maddpg.Sequences.allocate(B, T, N, env.num_entities, env.own_dim, env.entity_dim, actor.hidden_dim)
+    threads = torch.get_num_threads()
+    torch.set_num_threads(2)
+    try:
+        mappo.collect_rollout(_runner(env, actor), actor, buf)
+        maddpg.collect(_runner(env, actor), actor, seqs, 0, 0.1, torch.zeros(B * N, 2), 0.0)
+        evaluate_policy(actor, env, episodes=2, seed=0)
+        assert torch.get_num_threads() == 2
+    finally:
+        torch.set_num_threads(threads)
+    assert len(seen) >= 2 * T and set(seen) == {1}
+
+
 def test_rollout_and_chunked_unroll_reset_hidden_at_episode_starts() -> None:
     limit, T, L = 7, 20, 5
     env = hgap_mj.make_vec_env("arena_3v3", 2, nthread=1, opponent="static", episode_limit=limit)

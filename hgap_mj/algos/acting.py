@@ -6,7 +6,9 @@ is what a training run's acting continues from across iterations (and checkpoint
 
 from __future__ import annotations
 
+import contextlib
 import math
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -54,6 +56,26 @@ def act(actor: AgentNet, obs: dict[str, Tensor], hidden: Tensor, deterministic: 
     out = actor(obs["own"], obs["entities"], obs["entity_mask"], hidden)
     dist = HybridActionDist(out.move_mean, out.move_log_std, out.engage_logits, obs["engage_mask"])
     return Acted(out, dist, dist.mode() if deterministic else dist.sample(generator))
+
+
+@contextlib.contextmanager
+def acting_threads(device: torch.device) -> Iterator[None]:
+    """Torch on one thread while an actor on the CPU acts between env steps (elsewhere: no change).
+
+    After a parallel region torch's idle OpenMP workers spin for a while, and the physics threads of the env step
+    that follows lose the CPU to them: on 2 cores, arena_5v5's B = 64 physics step took 20–26% longer right after
+    a 2-thread forward than in a tight loop, and no longer after a 1-thread one. A step's forward is a few
+    ms of small per-row ops, which one thread runs about as fast (and, measured on 100-step rollouts, to the
+    same bits: actions, log-probs, values); the updates keep every thread."""
+    if device.type != "cpu":
+        yield
+        return
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(threads)
 
 
 def reset_hidden(hidden: Tensor, done: np.ndarray | Tensor, num_agents: int) -> Tensor:

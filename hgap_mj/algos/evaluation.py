@@ -22,7 +22,7 @@ import torch
 
 from hgap_mj.env import VecEnv
 from hgap_mj.arrays import host
-from hgap_mj.algos.acting import act, net_device, obs_tensors, reset_hidden
+from hgap_mj.algos.acting import act, acting_threads, net_device, obs_tensors, reset_hidden
 from hgap_mj.nets import AgentNet, AgentOut
 
 # two-sided 95% quantiles of Student's t for 1..4 degrees of freedom (the expansion below is used beyond)
@@ -158,19 +158,20 @@ def evaluate_policy(actor: AgentNet, env: VecEnv, episodes: int, seed: int, dete
     was_training = actor.training
     actor.eval()
     try:
-        while (finished < per_env).any():
-            step = act(actor, obs_tensors(obs, device), hidden, deterministic, gen)
-            action = step.action
-            obs, reward, _, _, info = env.step(action.move.view(B, N, 2), action.engage.view(B, N))
-            if observer is not None:
-                observer.on_step(obs, reward, info, actor_out=step.out)
-            done = host(info["episode_done"])
-            for b in np.flatnonzero(done):
-                if finished[b] < per_env:
-                    results[b].append((bool(info["battle_won"][b]), float(info["episode_return"][b]),
-                                       int(info["episode_length"][b]), *(float(info[k][b]) for k in keys)))
-                finished[b] += 1
-            hidden = reset_hidden(step.out.hidden, done, N)
+        with acting_threads(device):
+            while (finished < per_env).any():
+                step = act(actor, obs_tensors(obs, device), hidden, deterministic, gen)
+                action = step.action
+                obs, reward, _, _, info = env.step(action.move.view(B, N, 2), action.engage.view(B, N))
+                if observer is not None:
+                    observer.on_step(obs, reward, info, actor_out=step.out)
+                done = host(info["episode_done"])
+                for b in np.flatnonzero(done):
+                    if finished[b] < per_env:
+                        results[b].append((bool(info["battle_won"][b]), float(info["episode_return"][b]),
+                                           int(info["episode_length"][b]), *(float(info[k][b]) for k in keys)))
+                    finished[b] += 1
+                hidden = reset_hidden(step.out.hidden, done, N)
     finally:
         actor.train(was_training)
     ordered = [results[b][k] for k in range(per_env) for b in range(B)][:episodes]

@@ -57,7 +57,7 @@ import torch
 from torch import Tensor
 from torch.nn import functional as F
 
-from hgap_mj.algos.acting import RolloutStats, Runner, act, obs_tensors, on_device, reset_hidden
+from hgap_mj.algos.acting import RolloutStats, Runner, act, acting_threads, obs_tensors, on_device, reset_hidden
 from hgap_mj.algos.checkpoint import load_weights, observation_space, restoring
 from hgap_mj.algos.experiment import ExperimentConfig
 from hgap_mj.algos.normalizers import masked_mean
@@ -356,33 +356,34 @@ def collect(runner: Runner, actor: AgentNet, seqs: Sequences, burn_in: int, std:
         seqs.hidden[:, t] = hidden.view(B, N, -1)
         seqs.active[:, t] = torch.as_tensor(obs["alive"])
 
-    for t in range(burn_in, S):
-        t0 = time.perf_counter()
-        record(t)
-        step = act(actor, obs_tensors(obs, dev), hidden, deterministic=True)
-        eps = torch.randn(noise.shape, generator=runner.gen, device=dev)
-        noise.mul_(correlation).add_(math.sqrt(1.0 - correlation**2) * eps)
-        move = (step.action.move + std * noise).clamp(-1.0, 1.0)
-        engage = step.dist.sample(runner.gen).engage  # the masked categorical, which Gumbel-max also samples
-        seqs.move[:, t] = move.view(B, N, -1)
-        seqs.engage[:, t] = engage.view(B, N)
-        t1 = time.perf_counter()
-        obs, reward, terminated, _, info = env.step(seqs.move[:, t], seqs.engage[:, t])
-        stats.env_s += time.perf_counter() - t1
-        stats.inference_s += t1 - t0
-        done, faulted, terminated = host(info["episode_done"]), host(info["physics_faults"]), host(terminated)
-        seqs.reward[:, t] = torch.as_tensor(reward[:, 0])
-        seqs.terminated[:, t] = torch.as_tensor(terminated[:, 0] & done)
-        seqs.truncated[:, t] = torch.as_tensor(done & ~terminated[:, 0])
-        seqs.active[on_device(faulted, dev), t] = False
-        stats.invalid_engagements += int(info["invalid_engagements"].sum())
-        stats.physics_faults += int(faulted.sum())
-        if done.any():
-            stats.add_ended(info, np.flatnonzero(done))
-        hidden = reset_hidden(step.out.hidden, done, N)
-        starts = done
-        if on_step is not None:
-            on_step(t)
+    with acting_threads(dev):
+        for t in range(burn_in, S):
+            t0 = time.perf_counter()
+            record(t)
+            step = act(actor, obs_tensors(obs, dev), hidden, deterministic=True)
+            eps = torch.randn(noise.shape, generator=runner.gen, device=dev)
+            noise.mul_(correlation).add_(math.sqrt(1.0 - correlation**2) * eps)
+            move = (step.action.move + std * noise).clamp(-1.0, 1.0)
+            engage = step.dist.sample(runner.gen).engage  # the masked categorical, which Gumbel-max also samples
+            seqs.move[:, t] = move.view(B, N, -1)
+            seqs.engage[:, t] = engage.view(B, N)
+            t1 = time.perf_counter()
+            obs, reward, terminated, _, info = env.step(seqs.move[:, t], seqs.engage[:, t])
+            stats.env_s += time.perf_counter() - t1
+            stats.inference_s += t1 - t0
+            done, faulted, terminated = host(info["episode_done"]), host(info["physics_faults"]), host(terminated)
+            seqs.reward[:, t] = torch.as_tensor(reward[:, 0])
+            seqs.terminated[:, t] = torch.as_tensor(terminated[:, 0] & done)
+            seqs.truncated[:, t] = torch.as_tensor(done & ~terminated[:, 0])
+            seqs.active[on_device(faulted, dev), t] = False
+            stats.invalid_engagements += int(info["invalid_engagements"].sum())
+            stats.physics_faults += int(faulted.sum())
+            if done.any():
+                stats.add_ended(info, np.flatnonzero(done))
+            hidden = reset_hidden(step.out.hidden, done, N)
+            starts = done
+            if on_step is not None:
+                on_step(t)
     record(S)
     runner.obs, runner.hidden, runner.starts = obs, hidden, starts
     return stats
