@@ -624,6 +624,18 @@ def test_data_parallel_update_matches_one_process_and_is_deterministic() -> None
         assert two_stats[k] == pytest.approx(v, rel=1e-5, abs=1e-7), k
 
 
+def test_data_parallel_update_of_one_sequence_minibatches_leaves_the_helpers_idle() -> None:
+    """A minibatch of fewer (chunk, arena) sequences than processes is learned by the processes it fills: with
+    one sequence each, the update is the one-process update bit for bit (a helper given no rows used to fail)."""
+    env, cfg, actor, critic = _tiny_setup()
+    bufs = [_random_rollout(env, actor, T=20, seed=0)]
+    cfg = dataclasses.replace(cfg, minibatch_size=1)  # one sequence per minibatch
+    one, one_stats = _update_copy(actor, critic, bufs, cfg, helpers=0, threads=1)
+    two, two_stats = _update_copy(actor, critic, bufs, cfg, helpers=1, threads=1)
+    assert one_stats["stats/updates"] == cfg.epochs * 8 and two_stats == one_stats
+    assert all(torch.equal(two[k], one[k]) for k in one)
+
+
 def _failing_loss(modules, mb, denom):
     raise ValueError("no loss for this slice")
 

@@ -66,7 +66,7 @@ class GradientHelpers:
     ``modules`` on slices of each minibatch, with ``threads`` torch threads each.
 
     Call ``set_data`` once per update with the fields minibatches index, then per minibatch ``start(k, index,
-    denom)`` for every helper, compute the main process's own slice, and ``add_gradients()``.
+    denom)`` for helpers ``0..k``, compute the main process's own slice, and ``add_gradients(k + 1)``.
     """
 
     def __init__(self, modules: tuple[nn.Module, ...], loss_fn: LossFn, args: tuple, num_helpers: int,
@@ -118,15 +118,15 @@ class GradientHelpers:
         return RuntimeError(f"data-parallel helper {k} died (exit code {self.procs[k].exitcode}); run with "
                             "learn_processes=1 to learn in this process only")
 
-    def add_gradients(self) -> list[tuple[float, dict[str, float]]]:
-        """Waits for every helper and adds their gradients to the modules' (helper 0 first); returns each helper's
-        loss and terms.
+    def add_gradients(self, started: int | None = None) -> list[tuple[float, dict[str, float]]]:
+        """Waits for the helpers started on this minibatch (the first ``started``, default all) and adds their
+        gradients to the modules' (helper 0 first); returns each one's loss and terms.
 
         Raises:
             RuntimeError: A helper failed (with its traceback) or died.
         """
         out = []
-        for k, conn in enumerate(self.conns):
+        for k, conn in enumerate(self.conns[:started]):
             try:
                 msg = conn.recv()
             except (EOFError, ConnectionResetError):

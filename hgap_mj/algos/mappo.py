@@ -473,7 +473,8 @@ def ppo_update(actor: AgentNet, critic: ValueCritic, opt: Optimisers, value_norm
             idx = on_device(idx_np, buf.own.device)
             active = ch["active"][idx]
             denom = active.to(torch.float32).sum().clamp(min=1.0)
-            slices = np.array_split(idx_np, 1 + len(helpers)) if helpers is not None else [idx_np]
+            # every process gets at least one sequence (a minibatch of fewer units than processes leaves some idle)
+            slices = np.array_split(idx_np, min(1 + len(helpers), len(idx_np))) if helpers is not None else [idx_np]
             for k, part in enumerate(slices[1:]):
                 helpers.start(k, part, denom)
             mine = idx if helpers is None else on_device(slices[0], buf.own.device)
@@ -484,7 +485,7 @@ def ppo_update(actor: AgentNet, critic: ValueCritic, opt: Optimisers, value_norm
             loss_value = float(loss.detach())
             terms = {k: float(v) for k, v in terms.items()}
             if helpers is not None:  # their slices' gradients join this one's, in a fixed order
-                for part_loss, part_terms in helpers.add_gradients():
+                for part_loss, part_terms in helpers.add_gradients(len(slices) - 1):
                     loss_value += part_loss
                     terms = {k: v + part_terms[k] for k, v in terms.items()}
             grad_actor = torch.nn.utils.clip_grad_norm_(actor.parameters(), cfg.max_grad_norm)
