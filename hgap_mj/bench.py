@@ -30,8 +30,10 @@ With --train it instead runs the default config of ``--algo`` (MAPPO unless told
 no overrides but the budget) for a fixed number of iterations and reports, the first iteration left out as
 warm-up (for MADDPG all of them up to its first updates): train_agent_steps_per_s (end to end), train_env_s /
 train_inference_s / train_learn_s (per iteration), env_random_agent_steps_per_s (the same env, the learners acting
-with the random controller, timed in the same run) and train_over_env, their ratio. ``--learner-device cuda`` puts
-the learner on a GPU (the trainers' ``device=cuda``).
+with the random controller: the median of ``--seconds`` windows before and after each timed iteration, so that load
+changes hit both figures alike) and train_over_env, their ratio; train_iteration_s_each and
+env_random_agent_steps_per_s_windows give the spread. ``--learner-device cuda`` puts the learner on a GPU (the
+trainers' ``device=cuda``).
 
 --backend warp measures MuJoCo Warp on --device (``cpu``, or ``cuda`` on a GPU machine) instead, per B: raw
 ``mujoco_warp.step`` (raw_physics_steps_per_s), ``WarpWorld.step`` with its torch readouts of the state and
@@ -292,10 +294,15 @@ def _report(flat: dict, path: str | None, results: dict | None = None) -> dict:
 
 
 def bench_train(task: str, iterations: int, seconds: float, algo: str = "mappo", sim: dict | None = None,
-                learner_device: str = "cpu", overrides: dict | None = None) -> dict:
+                learner_device: str = "cpu", overrides: dict | None = None, config: dict | None = None) -> dict:
     """The default config of ``algo`` for ``iterations`` timed iterations, and the same env under random actions
-    (``sim``: the task's physics backend and device, default the batch backend; ``learner_device``: the trainer's
-    ``device``; ``overrides``: other TaskSpec keys, the trainers' ``task.KEY=VALUE``)."""
+    timed for ``seconds`` before and after each of them (``sim``: the task's physics backend and device, default
+    the batch backend; ``learner_device``: the trainer's ``device``; ``overrides``: other TaskSpec keys, the
+    trainers' ``task.KEY=VALUE``; ``config``: top-level trainer keys to change, for tests of the bench itself).
+
+    The random-action windows alternate with the training iterations, so that a load change on the machine hits
+    both alike; ``env_random_agent_steps_per_s`` is their median and each iteration's time leaves its windows out.
+    """
     import math
     import tempfile
 
@@ -306,21 +313,12 @@ def bench_train(task: str, iterations: int, seconds: float, algo: str = "mappo",
     load_at_start = os.getloadavg()[0]
     sim = sim or {"backend": "batch", "device": "cpu"}
     overrides = overrides or {}
+    config = config or {}
     algorithm = {"mappo": MAPPO, "maddpg": MADDPG}[algo]
-    cfg = algorithm.config_cls()
+    cfg = algorithm.config_cls(**config)
     env_steps = (cfg.rollout_length if algorithm is MAPPO else cfg.sequence_length) * cfg.num_envs
     # untimed: the first iteration (allocators, thread pools), for MADDPG all up to its first updates
     warmup = 1 if algorithm is MAPPO else max(1, math.ceil(cfg.learning_starts / cfg.num_envs))
-    rows: list[dict] = []
-    with tempfile.TemporaryDirectory() as tmp:
-        train(algorithm, {"task": {"name": task, "sim": sim, **overrides}, "device": learner_device,
-                          "total_steps": (warmup + iterations) * env_steps,
-                          "run_dir": f"{tmp}/run", "progress": False, "tensorboard": False,
-                          "eval": {"at_start": False, "every": 0, "episodes": 1, "num_envs": 1}},
-              callback=lambda _i, m: rows.append({**m, "t": time.perf_counter()}))
-    timed = rows[warmup:]
-    # wall time between iteration ends: everything included (logging, checkpoint snapshots and writes)
-    wall = (rows[-1]["t"] - rows[warmup - 1]["t"]) / len(timed)
     env = hgap_mj.make_vec_env(task, cfg.num_envs, seed=0, sim=sim, **overrides)
     env.reset(0)
     per_iter_agent_steps = env_steps * env.num_agents
@@ -328,7 +326,30 @@ def bench_train(task: str, iterations: int, seconds: float, algo: str = "mappo",
     def random_step(_i: int) -> None:
         env.step(*env.team_actions(0, "random"))
 
-    env_rate = _rate(random_step, seconds) * cfg.num_envs * env.num_agents
+    ends: list[float] = []  # when each iteration ended (its metrics and checkpoint included)
+    resumes: list[float] = []  # when training went on after each random-action window
+    rows: list[dict] = []
+    env_rates: list[float] = []
+
+    def after_iteration(_i: int, metrics: dict) -> None:
+        ends.append(time.perf_counter())
+        rows.append(metrics)
+        if len(rows) >= warmup:  # a window before every timed iteration and one after the last
+            env_rates.append(_rate(random_step, seconds) * cfg.num_envs * env.num_agents)
+        resumes.append(time.perf_counter())
+
+    with tempfile.TemporaryDirectory() as tmp:
+        train(algorithm, {**config, "task": {"name": task, "sim": sim, **overrides}, "device": learner_device,
+                          "total_steps": (warmup + iterations) * env_steps,
+                          "run_dir": f"{tmp}/run", "progress": False, "tensorboard": False,
+                          "eval": {"at_start": False, "every": 0, "episodes": 1, "num_envs": 1}},
+              callback=after_iteration)
+    timed = rows[warmup:]
+    # wall time from the end of the window before an iteration to the iteration's end: everything included
+    # (logging, checkpoint snapshots and writes) but the random-action windows
+    walls = [end - resume for end, resume in zip(ends[warmup:], resumes[warmup - 1:])]
+    wall = float(np.mean(walls))
+    env_rate = float(np.median(env_rates))
     train_rate = per_iter_agent_steps / wall
     return {
         "task": task, "task_overrides": overrides, "algo": algo, **sim, "learner_device": learner_device,
@@ -340,7 +361,9 @@ def bench_train(task: str, iterations: int, seconds: float, algo: str = "mappo",
         "train_inference_s": float(np.mean([r["perf/inference_s"] for r in timed])),
         "train_learn_s": float(np.mean([r["perf/learn_s"] for r in timed])),
         "train_iteration_s": wall,
+        "train_iteration_s_each": walls,
         "env_random_agent_steps_per_s": env_rate,
+        "env_random_agent_steps_per_s_windows": env_rates,
         "train_over_env": train_rate / env_rate,
     }
 

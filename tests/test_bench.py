@@ -81,3 +81,17 @@ def test_bench_ray_reports_rollout_rates_per_worker_count_and_the_speedup():
     assert out["processes_speedup_2_over_1"] > 0
     assert out["ray_speedup_2_over_1"] == pytest.approx(out["ray_rollout_agent_steps_per_s_2_workers"]
                                                         / out["ray_rollout_agent_steps_per_s_1_workers"])
+
+
+def test_bench_train_alternates_random_action_windows_with_the_timed_iterations():
+    """A window before every timed iteration and one after the last; the ratio is over their median."""
+    out = bench.bench_train("arena_3v3", iterations=2, seconds=0.05,
+                            config={"num_envs": 2, "rollout_length": 10, "minibatch_size": 20, "epochs": 1})
+    assert out["iterations_timed"] == 2 and out["agent_steps_per_iteration"] == 2 * 10 * 3
+    windows, walls = out["env_random_agent_steps_per_s_windows"], out["train_iteration_s_each"]
+    assert len(windows) == 3 and min(windows) > 0 and len(walls) == 2 and min(walls) > 0
+    assert out["env_random_agent_steps_per_s"] == pytest.approx(sorted(windows)[1])
+    assert out["train_iteration_s"] == pytest.approx(sum(walls) / 2)
+    # an iteration's time leaves the windows out, yet holds its env, acting and learning
+    assert out["train_iteration_s"] >= out["train_env_s"] + out["train_inference_s"] + out["train_learn_s"]
+    assert out["train_over_env"] == pytest.approx(out["train_agent_steps_per_s"] / out["env_random_agent_steps_per_s"])
