@@ -660,6 +660,27 @@ def test_data_parallel_helper_failure_and_death_raise_clear_errors() -> None:
         pool.close()
 
 
+def test_an_unguarded_training_script_gets_told_to_guard_its_top_level(tmp_path: Path) -> None:
+    """Spawned helpers import the script that trains: without the ``__main__`` guard they fail at start-up, and
+    the main process's error names the guard."""
+    import subprocess
+    import sys
+    import textwrap
+
+    script = tmp_path / "unguarded.py"
+    script.write_text(textwrap.dedent(f"""
+        from hgap_mj.algos import MAPPO
+        from hgap_mj.algos.experiment import train
+        train(MAPPO, {{"task": {{"name": "arena_3v3", "episode_limit": 15}}, "progress": False, "tensorboard": False,
+                       "eval": {{"every": 0, "at_start": False, "episodes": 1, "num_envs": 1}}, "num_envs": 2,
+                       "rollout_length": 10, "chunk_length": 5, "minibatch_size": 60, "epochs": 1, "total_steps": 20,
+                       "torch_threads": 2, "learn_processes": 2, "run_dir": {str(tmp_path / "run")!r}}})
+    """))
+    out = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, timeout=300)
+    assert out.returncode != 0
+    assert 'helper 0 died (exit code 1)' in out.stderr and 'if __name__ == "__main__":' in out.stderr
+
+
 def test_learn_processes_is_checked(monkeypatch: pytest.MonkeyPatch) -> None:
     with pytest.raises(ValueError, match="learn_processes must be >= 0"):
         MAPPOConfig.from_any({"learn_processes": -1})

@@ -115,8 +115,11 @@ class GradientHelpers:
 
     def _died(self, k: int) -> RuntimeError:
         self.procs[k].join(timeout=1)
-        return RuntimeError(f"data-parallel helper {k} died (exit code {self.procs[k].exitcode}); run with "
-                            "learn_processes=1 to learn in this process only")
+        return RuntimeError(f"data-parallel helper {k} died (exit code {self.procs[k].exitcode}). A helper imports "
+                            "the script that started training: if its traceback above says the process was started "
+                            "before bootstrapping finished, guard the script's top level with "
+                            "`if __name__ == \"__main__\":`; or run with learn_processes=1 to learn in this "
+                            "process only")
 
     def add_gradients(self, started: int | None = None) -> list[tuple[float, dict[str, float]]]:
         """Waits for the helpers started on this minibatch (the first ``started``, default all) and adds their
