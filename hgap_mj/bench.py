@@ -2,6 +2,7 @@
 
     python -m hgap_mj.bench [--envs 1 16 64] [--seconds 3] [--json bench.json] [--peer vmas]
     python -m hgap_mj.bench --train [--algo mappo|maddpg] [--train-iterations 6] [--learner-device cuda] [--json bench.json]
+    python -m hgap_mj.bench --train --train-config epochs=4 model.hyper_rank=32
     python -m hgap_mj.bench --soak [--soak-episodes 10000] | --soak-train 40
     python -m hgap_mj.bench --profile [--envs 64] [--profile-steps 1000]
     python -m hgap_mj.bench --task-override timestep=0.016666666666666666 substeps=3 [any of the above but --ray, --soak]
@@ -33,7 +34,8 @@ train_inference_s / train_learn_s (per iteration), env_random_agent_steps_per_s 
 with the random controller: the median of ``--seconds`` windows before and after each timed iteration, so that load
 changes hit both figures alike) and train_over_env, their ratio; train_iteration_s_each and
 env_random_agent_steps_per_s_windows give the spread. ``--learner-device cuda`` puts the learner on a GPU (the
-trainers' ``device=cuda``).
+trainers' ``device=cuda``); ``--train-config KEY=VALUE ...`` changes trainer keys (the trainers' overrides, dotted for
+nested ones), recorded in the JSON as ``train_config``.
 
 --backend warp measures MuJoCo Warp on --device (``cpu``, or ``cuda`` on a GPU machine) instead, per B: raw
 ``mujoco_warp.step`` (raw_physics_steps_per_s), ``WarpWorld.step`` with its torch readouts of the state and
@@ -203,6 +205,9 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument("--train", action="store_true", help="measure the default training loop of --algo instead")
     parser.add_argument("--algo", choices=["mappo", "maddpg"], default="mappo", help="algorithm with --train")
     parser.add_argument("--train-iterations", type=int, default=6, help="timed training iterations with --train (after the warm-up)")
+    parser.add_argument("--train-config", nargs="+", default=[], metavar="KEY=VALUE",
+                        help="trainer keys to change with --train, as the trainers' overrides (values parse as YAML), "
+                             "e.g. epochs=4 model.hyper_rank=32")
     parser.add_argument("--profile", action="store_true",
                         help="where an env step's time goes (ms per step by section) at the largest --envs")
     parser.add_argument("--profile-steps", type=int, default=1000, help="timed env steps with --profile")
@@ -222,8 +227,11 @@ def main(argv: list[str] | None = None) -> dict:
     task_overrides = parse_overrides(parser, args.task, args.task_override)
     overrides = {**task_overrides, "sim": sim}
     if args.train:
+        config = parse_train_config(parser, args.algo, args.train_config)
         return _report(bench_train(args.task, args.train_iterations, args.seconds, args.algo, sim,
-                                   args.learner_device, task_overrides), args.json)
+                                   args.learner_device, task_overrides, config), args.json)
+    if args.train_config:
+        parser.error("--train-config applies to --train only")
     if task_overrides and (args.ray or args.soak or args.soak_train):
         parser.error("--task-override applies to the env, world, profile and --train figures, not --ray or the soaks")
     if args.ray:
@@ -282,6 +290,39 @@ def parse_overrides(parser: argparse.ArgumentParser, task: str, items: list[str]
     return overrides
 
 
+_BENCH_SET = {"task": "--task and --task-override", "device": "--learner-device", "total_steps": "--train-iterations",
+              "run_dir": None, "progress": None, "tensorboard": None, "eval": None}
+"""Trainer keys the bench sets itself, and the flag that sets them (None: fixed for the measurement)."""
+
+
+def parse_train_config(parser: argparse.ArgumentParser, algo: str, items: list[str]) -> dict:
+    """``KEY=VALUE`` strings (dotted keys for nested ones, values parsed as YAML) as a nested dict of trainer keys,
+    checked against ``algo``'s config: a malformed item, a key the bench sets itself, or a key or value the config
+    refuses stops with a message naming it."""
+    from omegaconf import OmegaConf
+    from omegaconf.errors import OmegaConfBaseException
+
+    from hgap_mj.algos import MADDPG, MAPPO
+
+    for item in items:
+        key, eq, _ = item.partition("=")
+        if not eq or not key:
+            parser.error(f"--train-config takes KEY=VALUE items, got {item!r}")
+        top = key.split(".")[0]
+        if top in _BENCH_SET:
+            how = f"set it with {_BENCH_SET[top]}" if _BENCH_SET[top] else "the bench fixes it for the measurement"
+            parser.error(f"--train-config {key}=...: {how}")
+    try:
+        config = OmegaConf.to_container(OmegaConf.from_dotlist(items))
+    except OmegaConfBaseException as e:
+        parser.error(f"--train-config: {e}")
+    try:
+        {"mappo": MAPPO, "maddpg": MADDPG}[algo].config_cls.from_any(config)
+    except ValueError as e:
+        parser.error(f"--train-config: {e}")
+    return config
+
+
 def _report(flat: dict, path: str | None, results: dict | None = None) -> dict:
     """Prints the flat figures and writes the results (default: the flat figures) as JSON, atomically."""
     for k, v in flat.items():
@@ -298,7 +339,7 @@ def bench_train(task: str, iterations: int, seconds: float, algo: str = "mappo",
     """The default config of ``algo`` for ``iterations`` timed iterations, and the same env under random actions
     timed for ``seconds`` before and after each of them (``sim``: the task's physics backend and device, default
     the batch backend; ``learner_device``: the trainer's ``device``; ``overrides``: other TaskSpec keys, the
-    trainers' ``task.KEY=VALUE``; ``config``: top-level trainer keys to change, for tests of the bench itself).
+    trainers' ``task.KEY=VALUE``; ``config``: trainer keys to change, as ``--train-config`` parses them).
 
     The random-action windows alternate with the training iterations, so that a load change on the machine hits
     both alike; ``env_random_agent_steps_per_s`` is their median and each iteration's time leaves its windows out.
@@ -315,7 +356,7 @@ def bench_train(task: str, iterations: int, seconds: float, algo: str = "mappo",
     overrides = overrides or {}
     config = config or {}
     algorithm = {"mappo": MAPPO, "maddpg": MADDPG}[algo]
-    cfg = algorithm.config_cls(**config)
+    cfg = algorithm.config_cls.from_any(config)
     env_steps = (cfg.rollout_length if algorithm is MAPPO else cfg.sequence_length) * cfg.num_envs
     # untimed: the first iteration (allocators, thread pools), for MADDPG all up to its first updates
     warmup = 1 if algorithm is MAPPO else max(1, math.ceil(cfg.learning_starts / cfg.num_envs))
@@ -353,7 +394,7 @@ def bench_train(task: str, iterations: int, seconds: float, algo: str = "mappo",
     train_rate = per_iter_agent_steps / wall
     return {
         "task": task, "task_overrides": overrides, "algo": algo, **sim, "learner_device": learner_device,
-        "cores": os.cpu_count(),
+        "train_config": config, "cores": os.cpu_count(),
         "load_average_at_start": load_at_start,
         "iterations_timed": len(timed), "agent_steps_per_iteration": per_iter_agent_steps,
         "train_agent_steps_per_s": train_rate,

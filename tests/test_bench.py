@@ -85,8 +85,12 @@ def test_bench_ray_reports_rollout_rates_per_worker_count_and_the_speedup():
 
 def test_bench_train_alternates_random_action_windows_with_the_timed_iterations():
     """A window before every timed iteration and one after the last; the ratio is over their median."""
-    out = bench.bench_train("arena_3v3", iterations=2, seconds=0.05,
-                            config={"num_envs": 2, "rollout_length": 10, "minibatch_size": 20, "epochs": 1})
+    out = bench.main(["--train", "--task", "arena_3v3", "--train-iterations", "2", "--seconds", "0.05",
+                      "--train-config", "num_envs=2", "rollout_length=10", "minibatch_size=20", "epochs=1",
+                      "model.hidden_dim=16"])
+    # --train-config reaches the trainer: 2 arenas x 10 steps x 3 learners per iteration
+    assert out["train_config"] == {"num_envs": 2, "rollout_length": 10, "minibatch_size": 20, "epochs": 1,
+                                   "model": {"hidden_dim": 16}}
     assert out["iterations_timed"] == 2 and out["agent_steps_per_iteration"] == 2 * 10 * 3
     windows, walls = out["env_random_agent_steps_per_s_windows"], out["train_iteration_s_each"]
     assert len(windows) == 3 and min(windows) > 0 and len(walls) == 2 and min(walls) > 0
@@ -95,3 +99,18 @@ def test_bench_train_alternates_random_action_windows_with_the_timed_iterations(
     # an iteration's time leaves the windows out, yet holds its env, acting and learning
     assert out["train_iteration_s"] >= out["train_env_s"] + out["train_inference_s"] + out["train_learn_s"]
     assert out["train_over_env"] == pytest.approx(out["train_agent_steps_per_s"] / out["env_random_agent_steps_per_s"])
+
+
+@pytest.mark.parametrize("items, message", [
+    (["epochs"], "KEY=VALUE"), (["nope=1"], "nope"), (["epochs=abc"], "epochs"),
+    (["task.name=arena_3v3"], "--task"), (["device=cuda"], "--learner-device"), (["run_dir=/tmp/x"], "fixes it")])
+def test_bench_train_config_refuses_bad_items_before_any_work(items, message, capsys):
+    with pytest.raises(SystemExit):
+        bench.main(["--train", "--train-config", *items])
+    assert message in capsys.readouterr().err
+
+
+def test_bench_train_config_is_refused_without_train(capsys):
+    with pytest.raises(SystemExit):
+        bench.main(["--profile", "--train-config", "epochs=4"])
+    assert "--train only" in capsys.readouterr().err
