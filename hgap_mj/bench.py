@@ -275,14 +275,10 @@ def parse_overrides(parser: argparse.ArgumentParser, task: str, items: list[str]
 
     from hgap_mj.env.task import load_task
 
-    overrides = {}
-    for item in items:
-        key, eq, value = item.partition("=")
-        if not eq or not key:
-            parser.error(f"--task-override takes KEY=VALUE items, got {item!r}")
-        if key == "sim":  # the bench sets it from its own flags, which would silently win
-            parser.error("--task-override sim=...: choose the physics backend with --backend and --device")
-        overrides[key] = yaml.safe_load(value)
+    # the bench sets sim from its own flags, which would silently win
+    pairs = _key_value_items(parser, "--task-override", items,
+                             {"sim": "choose the physics backend with --backend and --device"})
+    overrides = {key: yaml.safe_load(value) for key, value in pairs}
     try:
         load_task(task, **overrides)
     except ValueError as e:
@@ -290,9 +286,26 @@ def parse_overrides(parser: argparse.ArgumentParser, task: str, items: list[str]
     return overrides
 
 
-_BENCH_SET = {"task": "--task and --task-override", "device": "--learner-device", "total_steps": "--train-iterations",
-              "run_dir": None, "progress": None, "tensorboard": None, "eval": None}
-"""Trainer keys the bench sets itself, and the flag that sets them (None: fixed for the measurement)."""
+def _key_value_items(parser: argparse.ArgumentParser, flag: str, items: list[str],
+                     bench_sets: dict[str, str]) -> list[tuple[str, str]]:
+    """``flag``'s ``KEY=VALUE`` items as (key, value) pairs; a malformed item, or a key whose first part the bench
+    sets itself (``bench_sets``: key -> what to do instead), stops with a message naming it."""
+    pairs = []
+    for item in items:
+        key, eq, value = item.partition("=")
+        if not eq or not key:
+            parser.error(f"{flag} takes KEY=VALUE items, got {item!r}")
+        if key.split(".")[0] in bench_sets:
+            parser.error(f"{flag} {key}=...: {bench_sets[key.split('.')[0]]}")
+        pairs.append((key, value))
+    return pairs
+
+
+_FIXED = "the bench fixes it for the measurement"
+_TRAIN_KEYS_THE_BENCH_SETS = {
+    "task": "set it with --task and --task-override", "device": "set it with --learner-device",
+    "total_steps": "set it with --train-iterations", "run_dir": _FIXED, "progress": _FIXED, "tensorboard": _FIXED,
+    "eval": _FIXED}
 
 
 def parse_train_config(parser: argparse.ArgumentParser, algo: str, items: list[str]) -> dict:
@@ -302,25 +315,23 @@ def parse_train_config(parser: argparse.ArgumentParser, algo: str, items: list[s
     from omegaconf import OmegaConf
     from omegaconf.errors import OmegaConfBaseException
 
-    from hgap_mj.algos import MADDPG, MAPPO
-
-    for item in items:
-        key, eq, _ = item.partition("=")
-        if not eq or not key:
-            parser.error(f"--train-config takes KEY=VALUE items, got {item!r}")
-        top = key.split(".")[0]
-        if top in _BENCH_SET:
-            how = f"set it with {_BENCH_SET[top]}" if _BENCH_SET[top] else "the bench fixes it for the measurement"
-            parser.error(f"--train-config {key}=...: {how}")
+    _key_value_items(parser, "--train-config", items, _TRAIN_KEYS_THE_BENCH_SETS)
     try:
         config = OmegaConf.to_container(OmegaConf.from_dotlist(items))
     except OmegaConfBaseException as e:
         parser.error(f"--train-config: {e}")
     try:
-        {"mappo": MAPPO, "maddpg": MADDPG}[algo].config_cls.from_any(config)
+        _algorithm(algo).config_cls.from_any(config)
     except ValueError as e:
         parser.error(f"--train-config: {e}")
     return config
+
+
+def _algorithm(name: str):
+    """The trainer class of ``--algo``."""
+    from hgap_mj.algos import MADDPG, MAPPO
+
+    return {"mappo": MAPPO, "maddpg": MADDPG}[name]
 
 
 def _report(flat: dict, path: str | None, results: dict | None = None) -> dict:
@@ -348,14 +359,14 @@ def bench_train(task: str, iterations: int, seconds: float, algo: str = "mappo",
     import tempfile
 
     import hgap_mj
-    from hgap_mj.algos import MADDPG, MAPPO
+    from hgap_mj.algos import MAPPO
     from hgap_mj.algos.experiment import train
 
     load_at_start = os.getloadavg()[0]
     sim = sim or {"backend": "batch", "device": "cpu"}
     overrides = overrides or {}
     config = config or {}
-    algorithm = {"mappo": MAPPO, "maddpg": MADDPG}[algo]
+    algorithm = _algorithm(algo)
     cfg = algorithm.config_cls.from_any(config)
     env_steps = (cfg.rollout_length if algorithm is MAPPO else cfg.sequence_length) * cfg.num_envs
     # untimed: the first iteration (allocators, thread pools), for MADDPG all up to its first updates
