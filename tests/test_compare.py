@@ -20,7 +20,7 @@ from omegaconf import OmegaConf
 from hgap_mj.algos.experiment import TIMING_COLUMNS, to_plain, train
 from train import compare, results
 from train.results import RunCurve
-from train.suite import GridConfig, SuiteConfig, cell_dir, parse_shard, plan, shard_cells
+from train.suite import GridConfig, SuiteConfig, as_dict, cell_dir, parse_shard, plan, shard_cells
 
 REPO = Path(__file__).resolve().parents[1]
 CONF = REPO / "train" / "conf"
@@ -326,3 +326,37 @@ def test_every_suite_file_plans_and_names_only_existing_tasks_and_models(name: s
         spread = {c.id for c in cells if "reward_scale=0.02" in c.overrides}
         assert len(cells) == 24 and spread == {c.id for c in cells if c.task == "spread_6" and c.algo == "maddpg"}
         assert len(spread) == 6
+
+
+def _flat(d: dict, prefix: str = "") -> dict:
+    """A nested config as ``{"a.b": value}``."""
+    out = {}
+    for k, v in d.items():
+        out.update(_flat(v, f"{prefix}{k}.") if isinstance(v, dict) else {f"{prefix}{k}": v})
+    return out
+
+
+RUNNER_KEYS = ("run_dir", "progress", "resume")
+"""Keys a cell's config holds as its runner set them, not as its command composes them."""
+
+
+@pytest.mark.parametrize("name", ["agents", "algos", "fullinfo", "graph", "transfer"])
+def test_committed_results_ran_what_their_suite_and_commands_compose_today(name: str,
+                                                                         monkeypatch: pytest.MonkeyPatch) -> None:
+    """Each committed ``results/<suite>``: its pinned suite.yaml is the suite file's (so ``train.compare`` finishes
+    or resumes it there), and every cell's recorded config is what its command composes now. Catches a changed
+    default that the suite does not pin (the suite must then pin the old value, e.g. ``algo_overrides: {mappo:
+    [epochs=5]}``, or its committed results no longer reproduce from commands.sh). Keys added to the trainers
+    since a cell ran are absent from its record and skipped; so is ``init_from`` where the record resumed (it is in
+    last.pt)."""
+    monkeypatch.chdir(REPO)  # the suites ran from the checkout's root: their init_from paths are relative to it
+    out = Path("results") / name
+    suite = compare.load_suite(out)
+    assert as_dict(suite) == as_dict(OmegaConf.to_object(_compose_compare([f"suite={name}"]).suite))
+    absent = object()
+    for cell in plan(suite):
+        composed = _flat(OmegaConf.to_container(compare.compose_cell(cell, cell.train_overrides(out))))
+        ran = _flat(OmegaConf.to_container(OmegaConf.load(cell_dir(out, cell.id) / "config.yaml")))
+        skip = {*RUNNER_KEYS, *(["init_from"] if ran.get("resume") else [])}
+        diff = {k: (v, composed.get(k)) for k, v in ran.items() if k not in skip and composed.get(k, absent) != v}
+        assert not diff, f"{cell.id}: key: (ran, composed now) {diff}; pin the value in train/conf/suite/{name}.yaml"
