@@ -295,8 +295,9 @@ def _key_value_items(parser: argparse.ArgumentParser, flag: str, items: list[str
         key, eq, value = item.partition("=")
         if not eq or not key:
             parser.error(f"{flag} takes KEY=VALUE items, got {item!r}")
-        if key.split(".")[0] in bench_sets:
-            parser.error(f"{flag} {key}=...: {bench_sets[key.split('.')[0]]}")
+        top = key.split(".")[0]
+        if top in bench_sets:
+            parser.error(f"{flag} {key}=...: {bench_sets[top]}")
         pairs.append((key, value))
     return pairs
 
