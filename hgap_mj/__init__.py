@@ -13,6 +13,10 @@ from typing import Any
 # No display is assumed; MuJoCo's GL backend is never used here (recordings go to rerun).
 os.environ.setdefault("MUJOCO_GL", "disable")
 
+from hgap_mj.kernels import pin_cpu_kernels  # noqa: E402
+
+pin_cpu_kernels()  # before the first torch op anywhere: one set of kernels on every host (hgap_mj/kernels.py)
+
 from hgap_mj.env import ArenaParallelEnv, TaskSpec, VecEnv, list_tasks, load_task  # noqa: E402
 
 

@@ -5,6 +5,8 @@ import importlib.util
 import pytest
 import torch
 
+import hgap_mj  # noqa: F401  pins the CPU kernels before any test runs a torch op (hgap_mj/kernels.py)
+
 HAS_WARP = importlib.util.find_spec("mujoco_warp") is not None
 needs_warp = pytest.mark.skipif(not HAS_WARP, reason="MuJoCo Warp is not installed: pip install -e '.[warp]'")
 

@@ -60,6 +60,7 @@ from hgap_mj.algos.normalizers import ValueNorm
 from hgap_mj.algos.runlog import RunLogger
 from hgap_mj.atomic import atomic_write_text, remove_stale
 from hgap_mj.env import TaskSpec, VecEnv, load_task
+from hgap_mj.kernels import kernel_settings
 from hgap_mj.nets import AgentNet, ValueCritic
 from hgap_mj.nets.critics import Critic
 
@@ -558,6 +559,7 @@ def train(algorithm: type[Algorithm], config: Any, callback: Callable[[int, dict
         remove_stale(final)  # temporary files a crashed write left behind
     yaml_text = OmegaConf.to_yaml(OmegaConf.create(resolved))
     print(f"run directory: {run_dir}\n--- config ---\n{yaml_text}--------------")
+    print("cpu kernels:", " ".join(f"{k}={v}" for k, v in kernel_settings().items()), "(hgap_mj.kernels)")
     atomic_write_text(run_dir / "config.yaml", yaml_text)  # on resume: the same config, with resume=true and the new budget
     scenario_keys = env.scenario.episode_info  # spread: train/coverage and eval/coverage
     logger = RunLogger(run_dir, (*algo.metrics, *(f"train/{k}" for k in scenario_keys), *EVAL_METRICS,
