@@ -1,0 +1,226 @@
+"""The direction of every learning signal: one small update moves what it should, the way it should.
+
+Shape, finiteness and "training runs" checks cannot see a flipped sign in a loss term or a gradient estimator;
+these can. Each test builds a tiny batch, takes one optimiser step and checks the quantity the term is there to
+move: the taken actions' log-probabilities (PPO's surrogate, and its clipping), each action part's entropy, the
+critics' fit to their targets, MADDPG's actor against its critic, and the straight-through estimator's gradient.
+"""
+
+from __future__ import annotations
+
+import copy
+import dataclasses
+
+import numpy as np
+import pytest
+import torch
+from nets_helpers import randomise_parameters
+from test_mappo import _random_rollout, _tiny_setup
+
+import hgap_mj
+from hgap_mj.algos import maddpg
+from hgap_mj.algos.buffers import Rollout
+from hgap_mj.algos.mappo import MAPPOConfig, Optimisers, critic_values, ppo_update
+from hgap_mj.nets.base import unroll_steps
+from hgap_mj.nets.distributions import HybridActionDist
+
+
+# ------------------------------------------------------------------------------------------ MAPPO
+def _policy_terms(actor, buf: Rollout, cfg: MAPPOConfig) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+    """The taken actions' log-probabilities, the move and engage entropies and the active mask, chunked as
+    ``ppo_update`` sees them."""
+    ch = buf.chunks(cfg.chunk_length)
+    with torch.no_grad():
+        mean, log_std, logits = unroll_steps(actor, ch["own"], ch["entities"], ch["entity_mask"], ch["starts"],
+                                             ch["hidden"][:, 0])
+        dist = HybridActionDist(mean, log_std, logits, ch["engage_mask"])
+        entropy = dist.entropy()
+        return dist.log_prob(ch["move"], ch["engage"]).total, entropy.move, entropy.engage, ch["active"]
+
+
+def _on_policy_rollout(env, actor, cfg: MAPPOConfig, seed: int = 0) -> Rollout:
+    """A random rollout whose engagements are allowed options and whose recorded log-probabilities are the actor's
+    own, so that every probability ratio starts at 1."""
+    buf = _random_rollout(env, actor, seed=seed)
+    g = torch.Generator().manual_seed(seed + 1)
+    scores = torch.rand(buf.engage_mask.shape, generator=g).masked_fill(~buf.engage_mask, -1.0)
+    buf.engage.copy_(scores.argmax(-1))
+    logp, *_ = _policy_terms(actor, buf, cfg)
+    T, B = buf.logp.shape[:2]
+    L = cfg.chunk_length  # chunk_view's inverse: (K·B, L, N) -> (T, B, N)
+    buf.logp.copy_(logp.reshape(T // L, B, L, -1).transpose(1, 2).reshape(buf.logp.shape))
+    return buf
+
+
+def _one_update(actor, critic, buf: Rollout, cfg: MAPPOConfig, lr: float = 1e-3) -> dict[str, float]:
+    opt = Optimisers(torch.optim.Adam(actor.parameters(), lr=lr), torch.optim.Adam(critic.parameters(), lr=lr))
+    return ppo_update(actor, critic, opt, None, buf, cfg, np.random.default_rng(0))
+
+
+@pytest.fixture
+def on_policy():
+    env, cfg, actor, critic = _tiny_setup()
+    cfg = dataclasses.replace(cfg, epochs=1, minibatch_size=10_000, ent_coef_move=0.0, ent_coef_engage=0.0)
+    return env, cfg, actor, critic, _on_policy_rollout(env, actor, cfg)
+
+
+def test_recorded_log_probs_are_the_actors_so_ratios_start_at_one(on_policy) -> None:
+    env, cfg, actor, critic, buf = on_policy
+    logp, *_ = _policy_terms(actor, buf, cfg)
+    assert torch.equal(logp, buf.chunks(cfg.chunk_length)["logp"])
+
+
+@pytest.mark.parametrize("sign", [1.0, -1.0])
+def test_the_surrogate_raises_the_log_prob_of_actions_with_positive_advantage_and_lowers_negative(on_policy,
+                                                                                                  sign) -> None:
+    env, cfg, actor, critic, buf = on_policy
+    buf.advantages.fill_(sign)
+    before, _, _, active = _policy_terms(actor, buf, cfg)
+    _one_update(actor, critic, buf, cfg)
+    after, *_ = _policy_terms(actor, buf, cfg)
+    change = (after - before)[active].mean()
+    assert sign * change > 1e-3, f"advantage {sign:+}: mean change of the taken actions' log-prob {change:.2e}"
+
+
+def test_a_ratio_clipped_in_the_advantages_direction_gives_no_policy_gradient(on_policy) -> None:
+    """Ratio e > 1 + clip_coef with a positive advantage: PPO's min picks the clipped, constant term."""
+    env, cfg, actor, critic, buf = on_policy
+    buf.logp.sub_(1.0)
+    buf.advantages.fill_(1.0)
+    before = {k: v.clone() for k, v in actor.state_dict().items()}
+    _one_update(actor, critic, buf, cfg)
+    assert all(torch.equal(before[k], v) for k, v in actor.state_dict().items())
+    buf.advantages.fill_(-1.0)  # the same ratio against a negative advantage is not clipped: the policy moves
+    before_logp, _, _, active = _policy_terms(actor, buf, cfg)
+    _one_update(actor, critic, buf, cfg)
+    after_logp, *_ = _policy_terms(actor, buf, cfg)
+    assert (after_logp - before_logp)[active].mean() < -1e-3
+
+
+@pytest.mark.parametrize("part", ["move", "engage"])
+def test_each_entropy_bonus_raises_its_own_parts_entropy(on_policy, part: str) -> None:
+    """From random weights: the initial engagement logits are (almost) uniform, at the entropy's maximum."""
+    env, cfg, actor, critic, buf = on_policy
+    randomise_parameters(actor, seed=1)
+    buf.advantages.zero_()
+    cfg = dataclasses.replace(cfg, **{f"ent_coef_{part}": 1.0})
+    _, move_before, engage_before, active = _policy_terms(actor, buf, cfg)
+    _one_update(actor, critic, buf, cfg)
+    _, move_after, engage_after, _ = _policy_terms(actor, buf, cfg)
+    before, after = (move_before, move_after) if part == "move" else (engage_before, engage_after)
+    assert (after - before)[active].mean() > 1e-3, f"{part} entropy {before[active].mean():.4f} -> {after[active].mean():.4f}"
+
+
+def test_no_entropy_bonus_and_no_advantage_leave_the_actor_unchanged(on_policy) -> None:
+    env, cfg, actor, critic, buf = on_policy
+    buf.advantages.zero_()
+    before = {k: v.clone() for k, v in actor.state_dict().items()}
+    _one_update(actor, critic, buf, cfg)
+    assert all(torch.equal(before[k], v) for k, v in actor.state_dict().items())
+
+
+@pytest.mark.parametrize("value_clip_coef", [0.0, 10.0])
+def test_the_value_loss_moves_the_critic_towards_the_returns(on_policy, value_clip_coef: float) -> None:
+    env, cfg, actor, critic, buf = on_policy
+    cfg = dataclasses.replace(cfg, value_clip_coef=value_clip_coef)
+    buf.advantages.zero_()
+    buf.returns.copy_(torch.linspace(-3.0, 3.0, buf.returns.numel()).view_as(buf.returns))
+    active = buf.active
+
+    def fit() -> float:
+        with torch.no_grad():
+            v = critic_values(critic, buf.state_own[:-1], buf.state_entities[:-1])
+        return float((v - buf.returns)[active].square().mean())
+
+    buf.values.copy_(critic_values(critic, buf.state_own[:-1], buf.state_entities[:-1]).detach())
+    before = fit()
+    _one_update(actor, critic, buf, cfg, lr=1e-2)
+    assert fit() < before - 1e-3, f"squared error {before:.4f} -> {fit():.4f}"
+
+
+# ------------------------------------------------------------------------------------------ MADDPG
+@pytest.fixture
+def maddpg_batch():
+    env = hgap_mj.make_vec_env("arena_3v3", 4, nthread=1, opponent="static", episode_limit=40)
+    cfg = maddpg.MADDPGConfig.from_any({
+        "task": {"name": "arena_3v3"}, "num_envs": 4, "sequence_length": 6, "burn_in": 2, "batch_size": 4,
+        "model": {"name": "hgap", "embed_dim": 16, "hidden_dim": 16, "hyper_hidden_dim": 8},
+        "critic": {"name": "hgap", "embed_dim": 16, "hidden_dim": 16, "hyper_hidden_dim": 8},
+        "action_reg": 0.0, "n_step": 3})
+    torch.manual_seed(0)
+    algo = maddpg.MADDPG(cfg, env)
+    for it in range(3):  # fill the replay with a few sequences of real env steps
+        algo.iteration(it, 3, lambda steps: None)
+    batch = algo.replay.sample(cfg.batch_size, np.random.default_rng(1))
+    return cfg, algo.nets, batch
+
+
+def _q_of_policy(nets: maddpg.Nets, critic, batch, cfg) -> float:
+    """Mean ``Q(s, μ(o))`` over the trained steps, with the Gumbel noise fixed."""
+    torch.manual_seed(123)
+    trained = slice(cfg.burn_in, batch["move"].shape[1])
+    with torch.no_grad():
+        move, engage, _ = maddpg.unroll_actions(nets.actor, batch, trained, cfg.gumbel_tau)
+        return float(maddpg.q_values(critic, batch, trained, move, engage).mean())
+
+
+def test_the_maddpg_actor_step_climbs_the_critic_it_was_taken_on(maddpg_batch) -> None:
+    cfg, nets, batch = maddpg_batch
+    frozen = copy.deepcopy(nets.critic)  # the critic the actor's gradient is taken on, before its own step
+    before = _q_of_policy(nets, frozen, batch, cfg)
+    opt = maddpg.Optimisers(torch.optim.Adam(nets.actor.parameters(), lr=1e-3),
+                            torch.optim.Adam(nets.critic.parameters(), lr=1e-3))
+    torch.manual_seed(7)
+    out = maddpg.maddpg_update(nets, opt, batch, cfg)
+    assert out["stats/updates"] == 1
+    after = _q_of_policy(nets, frozen, batch, cfg)
+    assert after > before + 1e-4, f"Q(s, μ(o)) under the pre-update critic: {before:.5f} -> {after:.5f}"
+
+
+def test_the_maddpg_critic_step_moves_q_towards_its_td_targets(maddpg_batch) -> None:
+    cfg, nets, batch = maddpg_batch
+    K, S = cfg.burn_in, batch["move"].shape[1]
+    trained, following = slice(K, S), slice(K + 1, S + 1)
+
+    def td_error() -> float:
+        torch.manual_seed(5)
+        with torch.no_grad():
+            move_next, engage_next, _ = maddpg.unroll_actions(nets.target_actor, batch, following, cfg.gumbel_tau)
+            q_next = maddpg.q_values(nets.target_critic, batch, following, move_next, engage_next)
+            target, valid = maddpg.n_step_targets(cfg.reward_scale * batch["reward"][:, trained],
+                                                  batch["terminated"][:, trained], batch["truncated"][:, trained],
+                                                  q_next, cfg.gamma, cfg.n_step)
+            engage = torch.nn.functional.one_hot(batch["engage"][:, trained], batch["engage_mask"].shape[-1])
+            q = maddpg.q_values(nets.critic, batch, trained, batch["move"][:, trained], engage.to(q_next.dtype))
+            learn = batch["active"][:, trained] & valid.unsqueeze(-1)
+            return float((q - target)[learn].square().mean())
+
+    opt = maddpg.Optimisers(torch.optim.Adam(nets.actor.parameters(), lr=0.0),
+                            torch.optim.Adam(nets.critic.parameters(), lr=1e-2))
+    cfg = dataclasses.replace(cfg, tau=1e-9)  # the targets stay (almost) where they were
+    before = td_error()
+    torch.manual_seed(5)
+    maddpg.maddpg_update(nets, opt, batch, cfg)
+    assert td_error() < before - 1e-4, f"squared TD error {before:.5f} -> {td_error():.5f}"
+
+
+def test_straight_through_gradient_is_the_softmax_jacobian_of_the_allowed_options() -> None:
+    """``∂(w·y)/∂z_k = s_k (w_k − s·w) / tau`` with ``s = softmax((z + g) / tau)`` over the allowed options, and
+    0 on masked ones: gradient ascent on ``w·y`` raises the best option's probability."""
+    torch.manual_seed(0)
+    logits = torch.randn(64, 5, dtype=torch.float64, requires_grad=True)
+    mask = torch.rand(64, 5) < 0.6
+    w = torch.randn(64, 5, dtype=torch.float64)
+    tau = 0.7
+    y = maddpg.gumbel_softmax_st(logits, mask, tau, generator=torch.Generator().manual_seed(3))
+    (y * w).sum().backward()
+
+    allowed = mask.clone()
+    allowed[:, 0] = True
+    u = torch.rand(logits.shape, generator=torch.Generator().manual_seed(3), dtype=logits.dtype)
+    exponential = -torch.log(u.clamp(min=1e-20))
+    g = -torch.log(exponential.clamp(min=1e-20))
+    s = torch.softmax(((logits.detach() + g) / tau).masked_fill(~allowed, -torch.inf), -1)
+    expected = s * (w - (s * w).sum(-1, keepdim=True)) / tau
+    torch.testing.assert_close(logits.grad, expected.masked_fill(~allowed, 0.0))
+    assert torch.equal(y.detach().argmax(-1), s.argmax(-1))
