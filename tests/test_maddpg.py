@@ -412,6 +412,33 @@ def test_hgap_maddpg_learns_arena_3v3_vs_static(tmp_path: Path) -> None:
     assert out["eval"]["win_rate"] >= LEARNING_TARGET, f"final deterministic win rate {out['eval']['win_rate']:.2f}"
 
 
+SHORT_SPREAD_CONFIG = {
+    **LEARNING_CONFIG, "total_steps": 32_000, "gamma": 0.95, "noise_correlation": 0.9, "reward_scale": 0.02,
+    "updates_per_iteration": 8, "noise_decay_steps": 16_000,
+    "task": {"name": "spread_3", "learner_units": ["trooper"], "episode_limit": 50},
+    "eval": {"every": 8_000, "episodes": 50, "num_envs": 50},
+}
+"""One robot, one landmark, 50-step episodes: the smallest spread, where MADDPG's curve flattens by ~20k steps."""
+SHORT_SPREAD_MARGIN = 25.0
+"""Deterministic evaluation return the last evaluation must gain over the initial policy's (about -80)."""
+
+
+@pytest.mark.learning
+def test_hgap_maddpg_improves_on_a_one_robot_spread_within_a_short_budget(tmp_path: Path) -> None:
+    """One seed, 32k env steps of the one-robot spread: the last evaluation's return (50 fixed-seed episodes)
+    beats the initial policy's, on the same episodes, by ``SHORT_SPREAD_MARGIN``."""
+    out = train(MADDPG, {**SHORT_SPREAD_CONFIG, "run_dir": str(tmp_path / "run")})
+    with (Path(out["run_dir"]) / "metrics.csv").open() as f:
+        curve = [(int(r["env_steps"]), float(r["eval/return"]), float(r["eval/coverage"]))
+                 for r in csv.DictReader(f) if r["eval/return"] != ""]
+    print("\nenv steps | deterministic eval return | coverage")
+    for steps, ret, cov in curve:
+        print(f"{steps:>9} | {ret:6.2f} | {cov:.3f}")
+    assert curve[0][0] == 0 and curve[-1][0] == SHORT_SPREAD_CONFIG["total_steps"], curve
+    gain = curve[-1][1] - curve[0][1]
+    assert gain >= SHORT_SPREAD_MARGIN, f"the return gained {gain:.1f} < {SHORT_SPREAD_MARGIN}: {curve}"
+
+
 SPREAD_CONFIG = {
     **LEARNING_CONFIG, "total_steps": 64_000, "gamma": 0.95, "noise_correlation": 0.9, "reward_scale": 0.02,
     "task": {"name": "spread_3", "episode_limit": 100},

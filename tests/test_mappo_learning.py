@@ -1,6 +1,8 @@
-"""Bounded learning check: HGAP-MAPPO learns to beat the static opponent on arena_3v3 (slow: ~4.5 minutes).
+"""HGAP-MAPPO learns to beat the static opponent on arena_3v3: a short check in the default run, and the full
+bounded check (``slow``).
 
-    pytest -m slow tests/test_mappo_learning.py -s      # -s prints the curves
+    pytest tests/test_mappo_learning.py -s              # the short check; -s prints the curves
+    pytest -m slow tests/test_mappo_learning.py -s      # the full check (three seeds, ~10 minutes)
 
 The learners spawn 2.4 m from the opponents, just beyond weapon range (2 m): a policy that does not
 drive at them, face them and fire never wins, and the initial policy wins 0%. The asserted win rate
@@ -59,6 +61,28 @@ def check_learns(finals: dict[int, float], curves: dict[int, list]) -> None:
     assert not any(math.isnan(w) for w in finals.values())
     median = sorted(finals.values())[len(finals) // 2]
     assert median >= 0.9, f"median final deterministic win rate {median:.2f} < 0.9 over seeds: {finals}"
+
+
+SHORT_BUDGET = 38_400
+"""8 iterations: past the jump of every measured curve (docs/reproducibility.md), not yet at 90% wins."""
+SHORT_MARGIN = 10.0
+"""Deterministic evaluation return the best of the run's evaluations must gain over the initial policy's, which is
+0 (it never closes in); the measured runs' won episodes returned 20."""
+
+
+@pytest.mark.learning
+def test_hgap_mappo_improves_on_arena_3v3_vs_static_within_a_short_budget(tmp_path: Path) -> None:
+    """One seed, ``SHORT_BUDGET`` env steps, 50 evaluation episodes every 9.6k steps: the best evaluation's return
+    (what ``best.pt`` keeps) beats the initial policy's by ``SHORT_MARGIN``."""
+    out = train(MAPPO, {**CONFIG, "total_steps": SHORT_BUDGET, "eval": {"every": 9_600, "episodes": 50},
+                        "run_dir": str(tmp_path / "run")})
+    curve, sampled = learning_curve(Path(out["run_dir"]))
+    print("\nenv steps | deterministic eval win rate | eval return | wall s")
+    for steps, win, ret, wall in curve:
+        print(f"{steps:>9} | {win:6.2f} | {ret:6.2f} | {wall:6.0f}")
+    assert curve[0][0] == 0 and curve[-1][0] == SHORT_BUDGET, curve
+    gain = max(ret for _, _, ret, _ in curve) - curve[0][2]
+    assert gain >= SHORT_MARGIN, f"best evaluation return gained {gain:.2f} < {SHORT_MARGIN} over the initial policy: {curve}"
 
 
 @pytest.mark.slow
