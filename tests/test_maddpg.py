@@ -1,7 +1,9 @@
 """MADDPG: sequence replay and episode boundaries, polyak targets, straight-through Gumbel-softmax, the joint-action
 Q critic's invariances, resume, and the run machinery end to end.
 
-Fast: tiny arenas, few steps. The bounded learning check is ``test_hgap_maddpg_learns_arena_3v3_vs_static`` (slow).
+Fast: tiny arenas, few steps. The short learning check (one robot's spread, in the default run) is
+``test_hgap_maddpg_improves_on_a_one_robot_spread_within_a_short_budget``; the bounded ones (``slow``) are
+``test_hgap_maddpg_learns_arena_3v3_vs_static`` and ``test_hgap_maddpg_beats_random_commands_on_spread_3``.
 """
 
 from __future__ import annotations
