@@ -116,7 +116,7 @@ class ExperimentConfig:
     """Agent network and its config: ``{"name": hgap|gru|hpn|updet|deepset, <net config key>: value}``."""
     critic: Any = field(default_factory=lambda: {"name": "mlp"})
     """Centralised critic and its config: ``{"name": mlp|hgap, ...}``. ``mlp`` (on the flat agent-specific
-    state) by default: about 10× cheaper than ``hgap`` per sample, and it learned at least as fast (README)."""
+    state) by default: about 10× cheaper than ``hgap`` per sample, and it learned at least as fast (docs/training_defaults.md)."""
 
     seed: int = 0
     """Seeds everything: nets' initialisation, env, sampling, shuffling, evaluation."""

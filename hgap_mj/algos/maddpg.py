@@ -39,7 +39,7 @@ Details:
   The buffer stores the true state rows only: the observation is them times the sensing mask (checked).
 * **Resume** restores the nets, targets, optimisers, the rollout state and the RNGs, but **not the
   replay buffer** (hundreds of MB, copied at every checkpoint): a resumed run refills it, so its
-  updates differ from an uninterrupted run's (README, "MADDPG").
+  updates differ from an uninterrupted run's (docs/maddpg.md).
 """
 
 from __future__ import annotations

@@ -85,7 +85,7 @@ class MAPPOConfig(ExperimentConfig):
     rollout_length: int = 400
     """T, control steps per arena per iteration (a multiple of chunk_length); episodes carry over between
     iterations. 400 (25,600 env steps per iteration at 64 arenas) learned faster per env step on arena_5v5
-    than 200 or 50 (README, "Defaults, and why")."""
+    than 200 or 50 (docs/training_defaults.md)."""
 
     gamma: float = 0.99
     """Discount."""
@@ -95,7 +95,7 @@ class MAPPOConfig(ExperimentConfig):
     """PPO epochs over each rollout."""
     minibatch_size: int = 4096
     """Agent steps per minibatch, rounded to whole (chunk, arena) units (31 minibatches of a default rollout:
-    twice the updates of 8192 per sample, and 4096 learned faster; README)."""
+    twice the updates of 8192 per sample, and 4096 learned faster; docs/training_defaults.md)."""
     chunk_length: int = 10
     """L, length of the recurrent training sequences (must divide T)."""
     clip_coef: float = 0.2
@@ -133,7 +133,7 @@ class MAPPOConfig(ExperimentConfig):
     """Processes that share each minibatch's gradient (actor and critic) on the CPU (``algos.data_parallel``):
     P - 1 spawned helpers take near-equal slices of its sequences, each process with 1/P of the torch threads. 1: this process
     alone; 0: 2 on the CPU when torch has at least 2 threads, else 1. On 2 cores, 2 processes of 1 thread learned
-    an iteration in 17.5 s against 20.2-21.2 s for one process of 2 threads (README). Results depend on it, so a
+    an iteration in 17.5 s against 20.2-21.2 s for one process of 2 threads (docs/training_defaults.md). Results depend on it, so a
     resume must keep it. A script that trains must guard its top level with ``if __name__ == "__main__":``,
     as spawned processes import it."""
 

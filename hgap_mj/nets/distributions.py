@@ -7,7 +7,7 @@ sample is a valid command, so nothing is clipped and the log-prob of what the ro
 the **median** of each wheel's command (tanh is monotone), which the sampled commands scatter around
 and average to for any spread. (A Beta parameterised by its mode was tried: with a command std of
 0.28 its mode sat far beyond its mean, and the deterministic policy won 3% where the sampled one won
-23%; README.) The entropy of the squashed law is that of the Gaussian plus ``E[log(1 − tanh²(u))]``,
+23%; docs/training_defaults.md.) The entropy of the squashed law is that of the Gaussian plus ``E[log(1 − tanh²(u))]``,
 computed by Gauss–Hermite quadrature (deterministic, differentiable, accurate to ~1e-6).
 
 Engage: a categorical over ``K = M + 1`` options (0 = "none") restricted by ``engage_mask``.

@@ -34,7 +34,7 @@ class HGAPConfig(AgentConfig):
     hyper_rank: int | None = None
     """None: ``H_tran``'s output layer generates the full ``W(o_j)`` (the paper's form, the default). ``r``:
     the factorised form ``W(o_j) = A diag(c(o_j)) B`` of rank at most ``r`` (``layers.FactorisedHyperLinear``),
-    several times cheaper; README gives the comparison."""
+    several times cheaper; docs/training_defaults.md gives the comparison."""
     graph: str = "sensed"
     """Which entity rows are graph nodes. ``sensed`` (the default): the agent and the rows it senses, so masked
     rows are as if absent and the net runs unchanged on padded layouts. ``complete``: every row, the paper's

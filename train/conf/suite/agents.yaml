@@ -2,7 +2,7 @@
 # least matches HPN. MAPPO with its defaults against the normal scripted AI; 30 cells.
 # Budget: 512,000 env steps per cell (20 iterations of 64 arenas x 400 steps), evaluated every 51,200 on 50
 # episodes. Wall time on 2 cores with jobs=2, measured: about 6 h (arena_3v3 cells 4-15 min, arena_5v5 cells
-# 22-62 min; README, "Comparing models").
+# 22-62 min; docs/compare.md).
 name: agents
 total_steps: 512000
 overrides:

@@ -4,7 +4,7 @@
 # every 25,600 on 50 episodes. MADDPG's exploration noise decays over half the budget (its default, 500k, would
 # barely decay). MADDPG's updates bound the suite: on 2 cores with jobs=2, seed 0's 8 cells took 33 min
 # (MADDPG cells 10.5-16.6 min, MAPPO cells 1.4-3.7 min), so about 1.7 h for all 24.
-# MADDPG on spread has the settings under which it learns spread_3 (README, "Tasks"; tests/test_maddpg.py): rewards
+# MADDPG on spread has the settings under which it learns spread_3 (README, "Using the env"; tests/test_maddpg.py): rewards
 # scaled to tens in its targets, less correlated exploration noise, γ 0.95. Its arena cells keep the defaults,
 # which the arena needs (noise correlation 0.99).
 name: algos

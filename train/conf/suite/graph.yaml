@@ -3,7 +3,7 @@
 # against the paper's complete graph (model.graph=complete), on arena_5v5 and arena_5v5_fullinfo; 12 cells.
 # Budget: 512,000 env steps per cell, evaluated every 51,200 on 50 episodes. Wall time on 2 cores with jobs=2:
 # ~2.5-3 h, about 25 min per cell two at a time (estimated from the first two cells' undisturbed iterations,
-# 59-90 s per 25.6k env steps; README "Comparing models").
+# 59-90 s per 25.6k env steps; docs/compare.md).
 name: graph
 total_steps: 512000
 overrides:

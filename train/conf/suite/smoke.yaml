@@ -1,7 +1,7 @@
 # The machinery check (tests/test_compare.py runs it): arena_3v3 against the scripted AI, with tiny nets, short
 # episodes and a tiny budget; 2 models x 2 seeds of MAPPO plus one MADDPG cell. It wins nothing at this budget (its
 # returns, in whole shots, can coincide between seeds); it exercises every step: parallel cells, resume, tables, curves.
-# Wall time on 2 cores with jobs=2: see README ("Comparing models").
+# Wall time on 2 cores with jobs=2: see docs/compare.md.
 name: smoke
 total_steps: 640          # env steps per cell: 2 MAPPO iterations of 8 arenas x 40 steps, 4 of MADDPG
 overrides:
