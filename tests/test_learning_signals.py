@@ -20,9 +20,7 @@ from test_mappo import _random_rollout, _tiny_setup
 import hgap_mj
 from hgap_mj.algos import maddpg
 from hgap_mj.algos.buffers import Rollout
-from hgap_mj.algos.mappo import MAPPOConfig, Optimisers, critic_values, ppo_update
-from hgap_mj.nets.base import unroll_steps
-from hgap_mj.nets.distributions import HybridActionDist
+from hgap_mj.algos.mappo import MAPPOConfig, Optimisers, critic_values, policy_distribution, ppo_update
 
 
 # ------------------------------------------------------------------------------------------ MAPPO
@@ -31,9 +29,7 @@ def _policy_terms(actor, buf: Rollout, cfg: MAPPOConfig) -> tuple[torch.Tensor, 
     ``ppo_update`` sees them."""
     ch = buf.chunks(cfg.chunk_length)
     with torch.no_grad():
-        mean, log_std, logits = unroll_steps(actor, ch["own"], ch["entities"], ch["entity_mask"], ch["starts"],
-                                             ch["hidden"][:, 0])
-        dist = HybridActionDist(mean, log_std, logits, ch["engage_mask"])
+        dist = policy_distribution(actor, ch)
         entropy = dist.entropy()
         return dist.log_prob(ch["move"], ch["engage"]).total, entropy.move, entropy.engage, ch["active"]
 

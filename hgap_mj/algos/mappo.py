@@ -400,6 +400,14 @@ LOSS_FIELDS = ("own", "entities", "entity_mask", "starts", "hidden", "engage_mas
 """The chunked rollout fields ``ppo_loss`` reads (``targets``: the returns, normalised)."""
 
 
+def policy_distribution(actor: AgentNet, mb: dict[str, Tensor]) -> HybridActionDist:
+    """The actor's action distribution over chunks of a rollout (``Rollout.chunks``), unrolled from each chunk's
+    stored hidden state and reset at episode starts."""
+    mean, log_std, logits = unroll_steps(actor, mb["own"], mb["entities"], mb["entity_mask"], mb["starts"],
+                                         mb["hidden"][:, 0])
+    return HybridActionDist(mean, log_std, logits, mb["engage_mask"])
+
+
 def ppo_loss(nets: tuple[AgentNet, ValueCritic], mb: dict[str, Tensor], cfg: MAPPOConfig, denom: Tensor
              ) -> tuple[Tensor, dict[str, Tensor]]:
     """PPO's loss on a minibatch, or on a slice of one. Actor: clipped surrogate minus the per-part entropy bonus
@@ -409,9 +417,7 @@ def ppo_loss(nets: tuple[AgentNet, ValueCritic], mb: dict[str, Tensor], cfg: MAP
     and gradients add up to the minibatch's. Returns the loss (actor + ``value_loss_coef`` · critic) and its
     terms and statistics, reduced the same way."""
     actor, critic = nets
-    mean, log_std, logits = unroll_steps(actor, mb["own"], mb["entities"], mb["entity_mask"], mb["starts"],
-                                         mb["hidden"][:, 0])
-    dist = HybridActionDist(mean, log_std, logits, mb["engage_mask"])
+    dist = policy_distribution(actor, mb)
     logp = dist.log_prob(mb["move"], mb["engage"]).total
     entropy = dist.entropy()
     logratio = logp - mb["logp"]
