@@ -362,7 +362,7 @@ def test_builtin_policies_record(tmp_path):
 
 
 def test_record_config_composes_to_dataclass_defaults():
-    """Hydra composes train/conf/record.yaml to `RecordConfig`'s defaults, the task group defaulting to arena_5v5."""
+    """Hydra composes viz/conf/record.yaml to `RecordConfig`'s defaults, the task group defaulting to arena_5v5."""
     from omegaconf import OmegaConf
 
     from hgap_mj.algos.experiment import to_plain

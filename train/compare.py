@@ -44,7 +44,7 @@ from omegaconf.errors import OmegaConfBaseException
 
 from hgap_mj.algos.experiment import Algorithm, train
 from hgap_mj.atomic import atomic_write_text
-from hgap_mj.env import load_task
+from hgap_mj.env import TaskSpec
 from train import results
 from train.config import ALGORITHMS, register_configs
 from train.suite import Cell, SuiteConfig, as_dict, cell_dir, parse_shard, plan, shard_cells, suite_names
@@ -110,7 +110,7 @@ def check_cells(cells: list[Cell], out: Path) -> None:
     for cell in cells:
         try:
             cfg = ALGOS[cell.algo].config_cls.from_any(compose_cell(cell, cell.train_overrides(out)))
-            load_task(cfg.task["name"], **{k: v for k, v in cfg.task.items() if k != "name"})
+            TaskSpec.from_config(cfg.task)
         except (HydraException, OmegaConfBaseException, ValueError) as err:
             raise ValueError(f"cell {cell.id} (python -m train.{cell.algo} {' '.join(cell.overrides)}): "
                              f"{err}") from None

@@ -13,80 +13,29 @@ Every value Hydra composes is type-checked against a dataclass (BenchMARL style)
 * ``critic/<name>``: likewise for the value critics (``hgap_mj.nets.CRITICS``).
 * ``evaluate_config``: ``EvaluateConfig`` below.
 
-The schemas are generated from the dataclasses the code uses, so a field added there appears on
-the command line with its default and type, and there is no second copy of any default.
+The group nodes come from ``hgap_mj.config_nodes``, generated from the dataclasses the code uses, so a field
+added there appears on the command line with its default and type, and there is no second copy of any default.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import functools
-import types
-import typing
-from typing import Any, Literal, Optional
+from typing import Any, Optional
 
 from hydra.core.config_store import ConfigStore
 from omegaconf import MISSING
 
-from hgap_mj.algos.experiment import Algorithm, EvalConfig, to_plain
+from hgap_mj.algos.experiment import Algorithm, EvalConfig
 from hgap_mj.algos.maddpg import MADDPG
 from hgap_mj.algos.mappo import MAPPO
-from hgap_mj.env import TaskSpec, list_tasks, load_task
+from hgap_mj.config_nodes import net_node, task_node
+from hgap_mj.env import list_tasks
 from hgap_mj.nets import AGENTS, CRITICS
 
 GROUPS = ("task", "model", "critic")
 ALGORITHMS: tuple[type[Algorithm], ...] = (MAPPO, MADDPG)
 """The trainers: each has a schema ``<name>_config``, a ``train/conf/<name>.yaml`` and ``python -m train.<name>``."""
-
-
-def _omegaconf_type(hint: Any) -> Any:
-    """An OmegaConf-supported annotation for a dataclass field annotation."""
-    origin, args = typing.get_origin(hint), typing.get_args(hint)
-    if origin is Literal:
-        return type(args[0])
-    if origin in (typing.Union, types.UnionType):
-        rest = [a for a in args if a is not type(None)]
-        inner = _omegaconf_type(rest[0]) if len(rest) == 1 else Any
-        return Optional[inner] if type(None) in args else inner
-    if origin in (tuple, list):
-        item = args[0] if args else Any
-        item = Any if item in (dict, Ellipsis) or typing.get_origin(item) is dict else _omegaconf_type(item)
-        return list[item]
-    if origin is dict or hint is dict or dataclasses.is_dataclass(hint):  # nested configs: checked by their class
-        return dict[str, Any]
-    if hint in (int, float, bool, str):
-        return hint
-    return Any
-
-
-def _schema(cls_name: str, source: type, values: dict[str, Any], skip: tuple[str, ...] = (),
-            name: str | None = None) -> Any:
-    """An instance of a generated dataclass with ``source``'s fields (types mapped), defaulting to ``values``.
-
-    With ``name``, a leading ``name: str`` field holds it (the group choice, e.g. ``model.name``).
-    """
-    hints = typing.get_type_hints(source)
-    specs: list[tuple[str, Any, Any]] = [("name", str, dataclasses.field(default=name))] if name is not None else []
-    for f in dataclasses.fields(source):
-        if f.name in skip:
-            continue
-        v = values[f.name]
-        default = dataclasses.field(default_factory=functools.partial(to_plain, v)) if isinstance(v, (list, dict)) \
-            else dataclasses.field(default=v)
-        specs.append((f.name, _omegaconf_type(hints[f.name]), default))
-    return dataclasses.make_dataclass(cls_name, specs)()
-
-
-def task_node(name: str) -> Any:
-    """The typed node of preset ``name``: its full TaskSpec as defaults (``name`` included)."""
-    return _schema(f"Task_{name}", TaskSpec, to_plain(dataclasses.asdict(load_task(name))))
-
-
-def net_node(kind: str, name: str) -> Any:
-    """The typed node of agent net (``kind="model"``) or critic (``"critic"``) ``name``: ``name`` plus its config fields."""
-    cls = (AGENTS if kind == "model" else CRITICS)[name].config_cls
-    defaults = to_plain(dataclasses.asdict(cls()))
-    return _schema(f"{kind.capitalize()}_{name}", cls, defaults, skip=("feature_names",), name=name)
 
 
 @dataclasses.dataclass

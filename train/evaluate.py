@@ -24,7 +24,7 @@ from omegaconf import DictConfig, OmegaConf
 from hgap_mj.algos.checkpoint import load_checkpoint, policy_from_checkpoint
 from hgap_mj.algos.evaluation import EvalResult, evaluate_policy
 from hgap_mj.atomic import atomic_write_text
-from hgap_mj.env import VecEnv, load_task
+from hgap_mj.env import TaskSpec, VecEnv
 from train.config import EvaluateConfig, register_configs
 
 register_configs()
@@ -39,7 +39,7 @@ def run(config: Any) -> EvalResult:
     ckpt = load_checkpoint(cfg.checkpoint)
     overrides = OmegaConf.to_container(cfg.task) if cfg.task is not None else {}
     task_cfg = overrides if "name" in overrides else {**ckpt["task"], **overrides}
-    task = load_task(task_cfg["name"], **{k: v for k, v in task_cfg.items() if k != "name"})
+    task = TaskSpec.from_config(task_cfg)
     if cfg.torch_threads:
         torch.set_num_threads(cfg.torch_threads)
     env = VecEnv(task, min(cfg.eval.num_envs, cfg.eval.episodes), cfg.env_threads)

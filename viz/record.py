@@ -7,8 +7,8 @@
     python -m viz.play episode.rrd
 
 Every key is a field of `RecordConfig`, composed by Hydra (schema ``record_config``,
-``train/conf/record.yaml``, beside the trainers' configs so that the wheel ships it); ``task`` is
-train/'s config group (``train/config.py``). A bad key or value, path, policy or checkpoint fails
+``viz/conf/record.yaml``); ``task`` is
+the group of typed preset nodes (``hgap_mj.config_nodes.task_node``, as for the trainers). A bad key or value, path, policy or checkpoint fails
 before the simulation starts, and the file is written atomically: an error or Ctrl-C never leaves
 a partial `.rrd`.
 """
@@ -27,14 +27,13 @@ import hydra
 from hydra.core.config_store import ConfigStore
 from omegaconf import DictConfig, OmegaConf
 
-import train
 from viz.episode import Episode, EpisodeRecorder
 from viz.policies import BUILTIN, Policy, from_checkpoint, untrained, untrained_names
 from viz.scene import SceneInfo
 from viz.writer import RecordingError, check_output_path, write_recording
 
-CONF = Path(train.__file__).resolve().parent / "conf"
-"""Hydra's config folder, shared with train/ (``record.yaml``)."""
+CONF = Path(__file__).resolve().parent / "conf"
+"""Hydra's config folder (``record.yaml``)."""
 
 
 @dataclasses.dataclass
@@ -88,9 +87,9 @@ KEYS = [f.name for f in dataclasses.fields(RecordConfig)]
 
 @functools.cache
 def register_configs() -> None:
-    """Registers ``record_config`` and the ``task`` group (train/'s typed preset nodes) in Hydra's ConfigStore."""
+    """Registers ``record_config`` and the ``task`` group (the typed preset nodes) in Hydra's ConfigStore."""
+    from hgap_mj.config_nodes import task_node
     from hgap_mj.env import list_tasks
-    from train.config import task_node
 
     cs = ConfigStore.instance()
     cs.store(name="record_config", node=RecordConfig)
@@ -124,7 +123,7 @@ def _override_error(err: Exception, overrides: Sequence[str]) -> str:
 
 
 def compose_config(overrides: Sequence[str]) -> DictConfig:
-    """``train/conf/record.yaml`` composed with ``overrides`` (``key=value`` strings), as Hydra would.
+    """``viz/conf/record.yaml`` composed with ``overrides`` (``key=value`` strings), as Hydra would.
 
     Raises:
         ValueError: an unknown key, task preset or task key (listing the valid ones), a badly typed

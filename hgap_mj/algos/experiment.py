@@ -59,7 +59,7 @@ from hgap_mj.algos.evaluation import EvalObserver, EvalResult, evaluate_policy
 from hgap_mj.algos.normalizers import ValueNorm
 from hgap_mj.algos.runlog import RunLogger
 from hgap_mj.atomic import atomic_write_text, remove_stale
-from hgap_mj.env import TaskSpec, VecEnv, load_task
+from hgap_mj.env import TaskSpec, VecEnv
 from hgap_mj.kernels import kernel_settings
 from hgap_mj.nets import AgentNet, ValueCritic
 from hgap_mj.nets.critics import Critic
@@ -509,7 +509,7 @@ def train(algorithm: type[Algorithm], config: Any, callback: Callable[[int, dict
     """
     # ---- config, task and seeding: everything that can be wrong fails here, before any work
     cfg = algorithm.config_cls.from_any(config)
-    task = load_task(cfg.task["name"], **{k: v for k, v in cfg.task.items() if k != "name"})
+    task = TaskSpec.from_config(cfg.task)
     torch.set_num_threads(cfg.torch_threads or os.cpu_count() or 1)  # the env is idle while torch runs
     torch.manual_seed(cfg.seed)
     np.random.seed(cfg.seed % 2**32)

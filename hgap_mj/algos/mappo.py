@@ -70,7 +70,7 @@ from hgap_mj.algos.data_parallel import GradientHelpers
 from hgap_mj.algos.distributed import import_ray, shard_sizes, start_workers, worker_seed
 from hgap_mj.algos.experiment import ExperimentConfig
 from hgap_mj.algos.normalizers import ValueNorm, normalize_advantages
-from hgap_mj.env import VecEnv, load_task
+from hgap_mj.env import TaskSpec, VecEnv
 from hgap_mj.arrays import host
 from hgap_mj.nets import AgentNet, HybridActionDist, ValueCritic, build_agent, build_critic
 from hgap_mj.nets.base import unroll_steps
@@ -294,7 +294,7 @@ class RolloutWorker:
     def __init__(self, num_envs: int, worker: int, cfg: MAPPOConfig) -> None:
         torch.set_num_threads(1)  # one CPU per worker
         seed = worker_seed(cfg.seed, worker)
-        task = load_task(cfg.task["name"], **{k: v for k, v in cfg.task.items() if k != "name"})
+        task = TaskSpec.from_config(cfg.task)
         env = VecEnv(task, num_envs, 1, seed=seed)
         self.actor = build_actor(cfg, env)  # its weights come from the learner before every rollout
         self.runner = Runner.start(env, self.actor, seed)

@@ -11,7 +11,7 @@ import math
 import numbers
 import types
 import typing
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from typing import Any, Literal
 
 import yaml
@@ -257,6 +257,17 @@ class TaskSpec:
 
     def build_arena(self) -> ArenaModel:
         return build_arena(self.arena_spec(), self.physics)
+
+    @classmethod
+    def from_config(cls, task: Mapping[str, Any]) -> TaskSpec:
+        """The spec a run's ``task`` config names: preset ``task["name"]``, every other key an override.
+
+        Raises:
+            ValueError: no ``name`` (lists the presets), or what `load_task` refuses.
+        """
+        if "name" not in task:
+            raise ValueError(f"the task config has no 'name'; give task=<preset>, one of: {', '.join(list_tasks())}")
+        return load_task(task["name"], **{k: v for k, v in task.items() if k != "name"})
 
 
 def _choice(key: str, value: Any, valid: tuple[str, ...]) -> None:
