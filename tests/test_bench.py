@@ -7,6 +7,7 @@ import json
 import pytest
 
 from hgap_mj import bench
+from hgap_mj.bench import stepping, training
 
 
 def test_bench_reports_physics_env_and_load_figures(tmp_path, capsys):
@@ -61,7 +62,7 @@ def test_bench_profile_splits_an_env_step_into_sections_that_add_up(capsys):
 
 def test_bench_peer_reports_both_rates_and_sim_time():
     pytest.importorskip("vmas")
-    peer = bench.bench_peer("arena_3v3", 2, 0.05, 1)
+    peer = stepping.bench_peer("arena_3v3", 2, 0.05, 1)
     assert peer["vmas_dt_s"] == pytest.approx(0.1)
     assert peer["ours_over_vmas"] == pytest.approx(peer["ours_env_steps_per_s"] / peer["vmas_env_steps_per_s"])
     assert peer["ours_over_vmas_sim_time"] == pytest.approx(
@@ -72,7 +73,7 @@ def test_bench_ray_reports_rollout_rates_per_worker_count_and_the_speedup():
     ray = pytest.importorskip("ray")
     ray.shutdown()  # the bench starts its own instance, with a CPU for each of its 3 workers
     try:
-        out = bench.bench_ray("arena_3v3", [1, 2], rounds=2, rollout_length=10, num_envs=4, process_steps=10)
+        out = training.bench_ray("arena_3v3", [1, 2], rounds=2, rollout_length=10, num_envs=4, process_steps=10)
     finally:
         ray.shutdown()
     for k in (1, 2):

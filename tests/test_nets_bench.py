@@ -1,4 +1,4 @@
-"""Smoke test of ``python -m hgap_mj.nets.bench_nets`` at toy sizes."""
+"""Smoke test of ``python -m hgap_mj.bench.nets`` at toy sizes."""
 
 from __future__ import annotations
 
@@ -11,7 +11,8 @@ from nets_helpers import (
     AGENT_NAMES,
 )
 
-from hgap_mj.nets import bench_nets, build_agent
+from hgap_mj.bench import nets as bench_nets
+from hgap_mj.nets import build_agent
 
 
 def test_bench_prints_a_table_and_writes_json(tmp_path, capsys) -> None:

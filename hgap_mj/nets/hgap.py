@@ -30,7 +30,7 @@ class HGAPConfig(AgentConfig):
     """Hidden width of the hypernetworks ``H_tran`` and ``H_atten``. ``W(o_j)`` ranges over a
     (width+1)-dimensional family, and ``H_tran`` costs ``(d_ent+1)(width+1)·e`` multiply-adds per
     sensed entity, the bulk of HGAP's compute: 16 (about ``d_ent``) keeps HGAP ~2× cheaper
-    than 64 (``bench_nets``); the paper does not give a size."""
+    than 64 (``python -m hgap_mj.bench.nets``); the paper does not give a size."""
     hyper_rank: int | None = None
     """None: ``H_tran``'s output layer generates the full ``W(o_j)`` (the paper's form, the default). ``r``:
     the factorised form ``W(o_j) = A diag(c(o_j)) B`` of rank at most ``r`` (``layers.FactorisedHyperLinear``),

@@ -1,4 +1,4 @@
-"""Recording cost and size: ``python -m viz.bench [task=arena_5v5] [episodes=50] [num_envs=50] [repeats=3]``.
+"""Recording cost and size: ``python -m hgap_mj.bench.recording [task=arena_5v5] [episodes=50] [num_envs=50] [repeats=3]``.
 
 Measures, on one machine in one run:
 
@@ -39,7 +39,14 @@ def main(argv: list[str] | None = None) -> int:
     from viz.scene import SceneInfo
     from viz.writer import write_recording
 
-    args = dict(a.split("=", 1) for a in (sys.argv[1:] if argv is None else argv))
+    items = sys.argv[1:] if argv is None else argv
+    if any(a in ("-h", "--help") for a in items):
+        print(__doc__)
+        return 0
+    bad = [a for a in items if "=" not in a]
+    if bad:
+        raise SystemExit(f"python -m hgap_mj.bench.recording takes key=value arguments, got {bad}; see --help")
+    args = dict(a.split("=", 1) for a in items)
     task = args.get("task", "arena_5v5")
     episodes, num_envs, repeats = int(args.get("episodes", 50)), int(args.get("num_envs", 50)), int(args.get("repeats", 3))
     torch.set_num_threads(int(args.get("threads", 1)))

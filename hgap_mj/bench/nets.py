@@ -1,6 +1,6 @@
 """Forward and forward+backward timings and parameter counts of the agent networks and critics.
 
-Run ``python -m hgap_mj.nets.bench_nets [--json PATH]`` (``--batch 4100 --unroll 10``: as in one PPO minibatch;
+Run ``python -m hgap_mj.bench.nets [--json PATH]`` (``--batch 4100 --unroll 10``: as in one PPO minibatch;
 ``--nets hgap "hgap autograd-product"``: only those rows). Inputs are synthetic, in the env's observation layout: ``B`` = 64 arenas × 5 agents, ``M`` entity rows of which a fraction
 ``--sensed`` is sensed (unsensed rows zero, as the env gives them). Times are per call, on
 ``--threads`` torch threads: the best of ``--rounds`` interleaved blocks of ``--reps`` calls.
@@ -218,7 +218,7 @@ def format_table(rows: list[BenchRow]) -> str:
 
 def main(argv: list[str] | None = None) -> None:
     """Command-line entry point."""
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(prog="python -m hgap_mj.bench.nets", description=__doc__.splitlines()[0])
     parser.add_argument("--batch", type=int, default=320, help="agents per forward (64 arenas × 5 agents)")
     parser.add_argument("--entities", type=int, nargs="+", default=[9, 24], help="entity counts M")
     parser.add_argument("--sensed", type=float, default=0.7, help="fraction of sensed entity rows")
