@@ -541,7 +541,7 @@ def test_parallel_env_rejects_an_action_without_move_and_engage():
 
 
 def test_parallel_env_infos_hold_only_numbers():
-    """DESIGN §2: TorchRL's PettingZooWrapper needs every info value to be a number or a numeric array."""
+    """TorchRL's PettingZooWrapper needs every info value to be a number or a numeric array."""
     env = hgap_mj.make_env("arena_3v3", episode_limit=2)
     infos = [env.reset(seed=0)[1]]
     for _ in range(2):

@@ -1,4 +1,4 @@
-"""HGAP against the paper's equations (§3.1–3.3, DESIGN §4), with naive reference loops."""
+"""HGAP against the paper's equations (§3.1–3.3), with naive reference loops."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Permutation invariance/equivariance and masking of the agent networks (DESIGN §4 properties).
+"""Permutation invariance/equivariance and masking of the agent networks.
 
 Every net here has all its parameters randomised (``build_random``): at a fresh init every bias is
 zero, so ``φ(0) = 0`` and a net that stops masking after a layer still passes these tests.

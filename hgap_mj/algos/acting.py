@@ -63,10 +63,8 @@ def acting_threads(device: torch.device) -> Iterator[None]:
     """Torch on one thread while an actor on the CPU acts between env steps (elsewhere: no change).
 
     After a parallel region torch's idle OpenMP workers spin for a while, and the physics threads of the env step
-    that follows lose the CPU to them (docs/training_defaults.md: on 2 cores, arena_5v5's B = 64 physics step took
-    20–26% longer right after a 2-thread forward, and no longer after a 1-thread one). A step's forward is a few
-    ms of small per-row ops, which one thread runs about as fast (and, measured on 100-step rollouts, to the
-    same bits: actions, log-probs, values); the updates keep every thread."""
+    that follows lose the CPU to them (measured in docs/training_defaults.md). A step's forward is a few ms of
+    small per-row ops, which one thread runs about as fast, to the same bits; the updates keep every thread."""
     if device.type != "cpu":
         yield
         return

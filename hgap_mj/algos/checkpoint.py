@@ -2,7 +2,7 @@
 
 A checkpoint is a plain dict of tensors and plain metadata (str, int, float, bool, None, lists,
 dicts), saved with ``torch.save`` and loaded with ``torch.load(..., weights_only=True)``: a shared
-checkpoint is untrusted input, and loading it executes no code (DESIGN §2). Keys:
+checkpoint is untrusted input, and loading it executes no code. Keys:
 
 * ``format`` (``"hgap_mj.checkpoint"``), ``version``, ``algo`` (``"mappo"``, the algorithm that wrote it);
 * ``model``: ``{"name", "config"}`` of the agent network (config without feature names);
@@ -272,7 +272,7 @@ def load_weights(module: torch.nn.Module, state: dict[str, Any], path: str | Pat
 
 
 def observation_space(own_dim: int, num_entities: int, entity_dim: int) -> Any:
-    """The per-agent observation space (DESIGN §2) for the given sizes, as a ``gymnasium.spaces.Dict``."""
+    """The per-agent observation space for the given sizes, as a ``gymnasium.spaces.Dict``."""
     import numpy as np
     from gymnasium import spaces
 

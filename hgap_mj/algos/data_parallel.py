@@ -1,7 +1,7 @@
 """Data-parallel gradients on the CPU: helper processes that each take a slice of every minibatch.
 
-PyTorch's intra-op threads scale poorly on the small, many-op graphs of a recurrent entity-set policy (on 2 cores,
-one minibatch of HGAP-MAPPO ran 1.3× faster at 2 threads than at 1), and Python threads would share the GIL.
+PyTorch's intra-op threads scale poorly on the small, many-op graphs of a recurrent entity-set policy (a second
+thread gains far less than a second process; docs/training_defaults.md), and Python threads would share the GIL.
 ``GradientHelpers`` starts ``P - 1`` processes (``torch.multiprocessing``, spawned) that hold the same modules, with
 their parameters in shared memory: for every minibatch the main process sends each helper the indices of its slice,
 computes its own slice meanwhile, then adds the helpers' gradients to its own in a fixed order (so a seed still

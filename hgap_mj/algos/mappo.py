@@ -132,8 +132,8 @@ class MAPPOConfig(ExperimentConfig):
     learn_processes: int = 0
     """Processes that share each minibatch's gradient (actor and critic) on the CPU (``algos.data_parallel``):
     P - 1 spawned helpers take near-equal slices of its sequences, each process with 1/P of the torch threads. 1: this process
-    alone; 0: 2 on the CPU when torch has at least 2 threads, else 1. On 2 cores, 2 processes of 1 thread learned
-    an iteration in 17.5 s against 20.2-21.2 s for one process of 2 threads (docs/training_defaults.md). Results depend on it, so a
+    alone; 0: 2 on the CPU when torch has at least 2 threads, else 1. Two processes of one thread learn faster than
+    one of two threads, whose small many-op graphs scale poorly (docs/training_defaults.md). Results depend on it, so a
     resume must keep it. A script that trains must guard its top level with ``if __name__ == "__main__":``,
     as spawned processes import it."""
 

@@ -1,6 +1,6 @@
 """Engagement rules: which targets each robot may attack or heal, and the outcome of a step's engagements.
 
-An engagement is instantaneous. Target j is engageable by shooter i only when all hold (DESIGN §3):
+An engagement is instantaneous. Target j is engageable by shooter i only when all hold:
 the shooter is alive, its cooldown is ready, the target is alive and sensed, within weapon range, inside
 the firing arc around the shooter's heading, nothing opaque blocks the line, and the target is an enemy
 for an attacker or a damaged ally for a healer.

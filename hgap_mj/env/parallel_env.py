@@ -66,7 +66,7 @@ class ArenaParallelEnv(ParallelEnv):
         }
 
     def _infos(self, extra: dict[str, Any]) -> dict[str, dict]:
-        # numbers only (DESIGN §2): the engage mask lives in the observation, and TorchRL needs numeric infos
+        # numbers only: the engage mask lives in the observation, and TorchRL needs numeric infos
         return {a: dict(extra) for a in self.agents}
 
     def reset(self, seed: int | None = None, options: dict | None = None):

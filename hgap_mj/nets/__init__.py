@@ -1,6 +1,6 @@
 """Agent networks (HGAP and baselines), centralised critics, and the hybrid action distribution.
 
-Public API (DESIGN §2): ``build_agent``, ``build_critic``, ``build_q_critic``, ``build_joint_q_critic``, ``AgentNet``,
+Public API: ``build_agent``, ``build_critic``, ``build_q_critic``, ``build_joint_q_critic``, ``AgentNet``,
 ``AgentOut``, ``HybridActionDist``.
 
 Choices, each documented where it is made:

@@ -1,4 +1,4 @@
-"""The agent-network interface shared by HGAP and the baselines (DESIGN §2, "Agent networks")."""
+"""The agent-network interface shared by HGAP and the baselines."""
 
 from __future__ import annotations
 

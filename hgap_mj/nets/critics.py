@@ -1,4 +1,4 @@
-"""Centralised critics over the agent-specific global state (DESIGN §4, "Critics").
+"""Centralised critics over the agent-specific global state.
 
 The global state has the observation's ``own`` / ``entities`` layout with true, unmasked features
 of every entity, so the critics take ``(own, entities, entity_mask)`` like the agents (the mask

@@ -1,4 +1,4 @@
-"""Hybrid action distribution ``TanhNormal(move) × MaskedCategorical(engage)`` (DESIGN §5).
+"""Hybrid action distribution ``TanhNormal(move) × MaskedCategorical(engage)``.
 
 Move: each wheel command is ``tanh(u)`` with ``u ~ Normal(move_mean, exp(move_log_std))``. Every
 sample is a valid command, so nothing is clipped and the log-prob of what the robot executes is exact:

@@ -1,4 +1,4 @@
-"""Builders of agent networks and critics by name (DESIGN §2, "Agent networks")."""
+"""Builders of agent networks and critics by name."""
 
 from __future__ import annotations
 

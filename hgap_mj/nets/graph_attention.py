@@ -1,4 +1,4 @@
-"""HGAP's entity-graph encoder (paper §3.1–3.2, DESIGN §4), shared by the HGAP agent and critics.
+"""HGAP's entity-graph encoder (paper §3.1–3.2), shared by the HGAP agent and critics.
 
 Nodes are the agent itself (node 0, from ``own``) and its ``M`` entity rows (nodes ``1..M``).
 

@@ -1,4 +1,4 @@
-"""HGAP: Hyper Graphical Attention Policy (paper §3, DESIGN §4)."""
+"""HGAP: Hyper Graphical Attention Policy (paper §3)."""
 
 from __future__ import annotations
 

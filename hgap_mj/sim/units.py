@@ -2,7 +2,7 @@
 
 Physical parameters (chassis radius and mass, wheel top speed and torque) are
 applied by the builder; game parameters (health, weapon, sight) are read by the
-env. The values are chosen so that each type has a clear role; see DESIGN §3.
+env. The values are chosen so that each type has a clear role.
 """
 
 from __future__ import annotations
