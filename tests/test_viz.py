@@ -362,13 +362,13 @@ def test_builtin_policies_record(tmp_path):
 
 
 def test_record_config_composes_to_dataclass_defaults():
-    """Hydra composes viz/conf/record.yaml to `RecordConfig`'s defaults, the task group defaulting to arena_5v5."""
+    """Hydra composes viz/conf/record.yaml to `RecordCommandConfig`'s defaults, the task group defaulting to arena_5v5."""
     from omegaconf import OmegaConf
 
     from hgap_mj.algos.experiment import to_plain
 
     cfg = OmegaConf.to_container(record_cli.compose_config([]))
-    defaults = dataclasses.asdict(record_cli.RecordConfig())
+    defaults = dataclasses.asdict(record_cli.RecordCommandConfig())
     assert list(cfg) == list(defaults) == ["checkpoint", "policy", "task", "episodes", "out", "seed", "max_steps",
                                            "deterministic", "trail_stride", "edge_min", "threads"]  # the old keys
     assert {k: v for k, v in cfg.items() if k != "task"} == {k: v for k, v in defaults.items() if k != "task"}
@@ -419,7 +419,7 @@ def test_record_help_is_hydras_with_every_key_and_leaves_logging_alone(capsys):
     assert record_cli.main(["--help"]) == 0
     text = capsys.readouterr().out
     assert "python -m viz.record" in text and "task: arena_3v3, arena_5v5" in text  # usage, the task presets
-    for key in dataclasses.asdict(record_cli.RecordConfig()):
+    for key in dataclasses.asdict(record_cli.RecordCommandConfig()):
         assert f"\n{key}:" in text, key  # Hydra's config listing, with defaults
     assert root.handlers == handlers and root.level == level
 

@@ -58,7 +58,7 @@ def run_trainer(algorithm: type[Algorithm], cfg: DictConfig) -> float | None:
     try:
         if cfg.resume:
             cfg = resume_config(cfg, algorithm)
-        recorder = EvalRecorder(every=cfg.record.every, episodes=cfg.record.episodes) if cfg.record.every else None
+        recorder = EvalRecorder.from_config(cfg.record) if cfg.record.every else None
         result = train(algorithm, cfg, eval_observer=recorder.evaluation if recorder else None)
     except (ValueError, DivergedError) as err:
         print(f"error: {err}", file=sys.stderr)

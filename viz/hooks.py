@@ -3,10 +3,10 @@
 Recording an evaluation episode observes the evaluation that runs anyway: `EvalRecorder.evaluation` yields
 an `EpisodeRecorder`, which `evaluate_policy` calls after its reset and every step (its ``observer``); nothing
 is patched and no extra episode is simulated. Off, it costs one integer comparison per evaluation; on, a few
-microseconds per env step to copy arena 0's state, plus writing the `.rrd` once at the end (see the report
-for measured figures).
+microseconds per env step to copy arena 0's state, plus writing the `.rrd` once at the end
+(``python -m hgap_mj.bench.recording`` measures both).
 
-    recorder = EvalRecorder(every=cfg.record.every)                    # once (train/trainer.py)
+    recorder = EvalRecorder.from_config(cfg.record)                    # once (train/trainer.py)
     ...
     with recorder.evaluation(actor, eval_env, env_steps, critic=critic, value_norm=value_norm,
                              run_dir=run_dir) as observer:
@@ -24,7 +24,6 @@ for measured figures).
 from __future__ import annotations
 
 import contextlib
-import dataclasses
 import math
 import os
 import time
@@ -36,22 +35,6 @@ from typing import Any
 
 from hgap_mj.atomic import atomic_path
 from viz.episode import EpisodeRecorder
-
-
-@dataclasses.dataclass
-class RecordConfig:
-    """The trainer's ``record.*`` keys (`ExperimentConfig.record`, proposed)."""
-
-    every: int = 0
-    """Record an evaluation episode every this many evaluations (1: every evaluation, 0: never)."""
-    episodes: int = 1
-    """Episodes of arena 0 of the evaluation env to record each time."""
-    trail_stride: int = 5
-    """One trail point every this many steps (0: no trails)."""
-    stream: bool = False
-    """Also stream the training scalars (each iteration's metrics row) to ``run_dir/metrics.rrd``."""
-    stream_url: str | None = None
-    """Stream the scalars to a running viewer instead, e.g. ``rerun+http://127.0.0.1:9876/proxy``."""
 
 
 def should_record(eval_index: int, every: int) -> bool:
@@ -80,9 +63,9 @@ class EvalRecorder:
         self.last_write_s = math.nan
 
     @classmethod
-    def from_config(cls, cfg: RecordConfig | Mapping[str, Any], run_dir: str | os.PathLike | None = None) -> EvalRecorder:
-        c = cfg if isinstance(cfg, RecordConfig) else RecordConfig(**dict(cfg))
-        return cls(run_dir, c.every, c.episodes, c.trail_stride)
+    def from_config(cls, cfg: Any, run_dir: str | os.PathLike | None = None) -> EvalRecorder:
+        """From the trainers' ``record`` keys (`hgap_mj.algos.experiment.RecordConfig`, or its composed node)."""
+        return cls(run_dir, cfg.every, cfg.episodes)
 
     @contextlib.contextmanager
     def evaluation(self, actor: Any, env: Any, env_steps: int, critic: Any = None, value_norm: Any = None,

@@ -6,7 +6,7 @@
     python -m viz.record --help          # every key with its default, and the task presets
     python -m viz.play episode.rrd
 
-Every key is a field of `RecordConfig`, composed by Hydra (schema ``record_config``,
+Every key is a field of `RecordCommandConfig`, composed by Hydra (schema ``record_config``,
 ``viz/conf/record.yaml``); ``task`` is
 the group of typed preset nodes (``hgap_mj.config_nodes.task_node``, as for the trainers). A bad key or value, path, policy or checkpoint fails
 before the simulation starts, and the file is written atomically: an error or Ctrl-C never leaves
@@ -37,7 +37,7 @@ CONF = Path(__file__).resolve().parent / "conf"
 
 
 @dataclasses.dataclass
-class RecordConfig:
+class RecordCommandConfig:
     """``python -m viz.record``: run a policy on arena 0 and write its episodes to one `.rrd`."""
 
     checkpoint: Optional[str] = None
@@ -82,7 +82,7 @@ class RecordConfig:
             raise ValueError(f"threads must be >= 1, got {self.threads}")
 
 
-KEYS = [f.name for f in dataclasses.fields(RecordConfig)]
+KEYS = [f.name for f in dataclasses.fields(RecordCommandConfig)]
 
 
 @functools.cache
@@ -92,7 +92,7 @@ def register_configs() -> None:
     from hgap_mj.env import list_tasks
 
     cs = ConfigStore.instance()
-    cs.store(name="record_config", node=RecordConfig)
+    cs.store(name="record_config", node=RecordCommandConfig)
     for name in list_tasks():
         cs.store(group="task", name=name, node=task_node(name))
 
@@ -139,8 +139,8 @@ def compose_config(overrides: Sequence[str]) -> DictConfig:
             raise ValueError(_override_error(err, overrides)) from None
 
 
-def to_config(cfg: DictConfig, overrides: Sequence[str]) -> RecordConfig:
-    """The composed ``cfg`` as a checked `RecordConfig`; ``overrides`` (its command line) say whether
+def to_config(cfg: DictConfig, overrides: Sequence[str]) -> RecordCommandConfig:
+    """The composed ``cfg`` as a checked `RecordCommandConfig`; ``overrides`` (its command line) say whether
     ``task=`` was given, since with a checkpoint and no ``task=`` only the ``task.<key>`` values apply."""
     from hydra.core.override_parser.overrides_parser import OverridesParser
 
@@ -152,13 +152,13 @@ def to_config(cfg: DictConfig, overrides: Sequence[str]) -> RecordConfig:
     unknown = sorted(set(plain) - set(KEYS))  # a forced +key=value passes Hydra's struct check
     if unknown:
         raise ValueError(f"unknown key(s) {unknown}; valid keys: {', '.join(KEYS)}, task.<TaskSpec key> (see --help)")
-    config = RecordConfig(**plain)
+    config = RecordCommandConfig(**plain)
     config.check()
     return config
 
 
-def parse_args(argv: Sequence[str]) -> RecordConfig:
-    """``key=value`` strings to a checked `RecordConfig` (`compose_config`, then `to_config`).
+def parse_args(argv: Sequence[str]) -> RecordCommandConfig:
+    """``key=value`` strings to a checked `RecordCommandConfig` (`compose_config`, then `to_config`).
 
     Raises:
         ValueError: a bad key or value, naming it.
@@ -184,7 +184,7 @@ def record_episodes(env: Any, policy: Policy, episodes: int, seed: int, max_step
     return rec.episodes
 
 
-def build(cfg: RecordConfig) -> tuple[Any, Policy, str]:
+def build(cfg: RecordCommandConfig) -> tuple[Any, Policy, str]:
     """The env and the policy ``cfg`` describes, and a description; every check happens here.
 
     Raises:
@@ -237,7 +237,7 @@ def build(cfg: RecordConfig) -> tuple[Any, Policy, str]:
     return env, policy, desc
 
 
-def run(cfg: RecordConfig) -> tuple[Path, list[Episode], dict[str, float]]:
+def run(cfg: RecordCommandConfig) -> tuple[Path, list[Episode], dict[str, float]]:
     """Checks ``cfg``, prints it in full (task resolved), records, writes; returns path, episodes, timings (s)."""
     from hgap_mj.algos.experiment import to_plain
 
@@ -256,7 +256,7 @@ def run(cfg: RecordConfig) -> tuple[Path, list[Episode], dict[str, float]]:
     return out, episodes, {"simulate_s": t1 - t0, "write_s": t2 - t1}
 
 
-def _record(config: Callable[[], RecordConfig]) -> int:
+def _record(config: Callable[[], RecordCommandConfig]) -> int:
     """Runs `run` on ``config()`` and reports; a bad config, checkpoint or path is one ``error:`` line (exit 2)."""
     from hgap_mj.algos.checkpoint import CheckpointError
 
