@@ -25,7 +25,9 @@ from hgap_mj.algos import experiment, maddpg
 from hgap_mj.algos.acting import Runner
 from hgap_mj.algos.checkpoint import load_checkpoint
 from hgap_mj.algos.experiment import train
-from hgap_mj.algos.maddpg import MADDPG, MADDPGConfig, Sequences, SequenceReplay, gumbel_softmax_st, polyak_update
+from hgap_mj.algos.buffers import SequenceReplay, Sequences
+from hgap_mj.algos.collector import collect
+from hgap_mj.algos.maddpg import MADDPG, MADDPGConfig, NoisyMoves, gumbel_softmax_st, polyak_update
 from hgap_mj.nets import build_joint_q_critic
 from hgap_mj.nets.base import unroll_steps
 from hgap_mj.nets.critics import _target_table
@@ -60,7 +62,7 @@ def test_replay_sequences_continue_episodes_and_mark_every_boundary() -> None:
     pending = Sequences.allocate(B, K + L, N, env.num_entities, env.own_dim, env.entity_dim, actor.hidden_dim)
     replay = SequenceReplay(8, pending)
     for _ in range(4):
-        maddpg.collect(runner, actor, pending, K, 0.0, torch.zeros(B * N, 2), 0.0)
+        collect(runner, NoisyMoves(actor, N, 0.0, torch.zeros(B * N, 2), 0.0), pending, range(K, K + L))
         replay.add(pending)
         pending.shift(L)
     assert replay.size == 8 and replay.next == 0
@@ -94,7 +96,9 @@ def _algo(seed: int = 0, **kw) -> MADDPG:
 
 def _filled(algo: MADDPG, iterations: int = 4) -> None:
     for _ in range(iterations):
-        maddpg.collect(algo.runner, algo.actor, algo.pending, algo.cfg.burn_in, 0.3, algo.noise, 0.9)
+        burn_in, N = algo.cfg.burn_in, algo.runner.env.num_agents
+        collect(algo.runner, NoisyMoves(algo.actor, N, 0.3, algo.noise, 0.9), algo.pending,
+                range(burn_in, burn_in + algo.cfg.sequence_length))
         algo.replay.add(algo.pending)
         algo.pending.shift(algo.cfg.sequence_length)
 

@@ -20,7 +20,8 @@ from torch import nn
 import hgap_mj
 from hgap_mj.algos import experiment, mappo
 from hgap_mj.algos.acting import RolloutStats, Runner
-from hgap_mj.algos.buffers import Rollout, chunk_view, compute_gae, minibatch_units
+from hgap_mj.algos.buffers import Rollout, Sequences, chunk_view, compute_gae, minibatch_units
+from hgap_mj.algos.collector import collect
 from hgap_mj.algos.checkpoint import (
     CheckpointError,
     check_compatible,
@@ -198,12 +199,12 @@ def test_rollouts_and_evaluations_act_on_one_torch_thread(monkeypatch) -> None:
     N = env.num_agents
     actor = CounterActor(env.num_entities)
     buf = Rollout.allocate(T, B, N, env.num_entities, env.own_dim, env.entity_dim, actor.hidden_dim)
-    seqs = maddpg.Sequences.allocate(B, T, N, env.num_entities, env.own_dim, env.entity_dim, actor.hidden_dim)
+    seqs = Sequences.allocate(B, T, N, env.num_entities, env.own_dim, env.entity_dim, actor.hidden_dim)
     threads = torch.get_num_threads()
     torch.set_num_threads(2)
     try:
         mappo.collect_rollout(_runner(env, actor), actor, buf)
-        maddpg.collect(_runner(env, actor), actor, seqs, 0, 0.1, torch.zeros(B * N, 2), 0.0)
+        collect(_runner(env, actor), maddpg.NoisyMoves(actor, N, 0.1, torch.zeros(B * N, 2), 0.0), seqs, range(T))
         evaluate_policy(actor, env, episodes=2, seed=0)
         assert torch.get_num_threads() == 2
     finally:

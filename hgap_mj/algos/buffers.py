@@ -1,4 +1,5 @@
-"""Rollout storage, GAE, and the chunked recurrent minibatch layout.
+"""Where samples go: MAPPO's rollout (with GAE and the chunked recurrent minibatch layout) and MADDPG's replay
+of sequences; each is a ``collector.Sink``.
 
 Shapes: ``T`` steps per rollout, ``B`` arenas, ``N`` agents, ``M`` entity rows, ``H`` hidden size,
 ``L`` chunk length (``T % L == 0``), ``K = T // L`` chunks per arena, ``U = K * B`` chunk units.
@@ -14,10 +15,16 @@ from __future__ import annotations
 
 from collections.abc import Iterator
 from dataclasses import dataclass, fields
+from typing import Any
 
 import numpy as np
 import torch
 from torch import Tensor
+
+from hgap_mj.algos.acting import Acted, obs_tensors, on_device
+
+ACTOR_INPUTS = ("own", "entities", "entity_mask", "engage_mask")
+"""The observation fields the actor acts on."""
 
 
 @dataclass
@@ -97,6 +104,39 @@ class Rollout:
         """``T``."""
         return self.own.shape[0]
 
+    # ---- a collector.Sink: MAPPO's rollout, step t at index t
+    @property
+    def device(self) -> torch.device:
+        return self.own.device
+
+    def observed(self, t: int, obs: dict[str, Any], state: dict[str, Any], hidden: Tensor,
+                 starts: np.ndarray) -> dict[str, Tensor]:
+        for key in ACTOR_INPUTS:
+            getattr(self, key)[t] = torch.as_tensor(obs[key])
+        self.active[t] = torch.as_tensor(obs["alive"])
+        self.starts[t] = torch.as_tensor(starts)
+        self.state_own[t] = torch.as_tensor(state["own"])
+        self.state_entities[t] = torch.as_tensor(state["entities"])
+        self.hidden[t] = hidden.view(*self.own.shape[1:3], -1)
+        return {k: getattr(self, k)[t].flatten(0, 1) for k in ACTOR_INPUTS}
+
+    def acted(self, t: int, acted: Acted, move: Tensor, engage: Tensor) -> None:
+        action = acted.action
+        self.logp[t] = acted.dist.log_prob(action.move_raw, action.engage).total.view(engage.shape)
+        self.move[t] = action.move_raw.view(move.shape)
+        self.engage[t] = engage
+
+    def stepped(self, t: int, reward: Any, done: np.ndarray, terminated: np.ndarray, faulted: np.ndarray) -> None:
+        self.reward[t] = torch.as_tensor(reward)
+        self.done[t] = torch.as_tensor(done)
+        self.terminated[t] = torch.as_tensor(terminated)
+        if faulted.any():
+            self.active[t, torch.as_tensor(faulted, device=self.device)] = False
+
+    def ended(self, t: int, obs: dict[str, Any], state: dict[str, Any], hidden: Tensor, starts: np.ndarray) -> None:
+        self.state_own[t] = torch.as_tensor(state["own"])
+        self.state_entities[t] = torch.as_tensor(state["entities"])
+
     def chunks(self, chunk_length: int) -> dict[str, Tensor]:
         """Every per-step field in the chunk layout ``(U, L, B-less ...)``; see ``chunk_view``.
 
@@ -159,3 +199,128 @@ def minibatch_units(num_units: int, num_minibatches: int, rng: np.random.Generat
     """Yields a random partition of ``range(num_units)`` into ``num_minibatches`` near-equal parts."""
     perm = rng.permutation(num_units)
     yield from np.array_split(perm, min(num_minibatches, num_units))
+
+
+@dataclass
+class Sequences:
+    """``C`` sequences of ``S = burn_in + L`` steps (``C = B`` while collecting, the capacity in the buffer).
+
+    Attributes:
+        own: ``(C, S+1, N, d_own)`` own features (observation and state alike); index ``S``: after the last step.
+        entities: ``(C, S+1, N, M, d_ent)`` true state rows; the observation is ``entities · entity_mask``.
+        entity_mask: ``(C, S+1, N, M)`` bool, sensed rows.
+        engage_mask: ``(C, S+1, N, M+1)`` bool, allowed engagements.
+        starts: ``(C, S+1)`` bool, the step starts an episode (the actor's hidden state is reset before it).
+        hidden: ``(C, S+1, N, H)`` actor hidden state fed into each step (training uses index 0).
+        active: ``(C, S+1, N)`` bool, alive when acting (and the step's physics did not fault).
+        move: ``(C, S, N, 2)`` executed wheel commands (noise included).
+        engage: ``(C, S, N)`` int64 executed engagement options.
+        reward: ``(C, S)`` team reward.
+        terminated: ``(C, S)`` bool, the episode ended by termination with this step (target ``r``).
+        truncated: ``(C, S)`` bool, it ended otherwise (time limit, fault): no target, masked.
+    """
+
+    own: Tensor
+    entities: Tensor
+    entity_mask: Tensor
+    engage_mask: Tensor
+    starts: Tensor
+    hidden: Tensor
+    active: Tensor
+    move: Tensor
+    engage: Tensor
+    reward: Tensor
+    terminated: Tensor
+    truncated: Tensor
+
+    @classmethod
+    def allocate(cls, C: int, S: int, N: int, M: int, own_dim: int, entity_dim: int, hidden_dim: int,
+                 device: torch.device | str = "cpu") -> Sequences:
+        """Zero-filled storage on ``device``."""
+        f32, b = torch.float32, torch.bool
+        with torch.device(device):  # the default device of the factories below
+            return cls(
+                own=torch.zeros(C, S + 1, N, own_dim, dtype=f32),
+                entities=torch.zeros(C, S + 1, N, M, entity_dim, dtype=f32),
+                entity_mask=torch.zeros(C, S + 1, N, M, dtype=b), engage_mask=torch.zeros(C, S + 1, N, M + 1, dtype=b),
+                starts=torch.zeros(C, S + 1, dtype=b), hidden=torch.zeros(C, S + 1, N, hidden_dim, dtype=f32),
+                active=torch.zeros(C, S + 1, N, dtype=b), move=torch.zeros(C, S, N, 2, dtype=f32),
+                engage=torch.zeros(C, S, N, dtype=torch.int64), reward=torch.zeros(C, S, dtype=f32),
+                terminated=torch.zeros(C, S, dtype=b), truncated=torch.zeros(C, S, dtype=b),
+            )
+
+    def tensors(self) -> dict[str, Tensor]:
+        """The fields by name."""
+        return {f.name: getattr(self, f.name) for f in fields(self)}
+
+    @property
+    def nbytes(self) -> int:
+        """Memory held."""
+        return sum(t.numel() * t.element_size() for t in self.tensors().values())
+
+    # ---- a collector.Sink: MADDPG's sequences, step t at index t (burn_in .. S-1, then S)
+    @property
+    def device(self) -> torch.device:
+        return self.own.device
+
+    def observed(self, t: int, obs: dict[str, Any], state: dict[str, Any], hidden: Tensor,
+                 starts: np.ndarray) -> dict[str, Tensor]:
+        state_rows = torch.as_tensor(state["entities"])
+        sensed = torch.as_tensor(obs["entity_mask"])
+        if not torch.equal(torch.as_tensor(obs["entities"]), state_rows * sensed.unsqueeze(-1)):
+            raise RuntimeError("the observation's entity rows are not the state's rows times the sensing mask; "
+                               "the replay buffer relies on that to store only the state")
+        self.own[:, t] = torch.as_tensor(obs["own"])
+        self.entities[:, t] = state_rows
+        self.entity_mask[:, t] = sensed
+        self.engage_mask[:, t] = torch.as_tensor(obs["engage_mask"])
+        self.starts[:, t] = torch.as_tensor(starts)
+        self.hidden[:, t] = hidden.view(self.own.shape[0], self.own.shape[2], -1)
+        self.active[:, t] = torch.as_tensor(obs["alive"])
+        return obs_tensors(obs, self.device)
+
+    def acted(self, t: int, acted: Acted, move: Tensor, engage: Tensor) -> None:
+        self.move[:, t] = move
+        self.engage[:, t] = engage
+
+    def stepped(self, t: int, reward: Any, done: np.ndarray, terminated: np.ndarray, faulted: np.ndarray) -> None:
+        self.reward[:, t] = torch.as_tensor(reward[:, 0])
+        self.terminated[:, t] = torch.as_tensor(terminated)
+        self.truncated[:, t] = torch.as_tensor(done & ~terminated)
+        self.active[torch.as_tensor(faulted, device=self.device), t] = False
+
+    def ended(self, t: int, obs: dict[str, Any], state: dict[str, Any], hidden: Tensor, starts: np.ndarray) -> None:
+        self.observed(t, obs, state, hidden, starts)
+
+    def shift(self, steps: int) -> None:
+        """Moves the last ``burn_in`` steps (and the observation after them) to the front, as the burn-in of the
+        next rollout's sequences (``steps`` = L)."""
+        for t in self.tensors().values():
+            t[:, : t.shape[1] - steps] = t[:, steps:].clone()
+
+
+class SequenceReplay:
+    """A ring buffer of ``capacity`` sequences (``Sequences`` layout), sampled uniformly, on ``like``'s device.
+
+    Args:
+        capacity: Sequences held; the oldest are overwritten.
+        like: Sequences of one rollout, whose shapes (less the first dim) it takes.
+    """
+
+    def __init__(self, capacity: int, like: Sequences) -> None:
+        self.data = Sequences(**{k: v.new_zeros((capacity, *v.shape[1:])) for k, v in like.tensors().items()})
+        self.capacity, self.size, self.next = capacity, 0, 0
+
+    def add(self, seqs: Sequences) -> None:
+        """Copies ``seqs`` (all ``B``) in, overwriting the oldest."""
+        n = seqs.own.shape[0]
+        idx = (self.next + torch.arange(n, device=self.data.own.device)) % self.capacity
+        for k, v in seqs.tensors().items():
+            getattr(self.data, k)[idx] = v
+        self.next = (self.next + n) % self.capacity
+        self.size = min(self.size + n, self.capacity)
+
+    def sample(self, batch: int, rng: np.random.Generator) -> dict[str, Tensor]:
+        """``batch`` sequences drawn uniformly with replacement, as a dict of ``(batch, ...)`` tensors."""
+        idx = on_device(rng.integers(0, self.size, batch), self.data.own.device)
+        return {k: v[idx] for k, v in self.data.tensors().items()}

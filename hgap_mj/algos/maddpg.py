@@ -48,7 +48,7 @@ import copy
 import math
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -57,12 +57,13 @@ import torch
 from torch import Tensor
 from torch.nn import functional as F
 
-from hgap_mj.algos.acting import RolloutStats, Runner, act, acting_threads, obs_tensors, on_device, reset_hidden
+from hgap_mj.algos.acting import Acted, Runner, act
+from hgap_mj.algos.buffers import SequenceReplay, Sequences
 from hgap_mj.algos.checkpoint import load_weights, observation_space, restoring
+from hgap_mj.algos.collector import collect
 from hgap_mj.algos.experiment import ExperimentConfig
 from hgap_mj.algos.normalizers import masked_mean
 from hgap_mj.env import VecEnv
-from hgap_mj.arrays import host
 from hgap_mj.nets import AgentNet, JointQCritic, build_agent, build_joint_q_critic
 from hgap_mj.nets.base import unroll_steps
 
@@ -233,160 +234,23 @@ def noise_std(cfg: MADDPGConfig, env_steps: int) -> float:
     return cfg.noise_start + frac * (cfg.noise_end - cfg.noise_start)
 
 
-# ============================================================================ replay of sequences
-@dataclass
-class Sequences:
-    """``C`` sequences of ``S = burn_in + L`` steps (``C = B`` while collecting, the capacity in the buffer).
-
-    Attributes:
-        own: ``(C, S+1, N, d_own)`` own features (observation and state alike); index ``S``: after the last step.
-        entities: ``(C, S+1, N, M, d_ent)`` true state rows; the observation is ``entities · entity_mask``.
-        entity_mask: ``(C, S+1, N, M)`` bool, sensed rows.
-        engage_mask: ``(C, S+1, N, M+1)`` bool, allowed engagements.
-        starts: ``(C, S+1)`` bool, the step starts an episode (the actor's hidden state is reset before it).
-        hidden: ``(C, S+1, N, H)`` actor hidden state fed into each step (training uses index 0).
-        active: ``(C, S+1, N)`` bool, alive when acting (and the step's physics did not fault).
-        move: ``(C, S, N, 2)`` executed wheel commands (noise included).
-        engage: ``(C, S, N)`` int64 executed engagement options.
-        reward: ``(C, S)`` team reward.
-        terminated: ``(C, S)`` bool, the episode ended by termination with this step (target ``r``).
-        truncated: ``(C, S)`` bool, it ended otherwise (time limit, fault): no target, masked.
-    """
-
-    own: Tensor
-    entities: Tensor
-    entity_mask: Tensor
-    engage_mask: Tensor
-    starts: Tensor
-    hidden: Tensor
-    active: Tensor
-    move: Tensor
-    engage: Tensor
-    reward: Tensor
-    terminated: Tensor
-    truncated: Tensor
-
-    @classmethod
-    def allocate(cls, C: int, S: int, N: int, M: int, own_dim: int, entity_dim: int, hidden_dim: int,
-                 device: torch.device | str = "cpu") -> Sequences:
-        """Zero-filled storage on ``device``."""
-        f32, b = torch.float32, torch.bool
-        with torch.device(device):  # the default device of the factories below
-            return cls(
-                own=torch.zeros(C, S + 1, N, own_dim, dtype=f32),
-                entities=torch.zeros(C, S + 1, N, M, entity_dim, dtype=f32),
-                entity_mask=torch.zeros(C, S + 1, N, M, dtype=b), engage_mask=torch.zeros(C, S + 1, N, M + 1, dtype=b),
-                starts=torch.zeros(C, S + 1, dtype=b), hidden=torch.zeros(C, S + 1, N, hidden_dim, dtype=f32),
-                active=torch.zeros(C, S + 1, N, dtype=b), move=torch.zeros(C, S, N, 2, dtype=f32),
-                engage=torch.zeros(C, S, N, dtype=torch.int64), reward=torch.zeros(C, S, dtype=f32),
-                terminated=torch.zeros(C, S, dtype=b), truncated=torch.zeros(C, S, dtype=b),
-            )
-
-    def tensors(self) -> dict[str, Tensor]:
-        """The fields by name."""
-        return {f.name: getattr(self, f.name) for f in fields(self)}
-
-    @property
-    def nbytes(self) -> int:
-        """Memory held."""
-        return sum(t.numel() * t.element_size() for t in self.tensors().values())
-
-    def shift(self, steps: int) -> None:
-        """Moves the last ``burn_in`` steps (and the observation after them) to the front, as the burn-in of the
-        next rollout's sequences (``steps`` = L)."""
-        for t in self.tensors().values():
-            t[:, : t.shape[1] - steps] = t[:, steps:].clone()
-
-
-class SequenceReplay:
-    """A ring buffer of ``capacity`` sequences (``Sequences`` layout), sampled uniformly, on ``like``'s device.
-
-    Args:
-        capacity: Sequences held; the oldest are overwritten.
-        like: Sequences of one rollout, whose shapes (less the first dim) it takes.
-    """
-
-    def __init__(self, capacity: int, like: Sequences) -> None:
-        self.data = Sequences(**{k: v.new_zeros((capacity, *v.shape[1:])) for k, v in like.tensors().items()})
-        self.capacity, self.size, self.next = capacity, 0, 0
-
-    def add(self, seqs: Sequences) -> None:
-        """Copies ``seqs`` (all ``B``) in, overwriting the oldest."""
-        n = seqs.own.shape[0]
-        idx = (self.next + torch.arange(n, device=self.data.own.device)) % self.capacity
-        for k, v in seqs.tensors().items():
-            getattr(self.data, k)[idx] = v
-        self.next = (self.next + n) % self.capacity
-        self.size = min(self.size + n, self.capacity)
-
-    def sample(self, batch: int, rng: np.random.Generator) -> dict[str, Tensor]:
-        """``batch`` sequences drawn uniformly with replacement, as a dict of ``(batch, ...)`` tensors."""
-        idx = on_device(rng.integers(0, self.size, batch), self.data.own.device)
-        return {k: v[idx] for k, v in self.data.tensors().items()}
-
-
 # ============================================================================ rollout
-@torch.inference_mode()
-def collect(runner: Runner, actor: AgentNet, seqs: Sequences, burn_in: int, std: float, noise: Tensor,
-            correlation: float, on_step: Callable[[int], None] | None = None) -> RolloutStats:
-    """Fills steps ``burn_in .. S-1`` of ``seqs`` (and the observation after them), continuing ``runner``'s
-    episodes. The move is ``tanh(move_mean) + std · noise``, clipped, where ``noise (B·N, 2)``, a unit-variance
-    AR(1) process of ``correlation``, is advanced in place. ``on_step(t)`` is called after every env step."""
-    env, N = runner.env, runner.env.num_agents
-    B, S = seqs.own.shape[:2]
-    S -= 1
-    stats = RolloutStats.for_env(env)
-    obs, hidden, starts = runner.obs, runner.hidden, runner.starts
-    # the learner's device: the env's arrays cross to it once per step (not at all from a world on that device),
-    # the actions back; the episode flags also come to the host, where the bookkeeping is
-    dev = seqs.own.device
+class NoisyMoves:
+    """MADDPG's exploration (a ``collector.Explore``): the move is ``tanh(move_mean) + std · noise``, clipped, where
+    ``noise (B·N, 2)``, a unit-variance AR(1) process of ``correlation``, is advanced in place; the engagement is
+    sampled from the masked categorical, which Gumbel-max also samples."""
 
-    def record(t: int) -> None:
-        state = env.state()
-        state_rows = torch.as_tensor(state["entities"])
-        sensed = torch.as_tensor(obs["entity_mask"])
-        if not torch.equal(torch.as_tensor(obs["entities"]), state_rows * sensed.unsqueeze(-1)):
-            raise RuntimeError("the observation's entity rows are not the state's rows times the sensing mask; "
-                               "the replay buffer relies on that to store only the state")
-        seqs.own[:, t] = torch.as_tensor(obs["own"])
-        seqs.entities[:, t] = state_rows
-        seqs.entity_mask[:, t] = sensed
-        seqs.engage_mask[:, t] = torch.as_tensor(obs["engage_mask"])
-        seqs.starts[:, t] = torch.as_tensor(starts)
-        seqs.hidden[:, t] = hidden.view(B, N, -1)
-        seqs.active[:, t] = torch.as_tensor(obs["alive"])
+    def __init__(self, actor: AgentNet, num_agents: int, std: float, noise: Tensor, correlation: float) -> None:
+        self.actor, self.num_agents, self.std, self.noise, self.correlation = actor, num_agents, std, noise, correlation
 
-    with acting_threads(dev):
-        for t in range(burn_in, S):
-            t0 = time.perf_counter()
-            record(t)
-            step = act(actor, obs_tensors(obs, dev), hidden, deterministic=True)
-            eps = torch.randn(noise.shape, generator=runner.gen, device=dev)
-            noise.mul_(correlation).add_(math.sqrt(1.0 - correlation**2) * eps)
-            move = (step.action.move + std * noise).clamp(-1.0, 1.0)
-            engage = step.dist.sample(runner.gen).engage  # the masked categorical, which Gumbel-max also samples
-            seqs.move[:, t] = move.view(B, N, -1)
-            seqs.engage[:, t] = engage.view(B, N)
-            t1 = time.perf_counter()
-            obs, reward, terminated, _, info = env.step(seqs.move[:, t], seqs.engage[:, t])
-            stats.env_s += time.perf_counter() - t1
-            stats.inference_s += t1 - t0
-            done, faulted, terminated = host(info["episode_done"]), host(info["physics_faults"]), host(terminated)
-            seqs.reward[:, t] = torch.as_tensor(reward[:, 0])
-            seqs.terminated[:, t] = torch.as_tensor(terminated[:, 0] & done)
-            seqs.truncated[:, t] = torch.as_tensor(done & ~terminated[:, 0])
-            seqs.active[on_device(faulted, dev), t] = False
-            stats.invalid_engagements += int(info["invalid_engagements"].sum())
-            stats.physics_faults += int(faulted.sum())
-            if done.any():
-                stats.add_ended(info, np.flatnonzero(done))
-            hidden = reset_hidden(step.out.hidden, done, N)
-            starts = done
-            if on_step is not None:
-                on_step(t)
-    record(S)
-    runner.obs, runner.hidden, runner.starts = obs, hidden, starts
-    return stats
+    def __call__(self, inputs: dict[str, Tensor], hidden: Tensor, generator: torch.Generator
+                 ) -> tuple[Acted, Tensor, Tensor]:
+        step = act(self.actor, inputs, hidden, deterministic=True)
+        eps = torch.randn(self.noise.shape, generator=generator, device=self.noise.device)
+        self.noise.mul_(self.correlation).add_(math.sqrt(1.0 - self.correlation**2) * eps)
+        move = (step.action.move + self.std * self.noise).clamp(-1.0, 1.0)
+        engage = step.dist.sample(generator).engage
+        return step, move.view(-1, self.num_agents, 2), engage.view(-1, self.num_agents)
 
 
 # ============================================================================ update
@@ -548,7 +412,8 @@ class MADDPG:
         # ---- rollout into the replay buffer
         std = noise_std(cfg, (iteration - 1) * self.steps_per_iteration)
         self.actor.eval()
-        stats = collect(self.runner, self.actor, self.pending, cfg.burn_in, std, self.noise, cfg.noise_correlation,
+        explore = NoisyMoves(self.actor, N, std, self.noise, cfg.noise_correlation)
+        stats = collect(self.runner, explore, self.pending, range(cfg.burn_in, cfg.burn_in + cfg.sequence_length),
                         on_step=lambda _t: on_env_steps(B))
         self.replay.add(self.pending)
         self.pending.shift(cfg.sequence_length)

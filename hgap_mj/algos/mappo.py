@@ -63,15 +63,15 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from hgap_mj.algos.acting import RolloutStats, Runner, act, acting_threads, on_device, reset_hidden
+from hgap_mj.algos.acting import Acted, RolloutStats, Runner, act, on_device
 from hgap_mj.algos.buffers import Rollout, compute_gae, minibatch_units
+from hgap_mj.algos.collector import Explore, collect
 from hgap_mj.algos.checkpoint import CheckpointError, load_weights, observation_space, restoring
 from hgap_mj.algos.data_parallel import GradientHelpers
 from hgap_mj.algos.distributed import import_ray, shard_sizes, start_workers, worker_seed
 from hgap_mj.algos.experiment import ExperimentConfig
 from hgap_mj.algos.normalizers import ValueNorm, normalize_advantages
 from hgap_mj.env import TaskSpec, VecEnv
-from hgap_mj.arrays import host
 from hgap_mj.nets import AgentNet, HybridActionDist, ValueCritic, build_agent, build_critic
 from hgap_mj.nets.base import unroll_steps
 
@@ -218,66 +218,21 @@ def critic_values(critic: ValueCritic, own: Tensor, entities: Tensor, batch: int
 
 
 # ============================================================================ rollout
-@torch.inference_mode()
+def sampled_policy(actor: AgentNet, num_agents: int) -> Explore:
+    """MAPPO's exploration (a ``collector.Explore``): the stochastic policy's own samples."""
+    def explore(inputs: dict[str, Tensor], hidden: Tensor, generator: torch.Generator) -> tuple[Acted, Tensor, Tensor]:
+        step = act(actor, inputs, hidden, deterministic=False, generator=generator)
+        return step, step.action.move.view(-1, num_agents, 2), step.action.engage.view(-1, num_agents)
+    return explore
+
+
 def collect_rollout(runner: Runner, actor: AgentNet, buf: Rollout,
                     on_step: Callable[[int], None] | None = None) -> RolloutStats:
-    """Fills ``buf`` with ``T`` steps of the stochastic policy, continuing ``runner``'s episodes.
+    """Fills ``buf`` with ``T`` steps of the stochastic policy, continuing ``runner``'s episodes (``collector``).
 
     ``on_step(t)`` is called after every env step (the progress bar; tests inject faults with it).
     """
-    env, T, B, N = runner.env, buf.length, runner.env.num_envs, runner.env.num_agents
-    # the learner's device: the env's arrays cross to it once per step (not at all from a world on that device),
-    # the actions back; the episode flags also come to the host, where the bookkeeping is
-    dev = buf.own.device
-    stats = RolloutStats.for_env(env)
-    obs, hidden, starts = runner.obs, runner.hidden, runner.starts
-    state = env.state()
-    with acting_threads(dev):
-        for t in range(T):
-            t0 = time.perf_counter()
-            for key in ("own", "entities", "entity_mask", "engage_mask"):
-                getattr(buf, key)[t] = torch.as_tensor(obs[key])
-            buf.active[t] = torch.as_tensor(obs["alive"])
-            buf.starts[t] = torch.as_tensor(starts)
-            buf.state_own[t] = torch.as_tensor(state["own"])
-            buf.state_entities[t] = torch.as_tensor(state["entities"])
-            buf.hidden[t] = hidden.view(B, N, -1)
-            acted_on = {k: getattr(buf, k)[t].flatten(0, 1) for k in ("own", "entities", "entity_mask", "engage_mask")}
-            step = act(actor, acted_on, hidden, deterministic=False, generator=runner.gen)  # one host-to-device copy
-            action = step.action
-            buf.logp[t] = step.dist.log_prob(action.move_raw, action.engage).total.view(B, N)
-            buf.move[t] = action.move_raw.view(B, N, -1)
-            buf.engage[t] = action.engage.view(B, N)
-            t1 = time.perf_counter()
-            obs, reward, terminated, _, info = env.step(action.move.view(B, N, -1), buf.engage[t])
-            state = env.state()
-            stats.env_s += time.perf_counter() - t1
-            stats.inference_s += t1 - t0
-            done, faulted, terminated = host(info["episode_done"]), host(info["physics_faults"]), host(terminated)
-            buf.reward[t] = torch.as_tensor(reward)
-            buf.done[t] = torch.as_tensor(done)
-            buf.terminated[t] = torch.as_tensor(terminated[:, 0] & done)
-            if faulted.any():  # the step's outcome is not physics: no advantage, no loss, no statistics
-                buf.active[t, on_device(faulted, dev)] = False
-                stats.faults.append((t, np.flatnonzero(faulted)))
-            stats.invalid_engagements += int(info["invalid_engagements"].sum())
-            stats.physics_faults += int(faulted.sum())
-            if done.any():
-                ids = np.flatnonzero(done)
-                truncated = np.flatnonzero(done & ~terminated[:, 0] & ~faulted)
-                if truncated.size:
-                    final = info["final_state"]
-                    stats.finals.append((t, truncated, on_device(final["own"][truncated], dev),
-                                         on_device(final["entities"][truncated], dev)))
-                stats.add_ended(info, ids)
-            hidden = reset_hidden(step.out.hidden, done, N)
-            starts = done
-            if on_step is not None:
-                on_step(t)
-    buf.state_own[T] = torch.as_tensor(state["own"])
-    buf.state_entities[T] = torch.as_tensor(state["entities"])
-    runner.obs, runner.hidden, runner.starts = obs, hidden, starts
-    return stats
+    return collect(runner, sampled_policy(actor, runner.env.num_agents), buf, range(buf.length), on_step)
 
 
 # ============================================================================ distributed rollouts (distributed=ray)
