@@ -1,17 +1,26 @@
 """Ray rollout workers (``distributed=ray``): K Ray actors step a shard of the arenas each, one learner updates.
 
-An algorithm that supports it (MAPPO) defines the worker class; this module starts K of them on Ray (a local
-instance, or the cluster at ``ray.address``), splits the ``num_envs`` arenas between them and seeds them:
-worker 0 exactly as the plain run's env and sampling, so that one worker reproduces the plain run, and each
-further worker from its own stream. Each worker takes one CPU, with one mujoco and one torch thread.
+Every algorithm runs on them: it supplies a ``Collection`` (how one worker collects its arenas with the shared
+collector, and what it sends back); this module starts K generic ``RolloutWorker``s on Ray (a local instance, or
+the cluster at ``ray.address``), splits the ``num_envs`` arenas between them and seeds them: worker 0 exactly as
+the plain run's env and sampling, so that one worker reproduces the plain run, and each further worker from its
+own stream. Each worker takes one CPU, with one mujoco and one torch thread. ``RayRollouts`` is the learner's
+side: it sends the actor's weights, and fills the learner's sample store with the shards side by side.
 """
 
 from __future__ import annotations
 
 import os
-from typing import Any
+import warnings
+from typing import Any, Protocol
 
 import numpy as np
+import torch
+
+from hgap_mj.algos.acting import RolloutStats
+from hgap_mj.algos.checkpoint import CheckpointError
+from hgap_mj.env import TaskSpec, VecEnv
+from hgap_mj.nets import AgentNet
 
 READY_TIMEOUT_S = 300.0
 """How long the workers may take to start (import torch and mujoco, build their env) before the run gives up."""
@@ -73,3 +82,85 @@ def start_workers(worker_cls: type, address: str | None, shards: list[int], *arg
                            f"{READY_TIMEOUT_S:.0f} s; the Ray cluster has {cpus:g} CPUs. Use fewer num_workers or "
                            "a larger cluster (ray.address)") from None
     return workers
+
+
+class Collection(Protocol):
+    """One algorithm's rollouts of a worker's arenas, built on the worker (``cls(cfg, env, seed)``): its actor
+    (whose weights come from the learner before every rollout), its ``Runner`` and whatever else its exploration
+    keeps between rollouts."""
+
+    arena_axis: int
+    """The arena axis of every field ``collect`` returns (and of the learner's sample store)."""
+    actor: AgentNet
+
+    def collect(self, **params: Any) -> tuple[dict[str, np.ndarray], RolloutStats]:
+        """One rollout (``params``: the learner's per-iteration settings): the sample store's fields and statistics."""
+        ...
+
+    def state_dict(self) -> dict[str, Any]:
+        """What a checkpoint needs to continue this worker's rollouts exactly."""
+        ...
+
+    def load_state_dict(self, state: dict[str, Any]) -> None: ...
+
+
+class RolloutWorker:
+    """A rollout worker (a Ray actor on one CPU): a ``VecEnv`` of ``num_envs`` arenas seeded by ``worker_seed``, and
+    the algorithm's ``Collection`` of them."""
+
+    def __init__(self, num_envs: int, worker: int, collection: type[Collection], cfg: Any) -> None:
+        torch.set_num_threads(1)  # one CPU per worker
+        seed = worker_seed(cfg.seed, worker)
+        env = VecEnv(TaskSpec.from_config(cfg.task), num_envs, 1, seed=seed)
+        self.collection = collection(cfg, env, seed)
+
+    def ready(self) -> bool:
+        return True
+
+    def collect(self, weights: dict[str, torch.Tensor], params: dict[str, Any]
+                ) -> tuple[dict[str, np.ndarray], RolloutStats]:
+        """One rollout of this worker's arenas with the learner's ``weights``."""
+        actor = self.collection.actor
+        actor.load_state_dict(weights)
+        actor.eval()
+        return self.collection.collect(**params)
+
+    def state_dict(self) -> dict[str, Any]:
+        return self.collection.state_dict()
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        self.collection.load_state_dict(state)
+
+
+class RayRollouts:
+    """The learner's side of ``distributed=ray``: ``cfg.num_workers`` ``RolloutWorker``s, each stepping a shard of
+    the ``num_envs`` arenas, whose rollouts fill the learner's sample store side by side (worker k's arenas from
+    ``offsets[k]`` on, along the collection's ``arena_axis``)."""
+
+    def __init__(self, collection: type[Collection], cfg: Any, num_envs: int) -> None:
+        shards = shard_sizes(num_envs, cfg.num_workers)
+        self.offsets = np.cumsum([0, *shards])[:-1].tolist()
+        self.axis = collection.arena_axis
+        self.workers = start_workers(RolloutWorker, cfg.ray.address, shards, collection, cfg)
+
+    def collect(self, actor: AgentNet, store: Any, **params: Any) -> RolloutStats:
+        """Sends ``actor``'s weights (and ``params``) to every worker, runs their rollouts in parallel and fills the
+        fields of ``store`` they return."""
+        ray = import_ray()
+        weights = ray.put({k: v.detach().cpu() for k, v in actor.state_dict().items()})
+        results = ray.get([w.collect.remote(weights, params) for w in self.workers])
+        with warnings.catch_warnings():  # Ray's arrays are read-only shared memory; they are only copied from
+            warnings.filterwarnings("ignore", "The given NumPy array is not writable")
+            for (fields, _), b0 in zip(results, self.offsets, strict=True):
+                for k, v in fields.items():
+                    getattr(store, k).narrow(self.axis, b0, v.shape[self.axis]).copy_(torch.from_numpy(v))
+        return RolloutStats.joined([stats for _, stats in results], self.offsets)
+
+    def state_dict(self) -> dict[str, Any]:
+        return {"workers": import_ray().get([w.state_dict.remote() for w in self.workers])}
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        if len(state["workers"]) != len(self.workers):
+            raise CheckpointError(f"the checkpoint holds {len(state['workers'])} rollout workers' state, this run "
+                                  f"has {len(self.workers)}; resume with num_workers={len(state['workers'])}")
+        import_ray().get([w.load_state_dict.remote(s) for w, s in zip(self.workers, state["workers"], strict=True)])

@@ -57,10 +57,11 @@ import torch
 from torch import Tensor
 from torch.nn import functional as F
 
-from hgap_mj.algos.acting import Acted, Runner, act
+from hgap_mj.algos.acting import Acted, RolloutStats, Runner, act
 from hgap_mj.algos.buffers import SequenceReplay, Sequences
 from hgap_mj.algos.checkpoint import load_weights, observation_space, restoring
 from hgap_mj.algos.collector import collect
+from hgap_mj.algos.distributed import RayRollouts
 from hgap_mj.algos.experiment import ExperimentConfig
 from hgap_mj.algos.normalizers import masked_mean
 from hgap_mj.env import VecEnv
@@ -130,8 +131,6 @@ class MADDPGConfig(ExperimentConfig):
         """
         super().validate()
         need = self.require
-        need(self.distributed == "none", "distributed=ray runs MAPPO's rollouts on Ray workers; MADDPG collects in "
-             "the learner's process: drop distributed (and num_workers)")
         for name in ("n_step", "sequence_length", "buffer_size", "batch_size", "updates_per_iteration",
                      "learning_starts", "noise_decay_steps"):
             need(getattr(self, name) >= 1, f"{name} must be >= 1, got {getattr(self, name)}")
@@ -170,13 +169,19 @@ class Nets:
     target_critic: JointQCritic
 
 
+def build_actor(cfg: MADDPGConfig, env: VecEnv) -> AgentNet:
+    """The shared actor (``cfg.model``) for ``env``'s sizes, on the CPU."""
+    space = observation_space(env.own_dim, env.num_entities, env.entity_dim)
+    model = {k: v for k, v in cfg.model.items() if k != "name"}
+    return build_agent(cfg.model["name"], space, feature_names=env.feature_names(), **model)
+
+
 def build_nets(cfg: MADDPGConfig, env: VecEnv) -> Nets:
     """Actor (``cfg.model``), joint-action critic (``cfg.critic``) and copies of both as targets, on ``cfg.device``
     (initialised on the CPU, so every device starts from the same weights)."""
     space = observation_space(env.own_dim, env.num_entities, env.entity_dim)
-    model = {k: v for k, v in cfg.model.items() if k != "name"}
     crit = {k: v for k, v in cfg.critic.items() if k != "name"}
-    actor = build_agent(cfg.model["name"], space, feature_names=env.feature_names(), **model)
+    actor = build_actor(cfg, env)
     critic = build_joint_q_critic(cfg.critic["name"], space, feature_names=env.feature_names(), **crit)
     device = torch.device(cfg.device)
     actor, critic = actor.to(device), critic.to(device)
@@ -251,6 +256,39 @@ class NoisyMoves:
         move = (step.action.move + self.std * self.noise).clamp(-1.0, 1.0)
         engage = step.dist.sample(generator).engage
         return step, move.view(-1, self.num_agents, 2), engage.view(-1, self.num_agents)
+
+
+class SequenceCollection:
+    """MADDPG on a Ray rollout worker (a ``distributed.Collection``): ``sequence_length`` steps of the worker's
+    arenas into its own pending ``Sequences`` (whose burn-in is its previous rollout's last steps) with its own
+    exploration noise; it sends back the whole sequences, which the learner adds to its replay."""
+
+    arena_axis = 0
+
+    def __init__(self, cfg: MADDPGConfig, env: VecEnv, seed: int) -> None:
+        self.cfg = cfg
+        self.actor = build_actor(cfg, env)
+        self.runner = Runner.start(env, self.actor, seed)
+        self.pending = Sequences.allocate(env.num_envs, cfg.burn_in + cfg.sequence_length, env.num_agents,
+                                          env.num_entities, env.own_dim, env.entity_dim, self.actor.hidden_dim)
+        self.noise = torch.randn(env.num_envs * env.num_agents, 2, generator=self.runner.gen)
+
+    def collect(self, std: float) -> tuple[dict[str, np.ndarray], RolloutStats]:
+        cfg = self.cfg
+        explore = NoisyMoves(self.actor, self.runner.env.num_agents, std, self.noise, cfg.noise_correlation)
+        stats = collect(self.runner, explore, self.pending, range(cfg.burn_in, cfg.burn_in + cfg.sequence_length))
+        fields = {k: v.numpy().copy() for k, v in self.pending.tensors().items()}  # before the shift below
+        self.pending.shift(cfg.sequence_length)
+        return fields, stats
+
+    def state_dict(self) -> dict[str, Any]:
+        return {**self.runner.state_dict(), "pending": self.pending.tensors(), "noise": self.noise.clone()}
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        self.runner.load_state_dict(state)
+        for k, v in self.pending.tensors().items():
+            v.copy_(state["pending"][k])
+        self.noise.copy_(state["noise"])
 
 
 # ============================================================================ update
@@ -387,13 +425,19 @@ class MADDPG:
         self.actor, self.critic = self.nets.actor, self.nets.critic
         self.opt = Optimisers(torch.optim.Adam(self.actor.parameters(), lr=cfg.lr_actor, eps=cfg.adam_eps),
                               torch.optim.Adam(self.critic.parameters(), lr=cfg.lr_critic, eps=cfg.adam_eps))
-        self.runner = Runner.start(env, self.actor, cfg.seed)
+        self.num_envs, self.num_agents = env.num_envs, env.num_agents
+        # the arenas are stepped here (runner, with its exploration noise), or by Ray workers that never touch ``env``
+        # and keep their own (workers)
+        local = cfg.distributed == "none"
+        self.runner = Runner.start(env, self.actor, cfg.seed) if local else None
+        self.workers = RayRollouts(SequenceCollection, cfg, env.num_envs) if not local else None
         # the sequences being collected; their burn-in is the previous rollout's last steps
         self.pending = Sequences.allocate(env.num_envs, cfg.burn_in + cfg.sequence_length, env.num_agents,
                                           env.num_entities, env.own_dim, env.entity_dim, self.actor.hidden_dim,
                                           cfg.device)
         self.replay = SequenceReplay(cfg.buffer_size, self.pending)
-        self.noise = torch.randn(env.num_envs * env.num_agents, 2, generator=self.runner.gen, device=cfg.device)
+        self.noise = (torch.randn(env.num_envs * env.num_agents, 2, generator=self.runner.gen, device=cfg.device)
+                      if local else torch.zeros(0, 2))
         self.steps_per_iteration = cfg.sequence_length * env.num_envs
         per_seq = self.replay.data.nbytes / cfg.buffer_size
         print(f"maddpg replay buffer: {cfg.buffer_size} sequences of {cfg.burn_in}+{cfg.sequence_length} steps × "
@@ -402,8 +446,7 @@ class MADDPG:
 
     def iteration(self, iteration: int, num_iterations: int, on_env_steps: Callable[[int], None]) -> dict[str, float]:
         """Rollout into the replay buffer, then ``updates_per_iteration`` updates; returns ``METRICS``."""
-        cfg, nets, B = self.cfg, self.nets, self.runner.env.num_envs
-        N = self.runner.env.num_agents
+        cfg, nets, B, N = self.cfg, self.nets, self.num_envs, self.num_agents
         it_start = time.perf_counter()
         if iteration == 1:  # targets start as the online nets, after init_from may have loaded the actor
             polyak_update(nets.target_actor, nets.actor, 1.0)
@@ -412,9 +455,13 @@ class MADDPG:
         # ---- rollout into the replay buffer
         std = noise_std(cfg, (iteration - 1) * self.steps_per_iteration)
         self.actor.eval()
-        explore = NoisyMoves(self.actor, N, std, self.noise, cfg.noise_correlation)
-        stats = collect(self.runner, explore, self.pending, range(cfg.burn_in, cfg.burn_in + cfg.sequence_length),
-                        on_step=lambda _t: on_env_steps(B))
+        if self.workers is None:
+            explore = NoisyMoves(self.actor, N, std, self.noise, cfg.noise_correlation)
+            stats = collect(self.runner, explore, self.pending, range(cfg.burn_in, cfg.burn_in + cfg.sequence_length),
+                            on_step=lambda _t: on_env_steps(B))
+        else:
+            stats = self.workers.collect(self.actor, self.pending, std=std)
+            on_env_steps(cfg.sequence_length * B)
         self.replay.add(self.pending)
         self.pending.shift(cfg.sequence_length)
 
@@ -444,6 +491,10 @@ class MADDPG:
     def close(self) -> None:
         """Nothing to release: MADDPG learns in this process."""
 
+    def rollouts(self) -> Runner | RayRollouts:
+        """What steps the arenas: the local runner, or the Ray workers (whose state is saved in its place)."""
+        return self.runner if self.workers is None else self.workers
+
     def state_dict(self) -> dict[str, Any]:
         """Critic, targets, optimisers, the rollout state, the pending sequences and the exploration noise
         (``state_keys``); not the
@@ -451,7 +502,7 @@ class MADDPG:
         return {"critic_state": self.critic.state_dict(), "target_actor": self.nets.target_actor.state_dict(),
                 "target_critic": self.nets.target_critic.state_dict(),
                 "actor_optim": self.opt.actor.state_dict(), "critic_optim": self.opt.critic.state_dict(),
-                "runner": self.runner.state_dict(), "pending": self.pending.tensors(), "noise": self.noise.clone()}
+                "runner": self.rollouts().state_dict(), "pending": self.pending.tensors(), "noise": self.noise.clone()}
 
     def load_state_dict(self, state: dict[str, Any], path: Path) -> None:
         """Restores ``state_dict()`` from a checkpoint of this run; the replay buffer starts empty.
@@ -465,7 +516,7 @@ class MADDPG:
         with restoring(path, "optimiser or rollout state"):
             self.opt.actor.load_state_dict(state["actor_optim"])
             self.opt.critic.load_state_dict(state["critic_optim"])
-            self.runner.load_state_dict(state["runner"])
+            self.rollouts().load_state_dict(state["runner"])
             for k, v in self.pending.tensors().items():
                 v.copy_(state["pending"][k])
             self.noise.copy_(state["noise"])

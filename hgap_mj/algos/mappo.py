@@ -43,7 +43,7 @@ Details, after the MAPPO reference implementation (``marlbenchmark/on-policy``):
   parameters in shared memory; the main process adds their gradients to its own slice's in a fixed order,
   clips and steps. Each loss term is a sum over a slice divided by the whole minibatch's count, so the slices
   add up to the minibatch (up to float rounding; a seed still fixes every bit).
-* **Distributed rollouts** (``distributed=ray num_workers=K``): K Ray actors (``RolloutWorker``) step a shard of
+* **Distributed rollouts** (``distributed=ray num_workers=K``): K Ray actors (``RolloutCollection``) step a shard of
   the arenas each, with a CPU copy of the actor that takes the learner's weights before every rollout; their
   rollouts fill the learner's buffer side by side, and everything after the rollout is unchanged. Worker 0 is
   seeded as the plain run, so one worker reproduces the plain run exactly.
@@ -53,7 +53,6 @@ from __future__ import annotations
 
 import math
 import time
-import warnings
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -66,12 +65,12 @@ from torch import Tensor
 from hgap_mj.algos.acting import Acted, RolloutStats, Runner, act, on_device
 from hgap_mj.algos.buffers import Rollout, compute_gae, minibatch_units
 from hgap_mj.algos.collector import Explore, collect
-from hgap_mj.algos.checkpoint import CheckpointError, load_weights, observation_space, restoring
+from hgap_mj.algos.checkpoint import load_weights, observation_space, restoring
 from hgap_mj.algos.data_parallel import GradientHelpers
-from hgap_mj.algos.distributed import import_ray, shard_sizes, start_workers, worker_seed
+from hgap_mj.algos.distributed import RayRollouts
 from hgap_mj.algos.experiment import ExperimentConfig
 from hgap_mj.algos.normalizers import ValueNorm, normalize_advantages
-from hgap_mj.env import TaskSpec, VecEnv
+from hgap_mj.env import VecEnv
 from hgap_mj.nets import AgentNet, HybridActionDist, ValueCritic, build_agent, build_critic
 from hgap_mj.nets.base import unroll_steps
 
@@ -236,74 +235,30 @@ def collect_rollout(runner: Runner, actor: AgentNet, buf: Rollout,
 
 
 # ============================================================================ distributed rollouts (distributed=ray)
-WORKER_FIELDS = ("own", "entities", "entity_mask", "engage_mask", "active", "starts", "hidden", "move", "engage",
-                 "logp", "reward", "done", "terminated", "state_own", "state_entities")
-"""The rollout fields a worker fills; the learner computes the values, advantages and returns."""
+class RolloutCollection:
+    """MAPPO on a Ray rollout worker (a ``distributed.Collection``): ``rollout_length`` steps of the worker's arenas
+    into its own ``Rollout``, of which it sends back what the workers fill (the learner computes the values,
+    advantages and returns)."""
 
+    arena_axis = 1
+    fields = ("own", "entities", "entity_mask", "engage_mask", "active", "starts", "hidden", "move", "engage",
+              "logp", "reward", "done", "terminated", "state_own", "state_entities")
 
-class RolloutWorker:
-    """A rollout worker of ``distributed=ray`` (a Ray actor on one CPU): a ``VecEnv`` of ``num_envs`` arenas, a CPU
-    copy of the actor and their ``Runner``, seeded by ``worker_seed``. Each iteration it takes the learner's
-    weights and runs ``collect_rollout`` on its arenas."""
-
-    def __init__(self, num_envs: int, worker: int, cfg: MAPPOConfig) -> None:
-        torch.set_num_threads(1)  # one CPU per worker
-        seed = worker_seed(cfg.seed, worker)
-        task = TaskSpec.from_config(cfg.task)
-        env = VecEnv(task, num_envs, 1, seed=seed)
-        self.actor = build_actor(cfg, env)  # its weights come from the learner before every rollout
+    def __init__(self, cfg: MAPPOConfig, env: VecEnv, seed: int) -> None:
+        self.actor = build_actor(cfg, env)
         self.runner = Runner.start(env, self.actor, seed)
-        self.buf = Rollout.allocate(cfg.rollout_length, num_envs, env.num_agents, env.num_entities, env.own_dim,
+        self.buf = Rollout.allocate(cfg.rollout_length, env.num_envs, env.num_agents, env.num_entities, env.own_dim,
                                     env.entity_dim, self.actor.hidden_dim)
 
-    def ready(self) -> bool:
-        return True
-
-    def collect(self, weights: dict[str, Tensor]) -> tuple[dict[str, np.ndarray], RolloutStats]:
-        """One rollout of this worker's arenas with ``weights``: the ``WORKER_FIELDS`` and its statistics."""
-        self.actor.load_state_dict(weights)
-        self.actor.eval()
+    def collect(self) -> tuple[dict[str, np.ndarray], RolloutStats]:
         stats = collect_rollout(self.runner, self.actor, self.buf)
-        return {k: getattr(self.buf, k).numpy() for k in WORKER_FIELDS}, stats
+        return {k: getattr(self.buf, k).numpy() for k in self.fields}, stats
 
     def state_dict(self) -> dict[str, Any]:
         return self.runner.state_dict()
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         self.runner.load_state_dict(state)
-
-
-class RayRollouts:
-    """The learner's side of ``distributed=ray``: ``cfg.num_workers`` ``RolloutWorker``s, each stepping a shard of
-    the ``num_envs`` arenas, whose rollouts fill the learner's buffer side by side (worker k's arenas from
-    ``offsets[k]`` on)."""
-
-    def __init__(self, cfg: MAPPOConfig, num_envs: int) -> None:
-        shards = shard_sizes(num_envs, cfg.num_workers)
-        self.offsets = np.cumsum([0, *shards])[:-1].tolist()
-        self.workers = start_workers(RolloutWorker, cfg.ray.address, shards, cfg)
-
-    def collect(self, actor: AgentNet, buf: Rollout) -> RolloutStats:
-        """Sends ``actor``'s weights to every worker, runs their rollouts in parallel and fills ``buf``."""
-        ray = import_ray()
-        weights = ray.put({k: v.detach().cpu() for k, v in actor.state_dict().items()})
-        results = ray.get([w.collect.remote(weights) for w in self.workers])
-        with warnings.catch_warnings():  # Ray's arrays are read-only shared memory; they are only copied from
-            warnings.filterwarnings("ignore", "The given NumPy array is not writable")
-            for (fields, _), b0 in zip(results, self.offsets, strict=True):
-                for k, v in fields.items():
-                    x = getattr(buf, k)
-                    x[:, b0:b0 + v.shape[1]] = torch.from_numpy(v).to(x.device)
-        return RolloutStats.joined([stats for _, stats in results], self.offsets)
-
-    def state_dict(self) -> dict[str, Any]:
-        return {"workers": import_ray().get([w.state_dict.remote() for w in self.workers])}
-
-    def load_state_dict(self, state: dict[str, Any]) -> None:
-        if len(state["workers"]) != len(self.workers):
-            raise CheckpointError(f"the checkpoint holds {len(state['workers'])} rollout workers' state, this run "
-                                  f"has {len(self.workers)}; resume with num_workers={len(state['workers'])}")
-        import_ray().get([w.load_state_dict.remote(s) for w, s in zip(self.workers, state["workers"], strict=True)])
 
 
 # ============================================================================ targets
@@ -498,7 +453,7 @@ class MAPPO:
         self.num_envs, self.num_agents, self.num_entities = env.num_envs, env.num_agents, env.num_entities
         # the arenas are stepped here (runner), or by Ray workers (workers) that never touch ``env``
         self.runner = Runner.start(env, self.actor, cfg.seed) if cfg.distributed == "none" else None
-        self.workers = RayRollouts(cfg, env.num_envs) if cfg.distributed == "ray" else None
+        self.workers = RayRollouts(RolloutCollection, cfg, env.num_envs) if cfg.distributed == "ray" else None
         self.buf = Rollout.allocate(cfg.rollout_length, env.num_envs, env.num_agents, env.num_entities, env.own_dim,
                                     env.entity_dim, self.actor.hidden_dim, device)
         self.steps_per_iteration = cfg.rollout_length * env.num_envs

@@ -99,8 +99,8 @@ def bench_ray(task: str, workers: list[int], rounds: int, rollout_length: int = 
     count, interleaved; and the machine's ceiling (``processes_speedup``, ``process_steps`` env steps each)."""
     import hgap_mj
     from hgap_mj.algos.buffers import Rollout
-    from hgap_mj.algos.distributed import ensure_ray
-    from hgap_mj.algos.mappo import MAPPOConfig, RayRollouts, build_nets
+    from hgap_mj.algos.distributed import RayRollouts, ensure_ray
+    from hgap_mj.algos.mappo import MAPPOConfig, RolloutCollection, build_nets
 
     load_at_start = os.getloadavg()
     print(f"{os.cpu_count()} cores, load average {load_at_start[0]:.2f} (1 min): figures taken beside other jobs "
@@ -112,7 +112,7 @@ def bench_ray(task: str, workers: list[int], rounds: int, rollout_length: int = 
     buf = Rollout.allocate(rollout_length, env.num_envs, env.num_agents, env.num_entities, env.own_dim,
                            env.entity_dim, actor.hidden_dim)
     ensure_ray(None, sum(workers))  # every pool stays up, so that the rounds interleave
-    pools = {k: RayRollouts(c, env.num_envs) for k, c in cfg.items()}
+    pools = {k: RayRollouts(RolloutCollection, c, env.num_envs) for k, c in cfg.items()}
     agent_steps = rollout_length * env.num_envs * env.num_agents
     times: dict[int, list[float]] = {k: [] for k in workers}
     for k in workers:  # warm-up: first resets, allocator pools
