@@ -14,7 +14,7 @@ import types
 import typing
 from typing import Any, Literal, Optional
 
-from hgap_mj.algos.experiment import to_plain
+from hgap_mj.algos.config import to_plain
 from hgap_mj.env import TaskSpec, load_task
 from hgap_mj.nets import AGENTS, CRITICS
 

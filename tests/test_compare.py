@@ -17,7 +17,9 @@ import pytest
 from hydra import compose, initialize_config_dir
 from omegaconf import OmegaConf
 
-from hgap_mj.algos.experiment import TIMING_COLUMNS, to_plain, train
+from hgap_mj.algos.config import to_plain
+
+from hgap_mj.algos.experiment import TIMING_COLUMNS, train
 from train import compare, results
 from train.results import RunCurve
 from train.suite import GridConfig, SuiteConfig, as_dict, cell_dir, parse_shard, plan, shard_cells

@@ -14,10 +14,11 @@ from test_maddpg import tiny_config as maddpg_config
 from test_mappo import tiny_config as mappo_config
 
 import hgap_mj
-from hgap_mj.algos import MADDPG, MAPPO, experiment
+from hgap_mj.algos import MADDPG, MAPPO, runs
 from hgap_mj.algos.checkpoint import CheckpointError, load_checkpoint, policy_from_checkpoint
 from hgap_mj.algos.evaluation import evaluate_policy
-from hgap_mj.algos.experiment import host_copy, train
+from hgap_mj.algos.experiment import train
+from hgap_mj.algos.runs import host_copy
 from hgap_mj.algos.mappo import MAPPOConfig
 
 needs_cuda = pytest.mark.skipif(not torch.cuda.is_available(), reason="needs a CUDA GPU")
@@ -52,11 +53,11 @@ def test_cuda_without_a_gpu_names_the_fix() -> None:
 def test_resume_keeps_the_device_and_runs_older_than_the_key_resume_on_the_cpu() -> None:
     saved = {"seed": 0, "device": "cuda"}
     with pytest.raises(CheckpointError, match="device: 'cuda' \\(run\\) vs 'cpu' \\(now\\)"):
-        experiment.check_resume(saved, {"seed": 0, "device": "cpu"}, Path("last.pt"))
-    experiment.check_resume({"seed": 0}, {"seed": 0, "device": "cpu"}, Path("last.pt"))  # before `device` existed
+        runs.check_resume(saved, {"seed": 0, "device": "cpu"}, Path("last.pt"))
+    runs.check_resume({"seed": 0}, {"seed": 0, "device": "cpu"}, Path("last.pt"))  # before `device` existed
     with pytest.raises(CheckpointError, match="device: not in the run's config .* the run had 'cpu'.* vs 'cuda' "
                                               "\\(now\\): pass device=cpu"):
-        experiment.check_resume({"seed": 0}, {"seed": 0, "device": "cuda"}, Path("last.pt"))
+        runs.check_resume({"seed": 0}, {"seed": 0, "device": "cuda"}, Path("last.pt"))
 
 
 def test_checkpoint_copies_hold_cpu_tensors_that_share_nothing() -> None:

@@ -21,7 +21,8 @@ from nets_helpers import ENTITY_DIM, OWN_DIM, CounterActor, obs_space, randomise
 from run_helpers import interrupt_at, metric_rows
 
 import hgap_mj
-from hgap_mj.algos import experiment, maddpg
+from hgap_mj.algos import config as algo_config
+from hgap_mj.algos import maddpg, runs
 from hgap_mj.algos.acting import Runner
 from hgap_mj.algos.checkpoint import load_checkpoint
 from hgap_mj.algos.experiment import train
@@ -322,7 +323,7 @@ def test_end_to_end_run_writes_a_run_dir_and_train_evaluate_reads_it(tmp_path: P
     assert all(r["stats/skipped_updates"] == "0" for r in rows[1:])
     ckpt = load_checkpoint(run / "checkpoints" / "last.pt")
     assert ckpt["algo"] == "maddpg" and ckpt["critic"]["name"] == "hgap" and ckpt["progress"]["iteration"] == 4
-    assert experiment.default_run_dir("arena_3v3", MADDPG.name, "hgap", 0).parts[:4] == ("runs", "arena_3v3",
+    assert runs.default_run_dir("arena_3v3", MADDPG.name, "hgap", 0).parts[:4] == ("runs", "arena_3v3",
                                                                                        "maddpg", "hgap")
     from train.evaluate import run as evaluate
 
@@ -344,8 +345,8 @@ def test_resume_restores_everything_but_the_replay_buffer(tmp_path: Path) -> Non
     cfg = MADDPGConfig.from_any(tiny_config(part, resume=True))
     env = hgap_mj.make_vec_env("arena_3v3", 2, nthread=1, opponent="static", episode_limit=15)
     algo = MADDPG(cfg, env)
-    resolved = experiment.resolved_config(cfg, env.task, algo.actor, algo.critic)
-    experiment.resume_run(part, algo, resolved)
+    resolved = runs.resolved_config(cfg, env.task, algo.actor, algo.critic)
+    runs.resume_run(part, algo, resolved)
     for name, key in (("actor", "actor"), ("critic", "critic_state"), ("target_actor", "target_actor"),
                       ("target_critic", "target_critic")):
         for k, v in getattr(algo.nets, name).state_dict().items():
@@ -382,7 +383,7 @@ def test_hydra_config_equals_dataclass_defaults() -> None:
     register_configs()
     with initialize_config_dir(version_base=None, config_dir=str(Path(__file__).resolve().parents[1] / "train/conf")):
         cfg = OmegaConf.to_container(compose("maddpg", overrides=["task=arena_3v3", "model=gru"]), resolve=True)
-    defaults = experiment.to_plain(dataclasses.asdict(MADDPGConfig()))
+    defaults = algo_config.to_plain(dataclasses.asdict(MADDPGConfig()))
     assert {k: v for k, v in cfg.items() if k not in GROUPS} == {k: v for k, v in defaults.items() if k not in GROUPS}
     assert cfg["critic"]["name"] == "hgap" and cfg["model"]["name"] == "gru" and cfg["task"]["name"] == "arena_3v3"
 

@@ -18,6 +18,8 @@ from run_helpers import interrupt_at, metric_rows
 from torch import nn
 
 import hgap_mj
+from hgap_mj.algos import config as algo_config
+from hgap_mj.algos import runs
 from hgap_mj.algos import experiment, mappo
 from hgap_mj.algos.acting import RolloutStats, Runner
 from hgap_mj.algos.buffers import Rollout, Sequences, chunk_view, compute_gae, minibatch_units
@@ -442,8 +444,8 @@ def test_run_dir_checkpoint_roundtrip_and_exact_resume(tmp_path: Path) -> None:
 def _save_initial_checkpoint(path: Path, cfg: MAPPOConfig, env) -> MAPPO:
     """Builds MAPPO for ``env`` and saves its iteration-0 checkpoint to ``path``."""
     algo = MAPPO(cfg, env)
-    resolved = experiment.resolved_config(cfg, hgap_mj.load_task(cfg.task["name"]), algo.actor, algo.critic)
-    save_checkpoint(path, experiment.make_checkpoint(resolved, env, algo, {"iteration": 0, "env_steps": 0}))
+    resolved = runs.resolved_config(cfg, hgap_mj.load_task(cfg.task["name"]), algo.actor, algo.critic)
+    save_checkpoint(path, runs.make_checkpoint(resolved, env, algo, {"iteration": 0, "env_steps": 0}))
     return algo
 
 
@@ -492,7 +494,7 @@ def test_transfer_3v3_to_5v5_and_gru_refusal(tmp_path: Path) -> None:
     env5 = hgap_mj.make_vec_env("arena_5v5", 1, nthread=1)
     algo5 = MAPPO(MAPPOConfig.from_any({**cfg.__dict__, "eval": {}}), env5)
     a5 = algo5.actor
-    msg = experiment.transfer_weights(src, env5, algo5)
+    msg = runs.transfer_weights(src, env5, algo5)
     assert "actor loaded" in msg and "critic and value normaliser loaded" in msg
     for k, v in actor.state_dict().items():
         assert torch.equal(v, a5.state_dict()[k])
@@ -685,6 +687,6 @@ def test_an_unguarded_training_script_gets_told_to_guard_its_top_level(tmp_path:
 def test_learn_processes_is_checked(monkeypatch: pytest.MonkeyPatch) -> None:
     with pytest.raises(ValueError, match="learn_processes must be >= 0"):
         MAPPOConfig.from_any({"learn_processes": -1})
-    monkeypatch.setattr(experiment, "device_problem", lambda name: None)  # as on a machine with a GPU
+    monkeypatch.setattr(algo_config, "device_problem", lambda name: None)  # as on a machine with a GPU
     with pytest.raises(ValueError, match="learn_processes=2 splits minibatches between CPU processes"):
         MAPPOConfig(learn_processes=2, device="cuda").validate()

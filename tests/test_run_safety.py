@@ -13,7 +13,8 @@ import yaml
 
 import hgap_mj
 from hgap_mj.algos.checkpoint import MAX_ARCH_SIZE, CheckpointError, load_checkpoint, save_checkpoint
-from hgap_mj.algos.experiment import check_resume, find_run_to_resume, train, transfer_weights
+from hgap_mj.algos.experiment import train
+from hgap_mj.algos.runs import check_resume, find_run_to_resume, transfer_weights
 from hgap_mj.algos.mappo import MAPPO, MAPPOConfig
 from hgap_mj.atomic import atomic_path, atomic_write_text
 from test_mappo import tiny_config

@@ -15,7 +15,8 @@ from omegaconf import OmegaConf
 
 import hgap_mj
 from hgap_mj.algos.checkpoint import CheckpointError
-from hgap_mj.algos.experiment import to_plain, train
+from hgap_mj.algos.config import to_plain
+from hgap_mj.algos.experiment import train
 from hgap_mj.algos.mappo import MAPPO, MAPPOConfig
 from hgap_mj.nets import AGENTS, CRITICS
 from train.config import GROUPS, register_configs

@@ -365,7 +365,7 @@ def test_record_config_composes_to_dataclass_defaults():
     """Hydra composes viz/conf/record.yaml to `RecordCommandConfig`'s defaults, the task group defaulting to arena_5v5."""
     from omegaconf import OmegaConf
 
-    from hgap_mj.algos.experiment import to_plain
+    from hgap_mj.algos.config import to_plain
 
     cfg = OmegaConf.to_container(record_cli.compose_config([]))
     defaults = dataclasses.asdict(record_cli.RecordCommandConfig())

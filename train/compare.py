@@ -42,7 +42,9 @@ from hydra.errors import HydraException
 from omegaconf import DictConfig, ListConfig, OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
-from hgap_mj.algos.experiment import Algorithm, train
+from hgap_mj.algos.config import Algorithm
+
+from hgap_mj.algos.experiment import train
 from hgap_mj.atomic import atomic_write_text
 from hgap_mj.env import TaskSpec
 from train import results

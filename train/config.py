@@ -26,7 +26,7 @@ from typing import Any, Optional
 from hydra.core.config_store import ConfigStore
 from omegaconf import MISSING
 
-from hgap_mj.algos.experiment import Algorithm, EvalConfig
+from hgap_mj.algos.config import Algorithm, EvalConfig
 from hgap_mj.algos.maddpg import MADDPG
 from hgap_mj.algos.mappo import MAPPO
 from hgap_mj.config_nodes import net_node, task_node

@@ -14,7 +14,11 @@ from pathlib import Path
 from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig, OmegaConf
 
-from hgap_mj.algos.experiment import Algorithm, DivergedError, find_run_to_resume, train
+from hgap_mj.algos.config import Algorithm
+
+from hgap_mj.algos.experiment import DivergedError, train
+
+from hgap_mj.algos.runs import find_run_to_resume
 from train.config import GROUPS
 from viz.hooks import EvalRecorder
 

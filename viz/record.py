@@ -194,7 +194,7 @@ def build(cfg: RecordCommandConfig) -> tuple[Any, Policy, str]:
 
     import hgap_mj
     from hgap_mj.algos.checkpoint import load_checkpoint
-    from hgap_mj.algos.experiment import to_plain
+    from hgap_mj.algos.config import to_plain
 
     torch.set_num_threads(cfg.threads)
     ckpt = None
@@ -239,7 +239,7 @@ def build(cfg: RecordCommandConfig) -> tuple[Any, Policy, str]:
 
 def run(cfg: RecordCommandConfig) -> tuple[Path, list[Episode], dict[str, float]]:
     """Checks ``cfg``, prints it in full (task resolved), records, writes; returns path, episodes, timings (s)."""
-    from hgap_mj.algos.experiment import to_plain
+    from hgap_mj.algos.config import to_plain
 
     cfg.check()
     out = check_output_path(cfg.out)

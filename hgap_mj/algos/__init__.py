@@ -3,7 +3,8 @@
 
 from hgap_mj.algos.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
 from hgap_mj.algos.evaluation import EvalResult, evaluate_policy
-from hgap_mj.algos.experiment import EvalConfig, train
+from hgap_mj.algos.config import EvalConfig
+from hgap_mj.algos.experiment import train
 from hgap_mj.algos.maddpg import MADDPG, MADDPGConfig
 from hgap_mj.algos.mappo import MAPPO, MAPPOConfig
 

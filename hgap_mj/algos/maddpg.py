@@ -62,7 +62,7 @@ from hgap_mj.algos.buffers import SequenceReplay, Sequences
 from hgap_mj.algos.checkpoint import load_weights, observation_space, restoring
 from hgap_mj.algos.collector import collect
 from hgap_mj.algos.distributed import RayRollouts
-from hgap_mj.algos.experiment import ExperimentConfig
+from hgap_mj.algos.config import ExperimentConfig
 from hgap_mj.algos.normalizers import masked_mean
 from hgap_mj.env import VecEnv
 from hgap_mj.nets import AgentNet, JointQCritic, build_agent, build_joint_q_critic
@@ -411,7 +411,7 @@ def replay_rng(seed: int, iteration: int) -> np.random.Generator:
 
 
 class MADDPG:
-    """MADDPG as an ``experiment.Algorithm``: what it builds, one iteration, and its checkpointed state."""
+    """MADDPG as an ``config.Algorithm``: what it builds, one iteration, and its checkpointed state."""
 
     name = "maddpg"
     config_cls = MADDPGConfig

@@ -68,7 +68,7 @@ from hgap_mj.algos.collector import Explore, collect
 from hgap_mj.algos.checkpoint import load_weights, observation_space, restoring
 from hgap_mj.algos.data_parallel import GradientHelpers
 from hgap_mj.algos.distributed import RayRollouts
-from hgap_mj.algos.experiment import ExperimentConfig
+from hgap_mj.algos.config import ExperimentConfig
 from hgap_mj.algos.normalizers import ValueNorm, normalize_advantages
 from hgap_mj.env import VecEnv
 from hgap_mj.nets import AgentNet, HybridActionDist, ValueCritic, build_agent, build_critic
@@ -433,7 +433,7 @@ def ppo_update(actor: AgentNet, critic: ValueCritic, opt: Optimisers, value_norm
 
 # ============================================================================ the algorithm
 class MAPPO:
-    """MAPPO as an ``experiment.Algorithm``: what it builds, one iteration, and its checkpointed state."""
+    """MAPPO as an ``config.Algorithm``: what it builds, one iteration, and its checkpointed state."""
 
     name = "mappo"
     config_cls = MAPPOConfig
