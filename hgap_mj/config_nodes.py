@@ -16,6 +16,7 @@ from typing import Any, Literal, Optional
 
 from hgap_mj.algos.config import to_plain
 from hgap_mj.env import TaskSpec, load_task
+from hgap_mj.env.task import legacy_keys
 from hgap_mj.nets import AGENTS, CRITICS
 
 
@@ -58,8 +59,12 @@ def schema(cls_name: str, source: type, values: dict[str, Any], skip: tuple[str,
 
 
 def task_node(name: str) -> Any:
-    """The typed node of preset ``name``: its full TaskSpec as defaults (``name`` included)."""
-    return schema(f"Task_{name}", TaskSpec, to_plain(dataclasses.asdict(load_task(name))))
+    """The typed node of preset ``name``: its full TaskSpec as defaults (``name`` included), and its scenario's flat
+    keys of earlier versions at null (``task.spread_radius=0.3`` still sets ``task.rules.radius``)."""
+    task = load_task(name)
+    node = schema(f"Task_{name}", TaskSpec, to_plain(dataclasses.asdict(task)))
+    legacy = [(key, Optional[Any], dataclasses.field(default=None)) for key in legacy_keys(task.scenario)]
+    return dataclasses.make_dataclass(f"Task_{name}", legacy, bases=(type(node),))()
 
 
 def net_node(kind: str, name: str) -> Any:

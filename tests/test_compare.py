@@ -18,6 +18,7 @@ from hydra import compose, initialize_config_dir
 from omegaconf import OmegaConf
 
 from hgap_mj.algos.config import to_plain
+from hgap_mj.algos.runs import canonical_task
 
 from hgap_mj.algos.experiment import TIMING_COLUMNS, train
 from train import compare, results
@@ -342,6 +343,11 @@ RUNNER_KEYS = ("run_dir", "progress", "resume")
 """Keys a cell's config holds as its runner set them, not as its command composes them."""
 
 
+def resolved_task(cfg: dict) -> dict:
+    """``cfg`` with its task as the full spec it resolves to (older cells spell the scenario keys flat)."""
+    return {**cfg, "task": canonical_task(cfg["task"])}
+
+
 @pytest.mark.parametrize("name", ["agents", "algos", "fullinfo", "graph", "transfer"])
 def test_committed_results_ran_what_their_suite_and_commands_compose_today(name: str,
                                                                          monkeypatch: pytest.MonkeyPatch) -> None:
@@ -357,8 +363,8 @@ def test_committed_results_ran_what_their_suite_and_commands_compose_today(name:
     assert as_dict(suite) == as_dict(OmegaConf.to_object(_compose_compare([f"suite={name}"]).suite))
     absent = object()
     for cell in plan(suite):
-        composed = _flat(OmegaConf.to_container(compare.compose_cell(cell, cell.train_overrides(out))))
-        ran = _flat(OmegaConf.to_container(OmegaConf.load(cell_dir(out, cell.id) / "config.yaml")))
+        composed = _flat(resolved_task(OmegaConf.to_container(compare.compose_cell(cell, cell.train_overrides(out)))))
+        ran = _flat(resolved_task(OmegaConf.to_container(OmegaConf.load(cell_dir(out, cell.id) / "config.yaml"))))
         skip = {*RUNNER_KEYS, *(["init_from"] if ran.get("resume") else [])}
         diff = {k: (v, composed.get(k)) for k, v in ran.items() if k not in skip and composed.get(k, absent) != v}
         assert not diff, f"{cell.id}: key: (ran, composed now) {diff}; pin the value in train/conf/suite/{name}.yaml"

@@ -177,7 +177,7 @@ def test_each_condition_alone_blocks(change, backend):
         env.health[0, 1] = 0.0
         env.world.disable(np.array([[False, True, False]]))
     if change == "cooldown":
-        env.cooldown_left[0, 0] = 0.3
+        env.scenario.cooldown_left[0, 0] = 0.3
     assert not env.observe()["engage_mask"][0, 0, 1]
     if change in ("dead", "cooldown"):  # the same scene without the change is engageable
         return
@@ -324,7 +324,7 @@ def test_a_perfect_episode_never_exceeds_the_reward_scale():
         move, engage = env.team_actions(0, "scripted")
         *_, info = env.step(move, engage)
         returns += info["episode_return"][info["episode_done"]].tolist()
-    assert returns and max(returns) <= env.task.reward_scale + 1e-6
+    assert returns and max(returns) <= env.task.rules.reward_scale + 1e-6
 
 
 def test_final_state_matches_final_obs(backend):

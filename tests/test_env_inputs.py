@@ -3,6 +3,7 @@ episode ends, task values, VecEnv sizes. Plus: adapters are freed, and a non-edi
 
 from __future__ import annotations
 
+import dataclasses
 import gc
 import os
 import re
@@ -20,6 +21,7 @@ import setuptools
 
 import hgap_mj
 from hgap_mj.env import ArenaParallelEnv, TaskSpec, VecEnv, load_task
+from hgap_mj.env.scenarios import SCENARIOS
 from hgap_mj.env.task import FIELDS
 
 REPO = Path(__file__).resolve().parents[1]
@@ -189,18 +191,8 @@ BAD_TASK_VALUES = [
     ("opponent", "genius", "opponent='genius' is not valid; choose one of: scripted, random, static"),
     ("opponent_difficulty", "insane", "opponent_difficulty='insane' is not valid; choose one of: easy, normal, hard"),
     ("opponent_full_info", 1, "task key 'opponent_full_info' must be true or false, got 1"),
-    ("reward_kill", -10.0, "task key 'reward_kill' must be a finite number >= 0 (health points)"),
-    ("reward_win", INF, "task key 'reward_win' must be a finite number >= 0 (health points)"),
-    ("reward_scale", NAN, "task key 'reward_scale' must be a finite number > 0 (a perfect episode's return), got nan"),
-    ("reward_scale", 0.0, "task key 'reward_scale' must be a finite number > 0"),
     ("scenario", "race", "scenario='race' is not valid; choose one of: battle, spread"),
-    ("spread_radius", 0.0, "task key 'spread_radius' must be a finite number > 0 (metres), got 0.0"),
-    ("spread_distance_weight", -1.0, "task key 'spread_distance_weight' must be a finite number >= 0 (reward per metre)"),
-    ("spread_collision_penalty", NAN, "task key 'spread_collision_penalty' must be a finite number >= 0"),
-    ("spread_claim_bonus", "1", "task key 'spread_claim_bonus' must be a finite number >= 0"),
-    ("spread_conflict_penalty", INF, "task key 'spread_conflict_penalty' must be a finite number >= 0"),
-    ("spread_progress_weight", -100.0, "task key 'spread_progress_weight' must be a finite number >= 0 (reward per "
-                                       "metre of progress)"),
+    ("rules", "fast", "task key 'rules' expects a dict of reward_kill, reward_win, reward_scale, got 'fast'"),
 ]
 
 
@@ -217,10 +209,52 @@ def test_every_task_field_has_a_bad_value_case():
     assert {key for key, _, _ in BAD_TASK_VALUES} == set(FIELDS)
 
 
+SPREAD = {"scenario": "spread", "opponent_units": ()}
+BAD_RULES_VALUES = [  # (the task's other keys, rules key, value, message)
+    ({}, "reward_kill", -10.0, "task key 'rules.reward_kill' must be a finite number >= 0 (health points)"),
+    ({}, "reward_win", INF, "task key 'rules.reward_win' must be a finite number >= 0 (health points)"),
+    ({}, "reward_scale", NAN,
+     "task key 'rules.reward_scale' must be a finite number > 0 (a perfect episode's return), got nan"),
+    ({}, "reward_scale", 0.0, "task key 'rules.reward_scale' must be a finite number > 0"),
+    ({}, "radius", 0.3, "unknown task key(s) ['rules.radius']; valid: rules.reward_kill, rules.reward_win, "
+                        "rules.reward_scale"),
+    (SPREAD, "radius", 0.0, "task key 'rules.radius' must be a finite number > 0 (metres), got 0.0"),
+    (SPREAD, "distance_weight", -1.0, "task key 'rules.distance_weight' must be a finite number >= 0 (reward per metre)"),
+    (SPREAD, "collision_penalty", NAN, "task key 'rules.collision_penalty' must be a finite number >= 0"),
+    (SPREAD, "claim_bonus", "1", "task key 'rules.claim_bonus' must be a finite number >= 0"),
+    (SPREAD, "conflict_penalty", INF, "task key 'rules.conflict_penalty' must be a finite number >= 0"),
+    (SPREAD, "progress_weight", -100.0, "task key 'rules.progress_weight' must be a finite number >= 0 (reward per "
+                                        "metre of progress)"),
+]
+
+
+@pytest.mark.parametrize("other, key, value, match", BAD_RULES_VALUES)
+def test_task_spec_refuses_a_bad_scenario_rule_naming_the_key_and_the_range(other, key, value, match):
+    with pytest.raises(ValueError, match=re.escape(match)):
+        TaskSpec(**other, rules={key: value})
+
+
+def test_every_scenario_rule_has_a_bad_value_case():
+    """A new scenario's Rules fields need their range checks and cases in BAD_RULES_VALUES."""
+    cased = {(other.get("scenario", "battle"), key) for other, key, _, _ in BAD_RULES_VALUES}
+    wanted = {(name, f.name) for name, game in SCENARIOS.items() for f in dataclasses.fields(game.Rules)}
+    assert wanted <= cased
+
+
+def test_flat_scenario_keys_of_earlier_versions_still_set_their_rules():
+    """`spread_radius=`, `reward_win=` (the keys before `rules`) set rules.radius and rules.reward_win, and win over
+    a `rules` entry; another scenario's flat keys (every old run config holds them) are dropped."""
+    assert load_task("spread_3", spread_radius=0.4, rules={"radius": 0.3}).rules.radius == 0.4
+    assert load_task("spread_3", spread_progress_weight=2, reward_win=5.0).rules.progress_weight == 2.0
+    battle = load_task("arena_3v3", reward_win=100, spread_radius=1.0, spread_claim_bonus=None)
+    assert battle.rules.reward_win == 100.0 and battle.rules.reward_kill == 10.0
+    assert load_task("spread_3", spread_radius=None).rules == load_task("spread_3").rules
+
+
 def test_task_values_are_checked_when_loaded_not_at_reset():
     """The reported failures: a NaN reward scale, bad probabilities (a numpy error at reset) and an obstacle
     without size (a KeyError at build) are ValueErrors from load_task, before any env exists."""
-    with pytest.raises(ValueError, match="'reward_scale'"):
+    with pytest.raises(ValueError, match="'rules.reward_scale'"):
         load_task("arena_5v5", reward_scale=NAN)
     with pytest.raises(ValueError, match="'unit_probs' must sum to 1"):
         load_task("arena_hetero_5v5", unit_probs=[0.5, 0.5, 0.5, 0.0, 0.0])
@@ -229,7 +263,8 @@ def test_task_values_are_checked_when_loaded_not_at_reset():
 
 
 def test_task_spec_accepts_values_on_the_edges_of_their_ranges():
-    task = TaskSpec(fov_deg=360.0, sight_radius=None, spawn_jitter=0.0, lidar_rays=0, reward_kill=0.0, reward_win=0,
+    task = TaskSpec(fov_deg=360.0, sight_radius=None, spawn_jitter=0.0, lidar_rays=0,
+                    rules={"reward_kill": 0.0, "reward_win": 0},
                     unit_pool=("scout", "tank", "medic"), unit_probs=(0.1, 0.2, 0.7),  # sums to 1 + 2e-16
                     obstacles=({"kind": "cylinder", "x": 3, "y": -2, "size": [0.3]},), substeps=np.int64(2))
     env = VecEnv(task, 1, 1, seed=0)

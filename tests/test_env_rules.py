@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 import hgap_mj
+from nets_helpers import tree_equal
 from hgap_mj.env import ArenaParallelEnv, VecEnv, load_task
 from hgap_mj.sim import UNIT_NAMES, get_unit
 from hgap_mj.sim.builder import SPAWN_CLEARANCE, WHEEL_RADIUS
@@ -92,7 +93,7 @@ def test_a_sensed_robots_row_carries_its_team_health_cooldown_unit_and_motion():
     env = _scene(("trooper", "scout"), ("tank",), [(0.0, 0.0, 0.0), (0.5, 0.8, 0.0), (2.0, -0.5, math.pi)])
     for _ in range(10):
         env.step(np.ones((1, 2, 2)), np.zeros((1, 2), int))
-    env.health[0, 1], env.cooldown_left[0, 1] = 30.0, 0.25
+    env.health[0, 1], env.scenario.cooldown_left[0, 1] = 30.0, 0.25
     obs = env.observe()
     names = env.feature_names()["entities"]
     ally, enemy = (dict(zip(names, row.tolist())) for row in obs["entities"][0, 0])
@@ -119,7 +120,7 @@ def test_own_features_describe_the_agent_itself():
     env = _scene(("scout",), ("trooper",), [(1.0, -1.0, math.pi / 2), FAR])
     for _ in range(10):
         env.step(np.array([[[0.6, 1.0]]]), np.zeros((1, 1), int))
-    env.health[0, 0], env.cooldown_left[0, 0] = 30.0, 0.25
+    env.health[0, 0], env.scenario.cooldown_left[0, 0] = 30.0, 0.25
     own = dict(zip(env.feature_names()["own"], env.observe()["own"][0, 0].tolist()))
     (x, y, yaw), (vx, vy, yaw_rate) = env.robot_poses()[0, 0], env.world.robot_velocities()[0, 0]
     c, s = math.cos(yaw), math.sin(yaw)
@@ -252,7 +253,7 @@ def test_killing_the_last_enemy_terminates_with_a_win_even_at_the_limit():
     assert (term[0, 0], trunc[0, 0], info["battle_won"][0], info["dead_enemies"][0]) == (True, False, True, 1)
     assert info["engage_target"][0].tolist() == [1, -1]  # robot 0 shot robot 1
     # damage 20 + kill bonus 10 + win bonus 200, out of 100 + 10 + 200 for a perfect episode
-    assert reward[0, 0] == pytest.approx(230 / 310 * env.task.reward_scale, rel=1e-6)
+    assert reward[0, 0] == pytest.approx(230 / 310 * env.task.rules.reward_scale, rel=1e-6)
 
 
 def test_losing_the_last_learner_terminates_with_a_loss():
@@ -274,7 +275,7 @@ def test_a_simultaneous_last_kill_is_a_draw_not_a_win():
     _, reward, term, trunc, info = env.step(np.zeros((1, 1, 2)), np.array([[1]]))
     assert (term[0, 0], trunc[0, 0], info["battle_won"][0]) == (True, False, False)
     assert (info["dead_allies"][0], info["dead_enemies"][0]) == (1, 1)
-    assert reward[0, 0] == pytest.approx((10 + 10) / 310 * env.task.reward_scale, rel=1e-6)  # no win bonus
+    assert reward[0, 0] == pytest.approx((10 + 10) / 310 * env.task.rules.reward_scale, rel=1e-6)  # no win bonus
 
 
 def test_a_robot_with_one_health_point_left_is_alive():
@@ -313,7 +314,7 @@ def test_a_perfect_episode_returns_exactly_the_reward_scale():
         if term[0, 0]:
             break
     assert info["battle_won"][0] and shots == 5
-    assert total == pytest.approx(env.task.reward_scale, rel=1e-5)
+    assert total == pytest.approx(env.task.rules.reward_scale, rel=1e-5)
     assert info["episode_return"][0] == pytest.approx(total, rel=1e-6)
 
 
@@ -364,9 +365,32 @@ def test_set_state_of_an_incomplete_state_raises():
 def test_set_state_names_the_key_and_both_shapes_of_a_state_that_does_not_fit():
     env = _scene(("trooper",), ("trooper",), [(0.0, 0.0, 0.0), FAR])
     state = env.get_state()
-    state["health"] = np.zeros((1, 3))
-    with pytest.raises(ValueError, match=r"env state 'health': expected shape \(1, 2\) \(this env\), got \(1, 3\)"):
+    state["scenario/health"] = np.zeros((1, 3))
+    with pytest.raises(ValueError, match=r"env state 'scenario/health': expected shape \(1, 2\) \(this env\), "
+                                         r"got \(1, 3\)"):
         env.set_state(state)
+
+
+def test_a_state_saved_before_the_scenario_owned_its_arrays_continues_the_same_episode():
+    """Checkpoints of earlier versions keep health, cooldowns, credited damage, rally points and held moves at the
+    top level (and a never-read held engagement): they load into the battle scenario and step as the new state."""
+    env = hgap_mj.make_vec_env("arena_3v3", 2, seed=1)
+    env.reset(1)
+    for _ in range(60):
+        env.step(*env.team_actions(0, "scripted"))
+    state = env.get_state()
+    old = {k: v for k, v in state.items() if not k.startswith("scenario/")}
+    old.update({"health": state["scenario/health"], "cooldown_left": state["scenario/cooldown_left"],
+                "_credited": state["scenario/credited"], "_rally": state["scenario/rally"],
+                "held_move": state["scenario/held_move"], "held_engage": np.zeros((2, 3), dtype=np.int64)})
+    steps = []
+    for s in (state, old):
+        other = hgap_mj.make_vec_env("arena_3v3", 2, seed=9)
+        other.reset(9)
+        other.set_state(s)
+        steps.append([other.step(*other.team_actions(0, "scripted"))[:2] for _ in range(10)])
+    assert tree_equal(steps[0], steps[1])
+    assert (env.scenario.health < env.stats.max_health).any()  # the compared episodes carry damage
 
 # ------------------------------------------------------------------ wrecks
 def test_a_wreck_does_not_move_under_full_wheel_commands():

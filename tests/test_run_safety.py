@@ -135,7 +135,7 @@ def test_task_mismatch_on_resume_names_the_differing_keys(finished_run: Path, tm
 def test_a_run_from_before_a_task_key_existed_resumes_at_its_default_and_refuses_another(finished_run: Path,
                                                                                          tmp_path: Path) -> None:
     """A checkpoint written before TaskSpec had ``sim`` (its config lacks task.sim) resumes with the default
-    backend; asking for another backend is a config change, named."""
+    backend; asking for another backend is a config change, named (with the value the run's config resolves to)."""
     run = _copy_run(finished_run, tmp_path / "run")
     last = run / "checkpoints" / "last.pt"
     ckpt = load_checkpoint(last)
@@ -145,7 +145,8 @@ def test_a_run_from_before_a_task_key_existed_resumes_at_its_default_and_refuses
     assert load_checkpoint(last)["progress"]["env_steps"] >= 200
     now = load_checkpoint(last)["config"]
     now["task"]["sim"] = {"backend": "warp", "device": "cpu"}
-    with pytest.raises(CheckpointError, match=r"task.sim: None \(run\) vs \{'backend': 'warp', 'device': 'cpu'\}"):
+    with pytest.raises(CheckpointError, match=r"task.sim: \{'backend': 'batch', 'device': 'cpu'\} \(run\) vs "
+                                              r"\{'backend': 'warp', 'device': 'cpu'\}"):
         check_resume(ckpt["config"], now, last)
 
 

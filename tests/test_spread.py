@@ -15,8 +15,8 @@ from hgap_mj.env.scenarios.spread import REWARD_TERMS
 from hgap_mj.sim import get_unit
 
 TASKS = ("spread_3", "spread_6", "spread_12", "spread_24")
-NO_TERMS = {"spread_distance_weight": 0.0, "spread_collision_penalty": 0.0, "spread_claim_bonus": 0.0,
-            "spread_conflict_penalty": 0.0, "spread_progress_weight": 0.0}
+NO_TERMS = {"distance_weight": 0.0, "collision_penalty": 0.0, "claim_bonus": 0.0, "conflict_penalty": 0.0,
+            "progress_weight": 0.0}
 
 
 def _scene(poses: list, landmarks: list, num_envs: int = 1, **overrides) -> VecEnv:
@@ -59,8 +59,8 @@ def test_presets_have_n_learners_n_landmarks_and_no_opponents(task):
 
 def test_one_robot_spread_has_no_robot_pairs_and_still_scores():
     """A single learner (a sanity-check task): no robot rows, no pairs to collide, one landmark row to claim."""
-    env = _scene([(-1.0, 0.0, 0.0)], [(-0.9, 0.0)], **{**NO_TERMS, "spread_claim_bonus": 1.0,
-                                                       "spread_collision_penalty": 1.0})
+    env = _scene([(-1.0, 0.0, 0.0)], [(-0.9, 0.0)], rules={**NO_TERMS, "claim_bonus": 1.0,
+                                                            "collision_penalty": 1.0})
     obs = env.observe()
     assert obs["entities"].shape[1:3] == (1, 1) and obs["engage_mask"][0, 0].tolist() == [True, True]
     _, reward, *_, info = env.step(_still(env), np.array([[1]]))
@@ -79,7 +79,7 @@ def test_landmarks_are_scattered_clear_of_walls_obstacles_and_each_other_and_red
         if o["kind"] == "cylinder":
             assert (np.linalg.norm(first - [o["x"], o["y"]], axis=-1) >= o["size"][0] + 0.3 - 1e-9).all()
     gaps = np.linalg.norm(first[:, :, None] - first[:, None], axis=-1) + np.eye(24) * 99
-    assert gaps.min() >= 2 * task.spread_radius + 0.4 - 1e-9
+    assert gaps.min() >= 2 * task.rules.radius + 0.4 - 1e-9
     assert not np.allclose(first[0], first[1])  # each arena draws its own
     xy = env.robot_poses()[..., :2]  # robots are scattered too: apart, and clear of walls and obstacles
     assert (np.linalg.norm(xy[:, :, None] - xy[:, None], axis=-1) + np.eye(24) * 99).min() >= 0.45 - 2e-3
@@ -119,7 +119,7 @@ def test_landmarks_are_sensed_by_sight_radius_fov_and_occlusion():
 def test_landmark_sensing_casts_rays_only_within_sight_yet_equals_casting_them_all():
     """The occlusion query skips pairs beyond sight or FOV; the result is the brute-force one (spread_24, driven)."""
     from hgap_mj.env.sensing import point_visibility
-    from hgap_mj.sim.world import SIGHT_HEIGHT
+    from hgap_mj.sim import SIGHT_HEIGHT
 
     env = hgap_mj.make_vec_env("spread_24", 3, seed=6)
     env.reset(6)
@@ -165,7 +165,7 @@ def test_the_state_holds_true_landmark_rows_and_the_observation_zeroes_unsensed_
 def test_distance_term_is_minus_the_sum_of_each_landmarks_distance_to_its_nearest_robot():
     """Landmarks 0.3 m and 0.5 m from robot 0 (the nearest for both), and one under robot 1: -(0.3 + 0.5 + 0)."""
     poses = [(-1.0, 0.0, 0.0), (1.0, 1.0, 0.0), (1.0, -1.0, 0.0)]
-    env = _scene(poses, [(-1.0, 0.3), (-1.5, 0.0), (1.0, 1.0)], **{**NO_TERMS, "spread_distance_weight": 2.0})
+    env = _scene(poses, [(-1.0, 0.3), (-1.5, 0.0), (1.0, 1.0)], rules={**NO_TERMS, "distance_weight": 2.0})
     _, reward, term, trunc, info = env.step(_still(env), np.zeros((1, 3), int))
     np.testing.assert_allclose(info["reward/distance"], [-2.0 * 0.8], atol=2e-3)
     np.testing.assert_allclose(reward[0], np.full(3, -1.6), atol=2e-3)  # the team reward, shared
@@ -176,7 +176,7 @@ def test_distance_term_is_minus_the_sum_of_each_landmarks_distance_to_its_neares
 def test_progress_term_pays_the_decrease_of_the_distance_sum_and_telescopes():
     """Robot 0 drives at landmark 0 (1.5 m ahead, the only landmark it is nearest to) for 20 steps, then backs off."""
     poses = [(-1.5, -1.0, 0.0), (1.0, 1.0, 0.0), (1.5, 0.0, 0.0)]
-    env = _scene(poses, [(0.0, -1.0), (1.0, 1.0), (1.5, 0.0)], **{**NO_TERMS, "spread_progress_weight": 4.0})
+    env = _scene(poses, [(0.0, -1.0), (1.0, 1.0), (1.5, 0.0)], rules={**NO_TERMS, "progress_weight": 4.0})
     start = env.scenario.distances()[0].min(axis=0).sum()
     forward = np.zeros((1, 3, 2))
     forward[0, 0] = 1.0
@@ -196,7 +196,7 @@ def test_progress_term_pays_the_decrease_of_the_distance_sum_and_telescopes():
 def test_progress_starts_from_the_new_episode_after_an_auto_reset():
     """No jump between one episode's last distance sum and the next one's first: every step's progress is at most
     what the robots can drive in one step."""
-    env = hgap_mj.make_vec_env("spread_3", 4, seed=3, episode_limit=5, **{**NO_TERMS, "spread_progress_weight": 1.0})
+    env = hgap_mj.make_vec_env("spread_3", 4, seed=3, episode_limit=5, rules={**NO_TERMS, "progress_weight": 1.0})
     env.reset(3)
     bound = env.num_agents * get_unit("trooper").top_speed * env.task.timestep * env.task.substeps * 1.2
     resets = 0
@@ -216,7 +216,7 @@ def test_coverage_is_the_fraction_of_landmarks_with_a_robot_within_the_radius():
 def test_collision_term_counts_robot_pairs_in_contact_not_walls():
     """Robots 0 and 1 drive into each other; robot 2 drives into the east wall."""
     poses = [(-0.5, -0.8, 0.0), (0.0, -0.8, math.pi), (1.6, 0.8, 0.0)]
-    env = _scene(poses, [(-1.5, 1.0), (-1.0, 1.0), (-0.5, 1.0)], **{**NO_TERMS, "spread_collision_penalty": 3.0})
+    env = _scene(poses, [(-1.5, 1.0), (-1.0, 1.0), (-0.5, 1.0)], rules={**NO_TERMS, "collision_penalty": 3.0})
     *_, info = env.step(_still(env), np.zeros((1, 3), int))
     assert info["collisions"][0] == 0 and info["reward/collision"][0] == 0.0
     seen = []
@@ -232,7 +232,7 @@ def test_collision_term_counts_robot_pairs_in_contact_not_walls():
 def test_claim_bonus_pays_a_claimer_on_its_landmark_only():
     """Robot 0 sits 0.1 m behind landmark 0 facing it; robot 1 sees landmark 1 2 m ahead; both claim."""
     poses = [(-1.0, -1.0, 0.0), (-1.5, 0.8, 0.0), (1.7, -1.2, math.pi)]
-    env = _scene(poses, [(-0.9, -1.0), (0.5, 0.8), (1.0, 1.0)], **{**NO_TERMS, "spread_claim_bonus": 0.7})
+    env = _scene(poses, [(-0.9, -1.0), (0.5, 0.8), (1.0, 1.0)], rules={**NO_TERMS, "claim_bonus": 0.7})
     mask = env.observe()["engage_mask"][0]
     assert mask[0, _claim(env, 0)] and mask[1, _claim(env, 1)]
     _, reward, *_, info = env.step(_still(env), np.array([[_claim(env, 0), _claim(env, 1), 0]]))
@@ -246,7 +246,7 @@ def test_claim_bonus_pays_a_claimer_on_its_landmark_only():
 def test_only_sensed_landmark_rows_can_be_claimed():
     """Robot 0 faces away from landmark 1 and cannot claim it, nor any robot row: ignored and counted."""
     poses = [(-1.0, -1.0, 0.0), (-0.5, -1.0, 0.0), (1.7, 1.2, math.pi)]
-    env = _scene(poses, [(0.0, -1.0), (-1.8, -1.0), (1.0, 1.0)], **{**NO_TERMS, "spread_claim_bonus": 1.0})
+    env = _scene(poses, [(0.0, -1.0), (-1.8, -1.0), (1.0, 1.0)], rules={**NO_TERMS, "claim_bonus": 1.0})
     mask = env.observe()["engage_mask"][0, 0]
     assert mask[0] and not mask[1:3].any()  # "none" always, robot rows never
     assert mask[_claim(env, 0)] and not mask[_claim(env, 1)]
@@ -260,7 +260,7 @@ def test_conflict_penalty_is_charged_per_claim_beyond_the_first():
     """Four robots in a row facing +x all see landmark 0 ahead of them; two, then three, claim it."""
     poses = [(-1.5, -1.0, 0.0), (-1.5, -0.4, 0.0), (-1.5, 0.2, 0.0), (-1.5, 0.8, 0.0)]
     landmarks = [(0.0, 0.0), (1.5, 1.2), (1.5, -1.2), (-0.5, 1.3)]
-    env = _scene(poses, landmarks, **{**NO_TERMS, "spread_conflict_penalty": 0.4})
+    env = _scene(poses, landmarks, rules={**NO_TERMS, "conflict_penalty": 0.4})
     c = _claim(env, 0)
     assert env.observe()["engage_mask"][0, :, c].all()
     *_, info = env.step(_still(env), np.array([[c, c, 0, 0]]))
@@ -359,7 +359,7 @@ def test_permuting_landmarks_permutes_their_rows_and_claim_columns_and_keeps_the
 def test_the_built_in_greedy_controller_drives_onto_a_seen_landmark_and_claims_it():
     """Robot 0 sees landmark 0 1.2 m ahead and to its left; robots 1 and 2 see nothing and turn on the spot."""
     poses = [(-1.5, -1.0, 0.0), (1.7, 1.2, 0.0), (1.7, -1.2, 0.0)]
-    env = _scene(poses, [(-0.3, -0.6), (-1.8, 1.2), (-1.8, -1.2)], **{**NO_TERMS, "spread_claim_bonus": 1.0})
+    env = _scene(poses, [(-0.3, -0.6), (-1.8, 1.2), (-1.8, -1.2)], rules={**NO_TERMS, "claim_bonus": 1.0})
     assert not env.observe()["entity_mask"][0, 1:, 2:].any()
     move, engage = env.team_actions(0, "scripted")
     np.testing.assert_array_equal(move[0, 1:], [[-0.5, 0.5]] * 2)
@@ -369,7 +369,7 @@ def test_the_built_in_greedy_controller_drives_onto_a_seen_landmark_and_claims_i
         move, engage = env.team_actions(0, "scripted")
         *_, info = env.step(move, engage)
         claimed.append(info["reward/claim"][0])
-    assert np.linalg.norm(env.robot_poses()[0, 0, :2] - [-0.3, -0.6]) <= env.task.spread_radius
+    assert np.linalg.norm(env.robot_poses()[0, 0, :2] - [-0.3, -0.6]) <= env.task.rules.radius
     assert claimed[-1] == 1.0 and info["claims"][0, 0] == 0
 
 

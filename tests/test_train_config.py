@@ -18,6 +18,8 @@ from hgap_mj.algos.checkpoint import CheckpointError
 from hgap_mj.algos.config import to_plain
 from hgap_mj.algos.experiment import train
 from hgap_mj.algos.mappo import MAPPO, MAPPOConfig
+from hgap_mj.env import TaskSpec
+from hgap_mj.env.task import legacy_keys
 from hgap_mj.nets import AGENTS, CRITICS
 from train.config import GROUPS, register_configs
 
@@ -44,15 +46,34 @@ def test_composed_config_equals_dataclass_defaults() -> None:
     cfg = OmegaConf.to_container(compose_cfg(), resolve=True)
     defaults = to_plain(dataclasses.asdict(MAPPOConfig()))
     assert {k: v for k, v in cfg.items() if k not in GROUPS} == {k: v for k, v in defaults.items() if k not in GROUPS}
-    assert cfg["task"] == to_plain(dataclasses.asdict(hgap_mj.load_task(defaults["task"]["name"])))
+    assert without_legacy_keys(cfg["task"]) == to_plain(dataclasses.asdict(hgap_mj.load_task(defaults["task"]["name"])))
     assert cfg["model"] == {"name": defaults["model"]["name"], **net_defaults(AGENTS["hgap"].config_cls)}
     assert cfg["critic"] == {"name": defaults["critic"]["name"], **net_defaults(CRITICS[defaults["critic"]["name"]].config_cls)}
+
+
+def without_legacy_keys(task: dict) -> dict:
+    """A composed task node without its scenario's flat keys of earlier versions, after checking they are null."""
+    legacy = legacy_keys(task["scenario"])
+    assert legacy and all(task[k] is None for k in legacy)
+    return {k: v for k, v in task.items() if k not in legacy}
 
 
 @pytest.mark.parametrize("task", hgap_mj.list_tasks())
 def test_every_task_preset_is_a_group_option_with_its_full_spec(task: str) -> None:
     cfg = OmegaConf.to_container(compose_cfg(overrides=[f"task={task}"]))
-    assert cfg["task"] == to_plain(dataclasses.asdict(hgap_mj.load_task(task)))
+    assert without_legacy_keys(cfg["task"]) == to_plain(dataclasses.asdict(hgap_mj.load_task(task)))
+
+
+def test_scenario_rules_are_set_by_their_nested_keys_and_by_the_flat_keys_of_earlier_versions() -> None:
+    for overrides, radius in ((["task.rules.radius=0.4"], 0.4), (["task.spread_radius=0.35"], 0.35),
+                              (["task.rules.radius=0.4", "task.spread_radius=0.3"], 0.3)):
+        cfg = OmegaConf.to_container(compose_cfg(overrides=["task=spread_3", *overrides]))
+        assert TaskSpec.from_config(cfg["task"]).rules.radius == radius
+    cfg = OmegaConf.to_container(compose_cfg(overrides=["task.reward_win=50", "task.rules.reward_kill=1"]))
+    rules = TaskSpec.from_config(cfg["task"]).rules
+    assert (rules.reward_win, rules.reward_kill, rules.reward_scale) == (50.0, 1.0, 20.0)
+    with pytest.raises(Exception, match="rules.radius"):  # a key its scenario does not have
+        compose_cfg(overrides=["task=arena_3v3", "task.rules.radius=0.4"])
 
 
 def test_every_model_and_critic_is_a_group_option() -> None:

@@ -366,13 +366,17 @@ def test_record_config_composes_to_dataclass_defaults():
     from omegaconf import OmegaConf
 
     from hgap_mj.algos.config import to_plain
+    from hgap_mj.env.task import legacy_keys
 
     cfg = OmegaConf.to_container(record_cli.compose_config([]))
     defaults = dataclasses.asdict(record_cli.RecordCommandConfig())
     assert list(cfg) == list(defaults) == ["checkpoint", "policy", "task", "episodes", "out", "seed", "max_steps",
                                            "deterministic", "trail_stride", "edge_min", "threads"]  # the old keys
     assert {k: v for k, v in cfg.items() if k != "task"} == {k: v for k, v in defaults.items() if k != "task"}
-    assert cfg["task"] == to_plain(dataclasses.asdict(hgap_mj.load_task("arena_5v5")))
+    legacy = legacy_keys("battle")  # offered at null: the flat keys of earlier versions still set task.rules
+    assert all(cfg["task"][k] is None for k in legacy)
+    assert {k: v for k, v in cfg["task"].items() if k not in legacy} == to_plain(
+        dataclasses.asdict(hgap_mj.load_task("arena_5v5")))
 
 
 def test_record_task_overrides_apply_to_the_preset_or_the_checkpoints_task():
@@ -495,7 +499,7 @@ def test_spread_recording_draws_landmarks_covered_and_attends_to_them(tmp_path):
     np.testing.assert_allclose(np.array(centers)[..., :2], np.broadcast_to(ep.landmarks, (S, L, 2)), atol=1e-6)
     dist = np.linalg.norm(ep.poses[:, :, None, :2] - ep.landmarks[None, None], axis=-1).min(1)  # (S, L)
     green = int.from_bytes(bytes(LANDMARK_COLORS[1]), "big")
-    assert ((np.array(colors) == green) == (dist <= env.task.spread_radius)).all()
+    assert ((np.array(colors) == green) == (dist <= env.task.rules.radius)).all()
 
     seen_landmark = False
     for learner in range(env.num_agents):

@@ -28,7 +28,7 @@ CHASSIS_Z = 0.03
 """Chassis geom centre above the chassis body origin (assets/robot.xml)."""
 CHASSIS_HALF_HEIGHT = 0.04
 SENSOR_Z = 0.03
-"""Sight origin above the body origin (SENSOR_HEIGHT in hgap_mj.sim.world)."""
+"""Sight origin above the body origin (SENSOR_HEIGHT in hgap_mj.sim.units)."""
 WALL_THICKNESS = 0.05
 
 
@@ -46,7 +46,7 @@ class SceneInfo:
         control_dt: seconds per env step.
         opponent_full_info: the opponents see every robot (their FOV wedges are not drawn).
         num_landmarks: L, landmark entity rows after the robots' (spread tasks).
-        cover_radius: a landmark is covered by a robot within this distance (``spread_radius``).
+        cover_radius: a landmark is covered by a robot within this distance (spread's ``rules.radius``).
         names: ``(R,)`` short robot names, ``L0..`` learners and ``O0..`` opponents.
 
     Nodes are what a learner's attention runs over: robots ``0..R-1``, then landmarks ``R..R+L-1``.
@@ -70,7 +70,7 @@ class SceneInfo:
         return cls(task=env.task.name, width=float(spec.width), height=float(spec.height), obstacles=tuple(spec.obstacles),
                    team=np.asarray(env.team).copy(), slots=np.asarray(env.slots).copy(), num_agents=int(env.num_agents),
                    control_dt=float(env.task.physics.control_dt), opponent_full_info=bool(env.task.opponent_full_info),
-                   num_landmarks=int(env.scenario.num_landmarks), cover_radius=float(env.task.spread_radius))
+                   num_landmarks=int(env.scenario.num_landmarks), cover_radius=float(getattr(env.task.rules, "radius", 0.0)))
 
     @property
     def num_robots(self) -> int:

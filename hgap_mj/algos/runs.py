@@ -105,6 +105,15 @@ NEWER_DEFAULTS = {"device": "cpu", "distributed": "none", "num_workers": 1, "lea
 """Config keys added after runs were started, with the value those runs had: such a run resumes at that value."""
 
 
+def canonical_task(task: dict[str, Any]) -> dict[str, Any]:
+    """A run's task config as the full spec it resolves to, so that spellings of one task compare equal (flat
+    scenario keys of earlier versions against ``rules``); as given if it no longer resolves."""
+    try:
+        return to_plain(dataclasses.asdict(TaskSpec.from_config(task)))
+    except ValueError:
+        return task
+
+
 def check_resume(saved: dict[str, Any], now: dict[str, Any], path: Path) -> None:
     """Raises unless ``now`` equals the checkpoint's config up to ``RESUME_MAY_CHANGE`` keys, and keys newer than the
     run at their defaults (``TASK_DEFAULTS``, ``NEWER_DEFAULTS``).
@@ -114,6 +123,8 @@ def check_resume(saved: dict[str, Any], now: dict[str, Any], path: Path) -> None
     diff = []
     for k in sorted(set(saved) | set(now)):
         a, b = saved.get(k), now.get(k)
+        if k == "task" and isinstance(a, dict) and isinstance(b, dict):
+            a, b = canonical_task(a), canonical_task(b)
         if k in RESUME_MAY_CHANGE or a == b or (k not in saved and k in NEWER_DEFAULTS and b == NEWER_DEFAULTS[k]):
             continue
         if isinstance(a, dict) and isinstance(b, dict):

@@ -1,7 +1,9 @@
-"""Task specs: a flat dataclass per scenario preset, loaded from `tasks/<name>.yaml`.
+"""Task specs: one dataclass per preset, loaded from `tasks/<name>.yaml`.
 
 A task file sets only the keys that differ from the defaults below. Every key can be overridden,
-`make_env("arena_5v5", sight_radius=3.0)`, and the Hydra CLI uses the same names (`task.sight_radius=3`).
+`make_env("arena_5v5", sight_radius=3.0)`, and the Hydra CLI uses the same names (`task.sight_radius=3`). The
+world, sensing and opponents are shared keys; the scenario's own keys are nested in `rules` (`task.rules.radius=0.3`,
+`make_env("spread_3", rules={"radius": 0.3})`), and the scenario's module defines them.
 """
 
 from __future__ import annotations
@@ -16,6 +18,7 @@ from typing import Any, Literal
 
 import yaml
 
+from hgap_mj.env.scenarios import SCENARIOS, scenario_class
 from hgap_mj.sim import (UNIT_NAMES, ArenaModel, ArenaSpec, BackendConfig, Obstacle, RobotSpec, SimConfig, build_arena,
                          get_unit)
 from hgap_mj.sim.builder import data_dir
@@ -35,17 +38,6 @@ _RANGES: dict[str, tuple[Callable[[float], bool], str]] = {
     "sight_radius": (lambda v: v > 0, "null or a finite number > 0 (metres)"),
     "fov_deg": (lambda v: 0 < v <= 360, "null or a number in (0, 360] (degrees)"),
     "lidar_range": (lambda v: v > 0, "a finite number > 0 (metres)"),
-    # bonuses; the reward divides by enemy health + kills + win, so negative ones could flip or zero it
-    "reward_kill": (lambda v: v >= 0, "a finite number >= 0 (health points)"),
-    "reward_win": (lambda v: v >= 0, "a finite number >= 0 (health points)"),
-    "reward_scale": (lambda v: v > 0, "a finite number > 0 (a perfect episode's return)"),
-    "spread_radius": (lambda v: v > 0, "a finite number > 0 (metres)"),
-    # weights of the spread terms; their signs are fixed by the terms, so a negative weight is a mistake
-    "spread_distance_weight": (lambda v: v >= 0, "a finite number >= 0 (reward per metre)"),
-    "spread_collision_penalty": (lambda v: v >= 0, "a finite number >= 0 (reward per colliding pair)"),
-    "spread_claim_bonus": (lambda v: v >= 0, "a finite number >= 0 (reward per claimer on its landmark)"),
-    "spread_conflict_penalty": (lambda v: v >= 0, "a finite number >= 0 (reward per surplus claimer)"),
-    "spread_progress_weight": (lambda v: v >= 0, "a finite number >= 0 (reward per metre of progress)"),
 }
 _OPTIONAL = ("sight_radius", "fov_deg")
 _COUNTS = {"substeps": 1, "episode_limit": 1, "lidar_rays": 0}  # int fields and their minimum
@@ -80,8 +72,10 @@ class TaskSpec:
         arena_width: inner size in metres along x.
         arena_height: inner size in metres along y.
         obstacles: static obstacles as dicts of `hgap_mj.sim.Obstacle` fields.
-        scenario: the game: "battle" (two teams fight, SMAC-style reward) or "spread" (learners cover as many
-            landmarks as there are learners, `hgap_mj.env.scenarios.spread`; needs opponent_units empty).
+        scenario: the game, one of `hgap_mj.env.scenarios.SCENARIOS` (each module's docstring says what it plays);
+            a scenario of learners only needs opponent_units empty.
+        rules: the scenario's own keys, its `Rules` dataclass: a dict of some of them in YAML or overrides, the
+            scenario's defaults for the rest.
         formation: "lines" (facing lines), "reflect", "surround", "random" (reflect or surround per episode),
             or "scatter" (uniformly random, apart and clear of obstacles).
         spawn_jitter: metres of uniform jitter added to formation spawns.
@@ -96,18 +90,9 @@ class TaskSpec:
         opponent: "scripted", "random" or "static".
         opponent_difficulty: "easy", "normal" or "hard" (reaction delay and aim noise).
         opponent_full_info: the opponents see every robot regardless of sight.
-        reward_kill: bonus per enemy killed, in health points, before normalisation.
-        reward_win: bonus for winning, in health points, before normalisation.
-        reward_scale: a perfect episode's total team reward.
-        spread_radius: spread: a landmark is covered (and a claimer is on it) within this many metres of a robot.
-        spread_distance_weight: spread: reward per step is minus this times the sum over landmarks of the
-            distance (metres) to the nearest robot.
-        spread_collision_penalty: spread: reward per step lost per pair of robots in contact.
-        spread_claim_bonus: spread: reward per step per robot that claims (engages) a landmark it is on.
-        spread_conflict_penalty: spread: reward per step lost per claim of a landmark beyond its first claimer.
-        spread_progress_weight: spread: reward per step is plus this times the decrease of that distance sum
-            over the step (potential-based shaping). 100 = 1 / (1 - 0.99): the distance term's discounted sum
-            over a standstill, so each step pays what its move changes in that sum.
+
+    Earlier versions had the scenario keys flat: `load_task` still takes them and sets their `rules` entry (each
+    scenario's `legacy_keys`).
     """
 
     name: str = "custom"
@@ -118,7 +103,8 @@ class TaskSpec:
     arena_width: float = 8.0
     arena_height: float = 6.0
     obstacles: tuple[dict, ...] = ()
-    scenario: Literal["battle", "spread"] = "battle"
+    scenario: str = "battle"
+    rules: Any = None
     formation: Literal["lines", "reflect", "surround", "random", "scatter"] = "lines"
     spawn_jitter: float = 0.15
     sim: BackendConfig = BackendConfig()
@@ -132,15 +118,6 @@ class TaskSpec:
     opponent: Literal["scripted", "random", "static"] = "scripted"
     opponent_difficulty: Literal["easy", "normal", "hard"] = "normal"
     opponent_full_info: bool = False
-    reward_kill: float = 10.0
-    reward_win: float = 200.0
-    reward_scale: float = 20.0
-    spread_radius: float = 0.25
-    spread_distance_weight: float = 1.0
-    spread_collision_penalty: float = 1.0
-    spread_claim_bonus: float = 0.5
-    spread_conflict_penalty: float = 0.5
-    spread_progress_weight: float = 100.0
 
     def __post_init__(self) -> None:
         """Check every field's type and range, so that a bad value fails here and not deep inside a reset.
@@ -151,11 +128,17 @@ class TaskSpec:
         if not isinstance(self.name, str) or not self.name:
             raise ValueError(f"task key 'name' must be a non-empty string, got {self.name!r}")
         _units("learner_units", self.learner_units, at_least=1)
-        _choice("scenario", self.scenario, ("battle", "spread"))
-        if self.scenario == "spread" and self.opponent_units != ():
-            raise ValueError(f"task key 'opponent_units' must be empty (an empty list in YAML) for scenario 'spread', "
-                             f"which has learners only, got {self.opponent_units!r}")
-        _units("opponent_units", self.opponent_units, at_least=1 if self.scenario == "battle" else 0)
+        _choice("scenario", self.scenario, tuple(SCENARIOS))
+        game = scenario_class(self.scenario)
+        if not game.has_opponents and self.opponent_units != ():
+            raise ValueError(f"task key 'opponent_units' must be empty (an empty list in YAML) for scenario "
+                             f"{self.scenario!r}, which has learners only, got {self.opponent_units!r}")
+        _units("opponent_units", self.opponent_units, at_least=1 if game.has_opponents else 0)
+        if not isinstance(self.rules, game.Rules):  # None, or a dict from YAML or the command line
+            if dataclasses.is_dataclass(self.rules):
+                raise ValueError(f"task key 'rules' is a {type(self.rules).__name__}, but scenario {self.scenario!r} "
+                                 f"takes {game.Rules.__name__}: give a dict of its keys or none")
+            object.__setattr__(self, "rules", _nested("rules", game.Rules, {} if self.rules is None else self.rules))
         _units("unit_pool", self.unit_pool, at_least=0)
         self._check_unit_probs()
         for key, (ok, allowed) in _RANGES.items():
@@ -232,8 +215,8 @@ class TaskSpec:
 
     @property
     def num_landmarks(self) -> int:
-        """Landmark entity slots: as many as learners in spread, none in battle."""
-        return self.num_agents if self.scenario == "spread" else 0
+        """Extra entity slots after the robots' (landmarks), as the scenario defines them."""
+        return scenario_class(self.scenario).landmark_count(self)
 
     @property
     def physics(self) -> SimConfig:
@@ -253,7 +236,7 @@ class TaskSpec:
         )
         obstacles = tuple(Obstacle(**{**o, "size": tuple(o["size"])}) for o in self.obstacles)
         return ArenaSpec(self.arena_width, self.arena_height, robots, obstacles,
-                         robot_contacts=self.scenario == "spread")
+                         robot_contacts=scenario_class(self.scenario).robot_contacts)
 
     def build_arena(self) -> ArenaModel:
         return build_arena(self.arena_spec(), self.physics)
@@ -286,7 +269,7 @@ def list_tasks() -> list[str]:
 def _coerce(key: str, value: Any) -> Any:
     """Check an override's type against the field's annotation and convert lists to tuples."""
     hint = typing.get_type_hints(TaskSpec)[key]
-    if dataclasses.is_dataclass(hint):  # a nested config: TaskSpec builds and checks it
+    if dataclasses.is_dataclass(hint) or hint is Any:  # a nested config: TaskSpec builds and checks it
         return value
     origin, args = typing.get_origin(hint), typing.get_args(hint)
     if origin is tuple:
@@ -325,6 +308,28 @@ def _nested(key: str, cls: type, value: Any) -> Any:
     return cls(**dict(value))
 
 
+def legacy_keys(scenario: str) -> dict[str, str]:
+    """The flat task keys of earlier versions that scenario `scenario` still takes, and the `rules` key of each."""
+    return scenario_class(scenario).legacy_keys
+
+
+def _move_legacy_keys(values: dict[str, Any]) -> None:
+    """Move flat scenario keys of earlier versions into `values["rules"]` (a given one wins over its `rules` entry).
+
+    A flat key of another scenario is dropped: earlier run configs hold every scenario's keys at their defaults.
+    A None one is dropped too (the CLI's typed node offers them as null)."""
+    scenario = values.get("scenario", FIELDS["scenario"].default)
+    own = legacy_keys(scenario) if scenario in SCENARIOS else {}
+    others = {k for s in SCENARIOS.values() for k in s.legacy_keys} - set(own)
+    rules = dict(values.get("rules") or {})
+    for key in [k for k in values if k in own or k in others]:
+        value = values.pop(key)
+        if key in own and value is not None:
+            rules[own[key]] = value
+    if rules or "rules" in values:
+        values["rules"] = rules
+
+
 def load_task(name: str, **overrides: Any) -> TaskSpec:
     """Load a preset and apply overrides.
 
@@ -336,6 +341,7 @@ def load_task(name: str, **overrides: Any) -> TaskSpec:
         raise ValueError(f"unknown task {name!r}; available tasks: {', '.join(list_tasks())}")
     values = yaml.safe_load(path.read_text()) or {}
     values.update(overrides)
+    _move_legacy_keys(values)
     unknown = sorted(set(values) - set(FIELDS))
     if unknown:
         raise ValueError(f"unknown task key(s) {unknown}; valid keys: {', '.join(k for k in FIELDS if k != 'name')}")

@@ -18,19 +18,17 @@ from typing import Any
 
 import numpy as np
 
-from hgap_mj.arrays import copy, device, host, namespace, put_along_axis
+from hgap_mj.arrays import copy, device, host, namespace
 from hgap_mj.env.engagement import UnitStats
-from hgap_mj.env.opponents import DIFFICULTIES, TeamView, random_policy, scripted, static_policy
+from hgap_mj.env.opponents import TeamView, random_policy, static_policy
 from hgap_mj.env.scenarios import make_scenario
 from hgap_mj.env.sensing import (
     ENTITY_FEATURES, OWN_FEATURES, YAW_RATE_SCALE, SPEED_SCALE, body_frame, entity_rows, lidar_directions,
-    pair_geometry, point_rows, point_visibility, visibility,
+    pair_geometry, visibility,
 )
 from hgap_mj.env.spawns import draw_layout
 from hgap_mj.env.task import TaskSpec
-from hgap_mj.sim import UNIT_NAMES, get_unit
-from hgap_mj.sim.backend import make_world
-from hgap_mj.sim.world import SIGHT_HEIGHT
+from hgap_mj.sim import UNIT_NAMES, get_unit, make_world
 
 Obs = dict[str, np.ndarray]
 
@@ -147,27 +145,19 @@ class VecEnv:
              + [j for j in range(R) if self.team[j] != self.team[i]] for i in range(R)], dtype=np.int64
         ).reshape(R, R - 1)
         pairs = np.array([(i, j) for i in range(R) for j in range(i + 1, R)], dtype=np.int64).reshape(-1, 2)
-        self._pair_rows = self.put(pairs[:, 0]), self.put(pairs[:, 1])  # put once: sight queries copy no indices
+        self.pair_rows = self.put(pairs[:, 0]), self.put(pairs[:, 1])  # put once: sight queries copy no indices
         self._learner_slots = self.put(np.arange(N)[:, None]), self.put(self.slots[:N])
-        self._slots = self.put(self.slots)
+        self.slot_index = self.put(self.slots)
         self._lidar_dirs = self.put(lidar_directions(task.lidar_rays))
         self._lidar_robots = self.put(np.arange(N).repeat(task.lidar_rays))  # (N·rays,) the robot of each ray
         self._rng = np.random.default_rng(seed)
-        self._difficulty = DIFFICULTIES[task.opponent_difficulty]
         units = np.array([[UNIT_NAMES.index(u) for u in (*task.learner_units, *task.opponent_units)]] * B)
         self.units = self.put(units)
         self.stats = self._stats(units)
-        self.health = copy(self.stats.max_health)
-        self.cooldown_left = self.put(np.zeros((B, R)))
         self.steps = self.put(np.zeros(B, dtype=np.int64))
         self.episode_return = self.put(np.zeros(B))
-        # damage credited to the learners per enemy this episode, capped at its max health, so that enemy
-        # heals cannot push an episode's return past reward_scale
-        self._credited = self.put(np.zeros((B, E)))
-        self._held = (self.put(np.zeros((B, E, 2))), self.put(np.zeros((B, E), dtype=np.int64)))
-        self._rally = self.put(np.zeros((B, 2, 2)))  # per team: where to head when no enemy is known
         self._obs: Obs | None = None
-        self.scenario = make_scenario(self)
+        self.scenario = make_scenario(self)  # the game: its state, rows, engage rule, reward and ends
 
     def put(self, x: Any) -> Any:
         """`x` (a numpy array or a tensor) as an array of this env's kind, on its device."""
@@ -178,6 +168,16 @@ class VecEnv:
     def alive(self) -> np.ndarray:
         """(B, R) bool."""
         return ~self.world.disabled_xp
+
+    @property
+    def rng(self) -> np.random.Generator:
+        """The host random generator of spawns, unit mixes and built-in controllers (`reset(seed)` reseeds it)."""
+        return self._rng
+
+    @property
+    def health(self) -> np.ndarray:
+        """(B, R) health points of every robot: the scenario's (battle: its state, writable in place)."""
+        return self.scenario.health_points()
 
     def feature_names(self) -> dict[str, list[str]]:
         """Column names of `own` and `entities`."""
@@ -214,14 +214,12 @@ class VecEnv:
         if seed is not None:
             self._rng = np.random.default_rng(seed)
         self._reset_arenas(np.arange(self.num_envs))
-        self._obs = self.observe()
-        return self._obs, {}
+        return self.observe(), {}
 
     def reset_to(self, poses: np.ndarray) -> Obs:
         """Place every arena's robots at `poses` (B, R, 3) at rest with full health: hand-made scenes for tests and demos."""
         self._reset_arenas(np.arange(self.num_envs), np.asarray(poses, dtype=np.float64))
-        self._obs = self.observe()
-        return self._obs
+        return self.observe()
 
     def _reset_arenas(self, ids: np.ndarray, poses: np.ndarray | None = None) -> None:
         if ids.size == 0:
@@ -239,46 +237,48 @@ class VecEnv:
         if poses is None:
             poses = np.stack([draw_layout(task, rng) for _ in ids])
         self.world.reset(ids, poses)
-        self.health[at] = self.stats.max_health[at]
-        self.cooldown_left[at] = 0.0
         self.steps[at] = 0
         self.episode_return[at] = 0.0
-        self._credited[at] = 0.0
-        self._held[0][at], self._held[1][at] = 0.0, 0
-        N = self.num_agents
-        if self.num_opponents:
-            # the learners' side heads for the opponents' spawn
-            self._rally[at, 0] = self.put(poses[:, N:, :2].mean(axis=1))
-            self._rally[at, 1] = self.put(poses[:, :N, :2].mean(axis=1))
-        self.scenario.reset(ids, rng)
+        self.scenario.reset(ids, poses, rng)
 
     # ----------------------------------------------------------------- state
-    _ARRAYS = ("health", "cooldown_left", "steps", "episode_return", "_credited", "_rally", "units")
+    _ARRAYS = ("steps", "episode_return", "units")
+    # env state keys of earlier versions, before the scenario owned them: renamed on load (None: dropped)
+    _LEGACY_STATE = {"health": "scenario/health", "cooldown_left": "scenario/cooldown_left",
+                     "_credited": "scenario/credited", "_rally": "scenario/rally", "held_move": "scenario/held_move",
+                     "held_engage": None}
 
     def get_state(self) -> dict[str, Any]:
         """Everything that determines the future of every arena, as numpy arrays and plain data.
 
-        The physics state rows, wrecks and unit types (``BatchedWorld.get_state``), the env arrays
-        (health, cooldowns, step counts, returns, credited damage, held opponent actions, rally
-        points, units) and the RNG state. ``set_state`` of it on an env of the same task and size
-        continues bit-identically: training carries running episodes across iterations with it.
+        The physics state rows, wrecks and unit types (``BatchedWorld.get_state``), the env arrays (step counts,
+        returns, units), the scenario's per-arena arrays (``scenario/<name>``: battle's health, cooldowns, credited
+        damage, rally points and held opponent moves; spread's landmarks) and the RNG state. ``set_state`` of it on
+        an env of the same task and size continues bit-identically: training carries running episodes across
+        iterations with it.
         """
         assert self._obs is not None, "call reset() before get_state()"
         state: dict[str, Any] = {f"world/{k}": v for k, v in self.world.get_state().items()}
         state.update({k: host(copy(getattr(self, k))) for k in self._ARRAYS})
-        state["held_move"], state["held_engage"] = host(copy(self._held[0])), host(copy(self._held[1]))
         state["rng"] = self._rng.bit_generator.state
         state.update({f"scenario/{k}": host(copy(getattr(self.scenario, k))) for k in self.scenario.state_keys})
         return state
 
     def set_state(self, state: dict[str, Any]) -> Obs:
-        """Restores a ``get_state()`` and returns the observation of the restored state.
+        """Restores a ``get_state()`` and returns the observation of the restored state (a state saved before the
+        scenario owned its arrays loads too).
 
         Raises:
             ValueError: If the state does not fit this env (a key is missing, or a shape differs).
         """
+        state = dict(state)
+        for old, new in self._LEGACY_STATE.items():
+            if old in state:
+                value = state.pop(old)
+                if new is not None and new.removeprefix("scenario/") in self.scenario.state_keys:
+                    state.setdefault(new, value)
         scenario_keys = [f"scenario/{k}" for k in self.scenario.state_keys]
-        missing = [k for k in (*self._ARRAYS, "held_move", "held_engage", "rng", *scenario_keys) if k not in state]
+        missing = [k for k in (*self._ARRAYS, "rng", *scenario_keys) if k not in state]
         if missing:
             raise ValueError(f"env state lacks {missing}; pass what VecEnv.get_state() returned")
         for k in (*self._ARRAYS, *scenario_keys):
@@ -289,8 +289,6 @@ class VecEnv:
         self.world.set_state({k.removeprefix("world/"): v for k, v in state.items() if k.startswith("world/")})
         for k in self._ARRAYS:
             setattr(self, k, self.put(np.array(state[k], dtype=host(getattr(self, k)).dtype)))
-        self._held = (self.put(np.array(state["held_move"], dtype=float)),
-                      self.put(np.array(state["held_engage"], dtype=np.int64)))
         for k in self.scenario.state_keys:
             now = host(getattr(self.scenario, k))
             setattr(self.scenario, k, self.put(np.array(state[f"scenario/{k}"], dtype=now.dtype)))
@@ -298,18 +296,14 @@ class VecEnv:
         rng = np.random.default_rng()
         rng.bit_generator.state = state["rng"]
         self._rng = rng
-        self._obs = self.observe()
-        return self._obs
+        return self.observe()
 
     # ----------------------------------------------------------- observation
-    def _ray_ids(self, arenas: np.ndarray | slice) -> np.ndarray | None:
-        return None if isinstance(arenas, slice) else host(arenas)
-
     def _line_of_sight(self, arenas: np.ndarray | slice) -> np.ndarray:
         """(n, R, R) symmetric clear-line matrix from one batched ray query (every pair: rays are cheap next to the
         bookkeeping it would take to skip the pairs out of sight)."""
-        xp, (i, j) = self.xp, self._pair_rows
-        ok = self.world.line_of_sight(i, j, self._ray_ids(arenas))
+        xp, (i, j) = self.xp, self.pair_rows
+        ok = self.world.line_of_sight(i, j, None if isinstance(arenas, slice) else host(arenas))
         clear = xp.ones((ok.shape[0], self.num_robots, self.num_robots), dtype=xp.bool, device=self.device)
         clear[:, i, j] = ok
         clear[:, j, i] = ok
@@ -321,39 +315,21 @@ class VecEnv:
         angles = poses[:, :N, 2:3] + self._lidar_dirs  # (n, N, K)
         vec = xp.stack([xp.cos(angles), xp.sin(angles), xp.zeros_like(angles)], axis=-1) * self.task.lidar_range
         robots = xp.broadcast_to(self._lidar_robots, (n, N * K))
-        dist = self.world.ray_from_robots(robots, xp.reshape(vec, (n, -1, 3)), self._ray_ids(arenas))
+        dist = self.world.ray_from_robots(robots, xp.reshape(vec, (n, -1, 3)),
+                                          None if isinstance(arenas, slice) else host(arenas))
         dist = xp.where(dist < 0, 1.0, xp.clip(dist, None, 1.0))
         return xp.reshape(dist, (n, N, K))
 
-    def _sense_landmarks(self, arenas: np.ndarray | slice, poses: np.ndarray, alive: np.ndarray,
-                         stats: UnitStats) -> np.ndarray:
-        """(n, N, L) bool: learner k senses landmark l (sight radius and FOV, then one batched ray query for
-        occlusion, cast only for the pairs within sight and FOV: most landmarks are out of sight in big arenas)."""
-        xp, dev, n, N, L = self.xp, self.device, poses.shape[0], self.num_agents, self.num_landmarks
-        landmarks = self.scenario.landmarks[arenas]
-        near = xp.reshape(point_visibility(poses[:, :N], alive[:, :N], stats.sight[:, :N], stats.fov[:, :N], landmarks,
-                                           xp.ones((n, N, L), dtype=xp.bool, device=dev)), (n, N * L))
-        K = int(xp.max(xp.sum(xp.astype(near, xp.int64), axis=1))) if n else 0
-        if K == 0:
-            return xp.reshape(near, (n, N, L))
-        pick = xp.argsort(xp.astype(~near, xp.int8), axis=1, stable=True)[:, :K]  # (n, K) candidates first
-        landmark = xp.broadcast_to((pick % L)[..., None], (n, K, 2))
-        points = xp.concat([xp.take_along_axis(landmarks, landmark, axis=1),
-                            xp.full((n, K, 1), SIGHT_HEIGHT, dtype=landmarks.dtype, device=dev)], axis=-1)
-        clear = xp.ones((n, N * L), dtype=xp.bool, device=dev)
-        put_along_axis(xp, clear, pick, self.world.line_of_sight_to_points(host(pick // L), points,
-                                                                           self._ray_ids(arenas)), axis=1)
-        return xp.reshape(near & clear, (n, N, L))
-
     def observe(self, arenas: np.ndarray | None = None) -> Obs:
-        """Sense, and build every learner's observation and the engage masks of all robots, from the current state.
+        """Sense, and build every learner's observation and the engage masks of all robots, from the current state;
+        it becomes the last observation, which is returned.
 
         With `arenas` (indices), only those are observed again (after their reset) and written into the last
-        observation, which is returned; the other arenas keep theirs."""
+        observation; the other arenas keep theirs."""
         if arenas is None:
-            obs, self._seen, self._mask, self._health_frac, self._state_rows, self._poses = \
+            self._obs, self._seen, self._mask, self._health_frac, self._state_rows, self._poses = \
                 self._observe(slice(None))
-            return obs
+            return self._obs
         assert self._obs is not None, "observe(arenas) updates the last observation: call observe() first"
         arenas = self.put(arenas)
         obs, seen, mask, health_frac, state_rows, poses = self._observe(arenas)
@@ -378,17 +354,17 @@ class VecEnv:
         if task.opponent_full_info:
             seen[:, N:] = alive[:, N:, None]
             seen[:, xp.arange(N, R, device=dev), xp.arange(N, R, device=dev)] = False
-        health_frac = self.health[arenas] / stats.max_health
-        cool_frac = xp.clip(self.cooldown_left[arenas] / stats.cooldown, 0.0, 1.0)
+        health_frac = self.scenario.health_fraction(arenas, stats)
+        cool_frac = self.scenario.cooldown_fraction(arenas, stats)
         learners, slots = self._learner_slots
         rows = entity_rows(poses, vel, health_frac, cool_frac, self.team, units, alive, stats.sight,
                            learners[:, 0], slots)
         sensed = seen[:, learners, slots]  # (n, N, R - 1)
         landmark_seen = xp.zeros((poses.shape[0], N, self.num_landmarks), dtype=xp.bool, device=dev)
-        if self.num_landmarks:
-            landmark_seen = self._sense_landmarks(arenas, poses, alive, stats)
-            points = point_rows(poses[:, :N], vel[:, :N], self.scenario.landmarks[arenas], stats.sight[:, :N])
-            rows = xp.concat([rows, xp.astype(points, xp.float32)], axis=2)
+        landmarks = self.scenario.landmark_rows(arenas, poses, vel, alive, stats)
+        if landmarks is not None:
+            points, landmark_seen = landmarks
+            rows = xp.concat([rows, points], axis=2)
             sensed = xp.concat([sensed, landmark_seen], axis=2)  # (n, N, M)
         mask = self.scenario.engage_mask(arenas, poses, pairs, alive, seen, clear, landmark_seen)
         own_v = body_frame(poses[:, :N], vel[:, :N, None, :2])[:, :, 0] / SPEED_SCALE
@@ -439,7 +415,9 @@ class VecEnv:
         return self.team_actions(1, self.task.opponent, hold=True)
 
     def team_actions(self, team: int, controller: str = "scripted", hold: bool = False) -> tuple[np.ndarray, np.ndarray]:
-        """Built-in controller actions for one team's robots (team 0 = learners), from the last observation."""
+        """Built-in controller actions for one team's robots (team 0 = learners), from the last observation:
+        "scripted" is the scenario's controller (the battle AI; the greedy spread baseline); `hold`: they are this
+        step's opponent actions."""
         if self._obs is None:
             raise RuntimeError("call reset() before asking for built-in controller actions")
         if team not in (0, 1) or controller not in ("scripted", "random", "static"):
@@ -451,22 +429,13 @@ class VecEnv:
             members=members, poses=self._poses, alive=self.alive, health_frac=self._health_frac,
             known=self._seen[:, at], mask=self._mask[:, at], slots=self.slots[members],
             enemy=self.team != team, heals=self.stats.heals[:, at],
-            weapon_range=self.stats.weapon_range[:, at], rally=self._rally[:, team],
+            weapon_range=self.stats.weapon_range[:, at], rally=self.scenario.rally_point(team),
         )
         if controller == "static":
             return static_policy(view, self._rng)
         if controller == "random":
             return random_policy(view, self._rng)
-        own = self.scenario.scripted(members)
-        if own is not None:
-            return own
-        move, engage = scripted(view, self._difficulty, self._rng)
-        if hold and self._difficulty.reaction_steps > 1:  # reaction delay: decide only every few steps
-            decide = (self.steps % self._difficulty.reaction_steps == 0)[:, None]
-            move = self.xp.where(decide[..., None], move, self._held[0])
-            engage = self.xp.where(decide, engage, 0)
-            self._held = (move, self._held[1])
-        return move, engage
+        return self.scenario.scripted(view, hold)
 
     def step(self, move: np.ndarray, engage: np.ndarray) -> tuple[Obs, np.ndarray, np.ndarray, np.ndarray, dict]:
         """Advance every arena by one control step.
@@ -512,7 +481,7 @@ class VecEnv:
             "episode_length": copy(self.steps),
             **extra,
         }
-        obs = self._obs = self.observe()  # state() below reads the new observation
+        obs = self.observe()  # state() below reads the new observation
         if bool(xp.any(done)):
             ids = np.flatnonzero(host(done))
             info["final_obs"] = {k: copy(v) for k, v in obs.items()}

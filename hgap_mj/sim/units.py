@@ -11,6 +11,8 @@ import dataclasses
 import math
 
 WHEEL_RADIUS = 0.05  # metres; shared by every unit type (one MJCF)
+SENSOR_HEIGHT = 0.03  # sensor site above the chassis body origin (robot.xml)
+SIGHT_HEIGHT = WHEEL_RADIUS + SENSOR_HEIGHT  # a resting robot's sensor above the floor: where landmarks are sighted
 
 
 @dataclasses.dataclass(frozen=True)

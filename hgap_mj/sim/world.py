@@ -17,12 +17,10 @@ import numpy as np
 from hgap_mj.arrays import copy, host, namespace
 from hgap_mj.sim.builder import ArenaModel, WHEEL_RADIUS, SPAWN_CLEARANCE, build_arena
 from hgap_mj.sim.spec import ArenaSpec, RobotSpec, SimConfig
-from hgap_mj.sim.units import UNIT_NAMES
+from hgap_mj.sim.units import SENSOR_HEIGHT, UNIT_NAMES
 
 SIGHT_GROUP = 0  # geom group that blocks sight rays: walls, obstacles, wrecks
 LIVE_GROUP = 1  # living chassis: solid, but transparent to sight
-SENSOR_HEIGHT = 0.03  # sensor site above the chassis body origin (robot.xml)
-SIGHT_HEIGHT = WHEEL_RADIUS + SENSOR_HEIGHT  # a resting robot's sensor above the floor: where landmarks are sighted
 WRECK_BRAKE = 1.0  # N·m·s/rad of wheel-joint damping on a wreck (50 made contact-heavy scenes unstable)
 WRECK_CASTER_PRIORITY = -1  # below the floor's 0: a wreck's casters take the floor's friction and skid
 
