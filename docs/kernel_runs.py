@@ -48,7 +48,8 @@ def main() -> None:
         out = train(algo, {**config, "run_dir": tempfile.mkdtemp(prefix=f"kernels-{name}-")})
         run_dir = Path(out["run_dir"])
         actor = torch.load(run_dir / "checkpoints" / "last.pt", weights_only=True)["actor"]
-        weights = hashlib.sha256(b"".join(v.numpy().tobytes() for v in actor.values())).hexdigest()[:12]
+        weights = hashlib.sha256(b"".join(v.numpy().tobytes() for k, v in actor.items()  # not the std cap, a setting
+                                          if not k.endswith("max_move_log_std"))).hexdigest()[:12]
         result[name] = {"curve": curve_hash(run_dir / "metrics.csv"), "actor": weights,
                         "wall_s": round(time.perf_counter() - start, 1)}
     print("RESULT", json.dumps(result))

@@ -34,7 +34,7 @@ from hgap_mj.algos.checkpoint import (
 from hgap_mj.algos.evaluation import EvalResult, evaluate_policy, t_interval, t_quantile_975, wilson_interval
 from hgap_mj.algos.experiment import train
 from hgap_mj.algos.mappo import MAPPO, MAPPOConfig, Optimisers, compute_targets, ppo_update
-from hgap_mj.nets.base import unroll_steps
+from hgap_mj.nets.base import NO_CAP, unroll_steps
 from hgap_mj.algos.normalizers import ValueNorm, masked_mean, normalize_advantages
 
 
@@ -690,3 +690,42 @@ def test_learn_processes_is_checked(monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setattr(algo_config, "device_problem", lambda name: None)  # as on a machine with a GPU
     with pytest.raises(ValueError, match="learn_processes=2 splits minibatches between CPU processes"):
         MAPPOConfig(learn_processes=2, device="cuda").validate()
+
+
+def test_the_move_std_cap_bounds_the_sampled_std_and_falls_log_linearly_to_its_end() -> None:
+    """Each iteration caps the actor's move std at the schedule's value before its rollout, and the update's
+    distribution is the capped one (its reported std is at most the cap); without the cap the policy's std
+    (init e^0 = 1) is above it."""
+    env = hgap_mj.make_vec_env("arena_3v3", 2, nthread=1)
+    model = {"name": "gru", "hidden_dim": 16, "init_log_std": 0.0}
+    caps = []
+    for cap in (None, 0.5):
+        cfg = MAPPOConfig(task={"name": "arena_3v3"}, model=model, critic={"name": "mlp"}, num_envs=2,
+                          rollout_length=10, chunk_length=5, epochs=1, minibatch_size=40, learn_processes=1,
+                          move_std_cap=cap, move_std_cap_end=0.05)
+        torch.manual_seed(0)
+        algo = MAPPO(cfg, env)
+        stds = [algo.iteration(i, 3, lambda _n: None)["stats/move_std"] for i in (1, 2, 3)]
+        caps.append((stds, float(algo.actor.ego.max_move_log_std)))
+    (free, no_cap), (capped, last) = caps
+    assert min(free) > 0.9 and no_cap == NO_CAP
+    expected = [0.5 * (0.1 ** (k / 3)) for k in range(3)]  # 0.5 → 0.05 log-linearly; iteration k starts at k/3
+    assert all(s <= e * (1 + 1e-6) for s, e in zip(capped, expected)) and capped[0] == pytest.approx(0.5, rel=1e-5)
+    assert last == pytest.approx(math.log(expected[-1]))
+
+
+def test_weights_saved_before_the_move_std_cap_existed_load_uncapped() -> None:
+    _, _, actor, _ = _tiny_setup()
+    actor.cap_move_std(0.2)
+    state = {k: v for k, v in actor.state_dict().items() if not k.endswith("max_move_log_std")}
+    actor.load_state_dict(state)  # strict: the missing bound is filled in, no other key may be missing
+    assert float(actor.ego.max_move_log_std) == NO_CAP
+    with pytest.raises(RuntimeError, match="Missing key"):
+        actor.load_state_dict({k: v for k, v in state.items() if not k.endswith("move_mean.bias")})
+
+
+def test_move_std_cap_values_are_checked() -> None:
+    for bad, match in (({"move_std_cap_end": 0.0}, "move_std_cap_end must be > 0"),
+                       ({"move_std_cap": 0.05, "move_std_cap_end": 0.1}, "move_std_cap must be null or >=")):
+        with pytest.raises(ValueError, match=match):
+            MAPPOConfig(**bad).validate()

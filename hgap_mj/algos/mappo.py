@@ -110,6 +110,13 @@ class MAPPOConfig(ExperimentConfig):
     """Entropy bonus of the Gaussian move part."""
     ent_coef_engage: float = 0.01
     """Entropy bonus of the masked categorical engage part."""
+    move_std_cap: float | None = None
+    """Upper bound on the move's pre-squash std at the run's start, lowered log-linearly to ``move_std_cap_end`` by
+    its end (None: the std is the policy's own). Without it the std stays near its start, the sampled moves keep
+    scattering, and the deterministic policy, which training never executes, loses episodes the sampled one wins
+    (docs/reproducibility.md); with it the two converge."""
+    move_std_cap_end: float = 0.1
+    """The bound at the end of the run (with ``move_std_cap``)."""
     lr_actor: float = 5e-4
     """Actor Adam learning rate."""
     lr_critic: float = 5e-4
@@ -156,6 +163,9 @@ class MAPPOConfig(ExperimentConfig):
         for name in ("value_clip_coef", "value_loss_coef", "ent_coef_move", "ent_coef_engage", "weight_decay"):
             need(getattr(self, name) >= 0, f"{name} must be >= 0, got {getattr(self, name)}")
         need(self.target_kl is None or self.target_kl > 0, f"target_kl must be > 0 or null, got {self.target_kl}")
+        need(self.move_std_cap_end > 0, f"move_std_cap_end must be > 0, got {self.move_std_cap_end}")
+        need(self.move_std_cap is None or self.move_std_cap >= self.move_std_cap_end,
+             f"move_std_cap must be null or >= move_std_cap_end ({self.move_std_cap_end}), got {self.move_std_cap}")
         need(self.learn_processes >= 0, f"learn_processes must be >= 0, got {self.learn_processes}")
         need(self.learn_processes <= 1 or torch.device(self.device).type == "cpu",
              f"learn_processes={self.learn_processes} splits minibatches between CPU processes; with "
@@ -186,6 +196,14 @@ def build_nets(cfg: MAPPOConfig, env: VecEnv) -> tuple[AgentNet, ValueCritic]:
     space = observation_space(env.own_dim, env.num_entities, env.entity_dim)
     crit = {k: v for k, v in cfg.critic.items() if k != "name"}
     return build_actor(cfg, env), build_critic(cfg.critic["name"], space, feature_names=env.feature_names(), **crit)
+
+
+def move_std_cap(cfg: MAPPOConfig, progress: float) -> float:
+    """The bound on the move std at ``progress`` in [0, 1) of the run: log-linear from ``move_std_cap`` to
+    ``move_std_cap_end``."""
+    assert cfg.move_std_cap is not None
+    start, end = math.log(cfg.move_std_cap), math.log(cfg.move_std_cap_end)
+    return math.exp(start + progress * (end - start))
 
 
 def shuffle_rng(seed: int, iteration: int) -> np.random.Generator:
@@ -473,6 +491,8 @@ class MAPPO:
         for group, lr in ((opt.actor, cfg.lr_actor), (opt.critic, cfg.lr_critic)):
             for g in group.param_groups:
                 g["lr"] = lr * frac
+        if cfg.move_std_cap is not None:  # sampled by the rollout and the update alike, and sent to Ray workers
+            actor.cap_move_std(move_std_cap(cfg, (iteration - 1) / num_iterations))
 
         # ---- rollout
         actor.eval(), critic.eval()

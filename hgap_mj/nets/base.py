@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import abc
 import dataclasses
+import math
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from typing import Any, ClassVar
@@ -129,6 +130,10 @@ class AgentOut:
     attention: Tensor | None = None
 
 
+NO_CAP = float(torch.finfo(torch.float32).max)
+"""The move log-std bound that bounds nothing (finite, so that weight checks pass it)."""
+
+
 class EgoHeads(nn.Module):
     """Move location and spread, and the "none" logit, from the recurrent state ``h``.
 
@@ -148,10 +153,18 @@ class EgoHeads(nn.Module):
         self.move_log_std = orthogonal_linear(hidden_dim, MOVE_DIM, gain=POLICY_HEAD_GAIN)
         nn.init.constant_(self.move_log_std.bias, float(init_log_std))
         self.none_logit = orthogonal_linear(hidden_dim, 1, gain=POLICY_HEAD_GAIN)
+        # an upper bound on the move log-std that a trainer may lower as it goes (AgentNet.cap_move_std); a buffer,
+        # so that it travels with the weights to rollout workers and into checkpoints
+        self.register_buffer("max_move_log_std", torch.tensor(NO_CAP))
 
     def forward(self, h: Tensor) -> tuple[Tensor, Tensor, Tensor]:
         """Maps ``h (B, H)`` to ``move_mean (B, 2)``, ``move_log_std (B, 2)``, ``none_logit (B, 1)``."""
-        return self.move_mean(h), self.move_log_std(h), self.none_logit(h)
+        return self.move_mean(h), torch.minimum(self.move_log_std(h), self.max_move_log_std), self.none_logit(h)
+
+    def _load_from_state_dict(self, state_dict: dict[str, Any], prefix: str, *args: Any) -> None:
+        # weights saved before the cap existed have none: they load uncapped
+        state_dict.setdefault(prefix + "max_move_log_std", torch.tensor(NO_CAP))
+        super()._load_from_state_dict(state_dict, prefix, *args)
 
 
 class AgentNet(nn.Module, abc.ABC):
@@ -183,6 +196,11 @@ class AgentNet(nn.Module, abc.ABC):
     def config(self) -> dict[str, Any]:
         """The hyperparameters as a plain dict: ``build_agent(net.name, space, **net.config)`` rebuilds the net."""
         return dataclasses.asdict(self.cfg)
+
+    def cap_move_std(self, std: float | None) -> None:
+        """Bound the move's pre-squash std by ``std`` in every forward from now on (None: no bound). The bound is
+        written in place, so processes that share the weights' memory see it too."""
+        self.ego.max_move_log_std.fill_(NO_CAP if std is None else math.log(std))
 
     def initial_state(self, batch: int) -> Tensor:
         """Zero recurrent state ``(batch, H)`` on the parameters' device and dtype."""
