@@ -457,7 +457,7 @@ def test_team_actions_default_to_the_scripted_controller_and_state_masks_are_boo
 
 
 def _world_members() -> set[str]:
-    from hgap_mj.sim.backend import World
+    from hgap_mj.sim.interface import World
 
     return {n for n in dir(World) if not n.startswith("_")} | set(World.__annotations__)
 
@@ -470,7 +470,7 @@ class _InterfaceOnly:
 
     def __getattr__(self, name):
         if name not in _world_members():
-            raise AttributeError(f"VecEnv used world.{name}, which is not part of hgap_mj.sim.backend.World")
+            raise AttributeError(f"VecEnv used world.{name}, which is not part of hgap_mj.sim.interface.World")
         return getattr(self._world, name)
 
 
@@ -493,7 +493,7 @@ def test_vec_env_uses_only_the_world_interface(task, overrides, backend, monkeyp
 def test_each_backend_implements_the_world_interface(backend):
     import inspect
 
-    from hgap_mj.sim.backend import World
+    from hgap_mj.sim.interface import World
 
     world = hgap_mj.make_vec_env("arena_3v3", 2, seed=0, sim=backend).world
     for name in _world_members() - set(World.__annotations__):

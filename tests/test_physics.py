@@ -297,7 +297,7 @@ def test_set_state_refuses_a_state_missing_a_key_and_keeps_its_own(drop):
 
 def test_yaw_of_a_tilted_body_is_the_heading_of_its_x_axis():
     """Random unit quaternions: the yaw is the angle of the body x axis projected on the floor (MuJoCo's matrix)."""
-    from hgap_mj.sim.world import yaw_from_quat
+    from hgap_mj.sim.interface import yaw_from_quat
 
     quats = np.random.default_rng(0).normal(size=(50, 4))
     quats /= np.linalg.norm(quats, axis=1, keepdims=True)

@@ -33,7 +33,7 @@ import torch
 
 from hgap_mj.sim.builder import ArenaModel
 from hgap_mj.sim.spec import SimConfig
-from hgap_mj.sim.world import LIVE_GROUP, SIGHT_GROUP, UNIT_FIELDS, WRECK_BRAKE, ArenaWorld, check_ids, write_units
+from hgap_mj.sim.interface import LIVE_GROUP, SIGHT_GROUP, UNIT_FIELDS, WRECK_BRAKE, World, check_ids, write_units
 
 try:
     import mujoco_warp as mjw
@@ -62,7 +62,7 @@ RAY_RESUME = 1e-4
 """How far past its own chassis a ray resumes, in units of its vector (the chassis is convex, so once is enough)."""
 
 
-class WarpWorld(ArenaWorld):
+class WarpWorld(World):
     """B arenas of one model on a Warp device.
 
     Args:
