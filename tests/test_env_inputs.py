@@ -191,7 +191,7 @@ BAD_TASK_VALUES = [
     ("opponent", "genius", "opponent='genius' is not valid; choose one of: scripted, random, static"),
     ("opponent_difficulty", "insane", "opponent_difficulty='insane' is not valid; choose one of: easy, normal, hard"),
     ("opponent_full_info", 1, "task key 'opponent_full_info' must be true or false, got 1"),
-    ("scenario", "race", "scenario='race' is not valid; choose one of: battle, spread"),
+    ("scenario", "race", "scenario='race' is not valid; choose one of: battle, hill, spread"),
     ("rules", "fast", "task key 'rules' expects a dict of reward_kill, reward_win, reward_scale, got 'fast'"),
 ]
 
@@ -210,6 +210,7 @@ def test_every_task_field_has_a_bad_value_case():
 
 
 SPREAD = {"scenario": "spread", "opponent_units": ()}
+HILL = {"scenario": "hill"}
 BAD_RULES_VALUES = [  # (the task's other keys, rules key, value, message)
     ({}, "reward_kill", -10.0, "task key 'rules.reward_kill' must be a finite number >= 0 (health points)"),
     ({}, "reward_win", INF, "task key 'rules.reward_win' must be a finite number >= 0 (health points)"),
@@ -223,6 +224,12 @@ BAD_RULES_VALUES = [  # (the task's other keys, rules key, value, message)
     (SPREAD, "collision_penalty", NAN, "task key 'rules.collision_penalty' must be a finite number >= 0"),
     (SPREAD, "claim_bonus", "1", "task key 'rules.claim_bonus' must be a finite number >= 0"),
     (SPREAD, "conflict_penalty", INF, "task key 'rules.conflict_penalty' must be a finite number >= 0"),
+    (HILL, "radius", -0.5, "task key 'rules.radius' must be a finite number > 0 (metres), got -0.5"),
+    (HILL, "hold_steps", 0, "task key 'rules.hold_steps' must be an integer >= 1 (control steps), got 0"),
+    (HILL, "hold_steps", 2.5, "task key 'rules.hold_steps' must be an integer >= 1 (control steps), got 2.5"),
+    (HILL, "hold_reward", -0.1, "task key 'rules.hold_reward' must be a finite number >= 0 (reward per step)"),
+    (HILL, "damage_reward", NAN, "task key 'rules.damage_reward' must be a finite number >= 0"),
+    (HILL, "win_reward", INF, "task key 'rules.win_reward' must be a finite number >= 0"),
     (SPREAD, "progress_weight", -100.0, "task key 'rules.progress_weight' must be a finite number >= 0 (reward per "
                                         "metre of progress)"),
 ]

@@ -43,7 +43,7 @@ def test_a_scenario_uses_the_env_only_through_the_arena_interface(path: Path) ->
     assert not outside, f"{path.name} uses env attributes outside Arena: {outside}"
 
 
-@pytest.mark.parametrize("task", ["arena_3v3", "spread_3"])
+@pytest.mark.parametrize("task", ["arena_3v3", "spread_3", "hill_3v3"])
 def test_the_env_provides_every_arena_member(task: str) -> None:
     env = VecEnv(load_task(task), 2, 1, seed=0)
     env.reset(0)
@@ -52,6 +52,6 @@ def test_the_env_provides_every_arena_member(task: str) -> None:
 
 
 def test_the_scenarios_are_found_by_name() -> None:
-    assert {"battle", "spread"} <= set(SCENARIOS)
+    assert {"battle", "hill", "spread"} <= set(SCENARIOS)
     for name, cls in SCENARIOS.items():
         assert cls.name == name and cls.__module__.startswith("hgap_mj.env.scenarios.")
