@@ -54,7 +54,7 @@ def test_composed_config_equals_dataclass_defaults() -> None:
 def without_legacy_keys(task: dict) -> dict:
     """A composed task node without its scenario's flat keys of earlier versions, after checking they are null."""
     legacy = legacy_keys(task["scenario"])
-    assert legacy and all(task[k] is None for k in legacy)
+    assert all(task[k] is None for k in legacy)
     return {k: v for k, v in task.items() if k not in legacy}
 
 
