@@ -242,6 +242,35 @@ def test_smoke_suite_writes_tables_curves_configs_and_commands(smoke: Path) -> N
     assert multirun._target_.endswith("JoblibLauncher") and multirun.n_jobs == 2
 
 
+def test_every_cell_records_the_code_it_ran_on_and_mixed_commits_are_refused(smoke: Path, tmp_path: Path) -> None:
+    """Each cell's config.yaml holds the checkout's commit, whether it had changes, and the library versions;
+    results.md names the commit. A folder whose cells ran on two commits is refused unless allowed."""
+    commit = subprocess.run(["git", "-C", str(REPO), "rev-parse", "HEAD"], capture_output=True, text=True).stdout.strip()
+    configs = [OmegaConf.to_container(OmegaConf.load(cell_dir(smoke, c) / "config.yaml")) for c in SMOKE_CELLS]
+    assert {c["commit"] for c in configs} == {commit if (REPO / ".git").exists() else None}
+    assert all(isinstance(c["dirty"], bool) or c["commit"] is None for c in configs)
+    assert all(set(c["versions"]) == {"hgap_mj", "python", "torch", "mujoco", "numpy"} for c in configs)
+    assert f"Commit(s): `{configs[0]['commit'] or compare.NOT_RECORDED}" in (smoke / "results.md").read_text()
+    out = tmp_path / "mixed"
+    shutil.copytree(smoke, out)
+    other = cell_dir(out, SMOKE_CELLS[0]) / "config.yaml"
+    config = OmegaConf.load(other)
+    config.commit, config.dirty = "0" * 40, False
+    other.write_text(OmegaConf.to_yaml(config))
+    suite = compare.load_suite(out)
+    with pytest.raises(ValueError, match=f"ran on 2 commits .*{'0' * 40}: {SMOKE_CELLS[0]}.*allow_mixed_commits=true"):
+        compare.tabulate(out, suite, plan(suite))
+    compare.tabulate(out, suite, plan(suite), allow_mixed_commits=True)
+    assert f"`{'0' * 40}` (1 cells)" in (out / "results.md").read_text()
+
+
+def test_outside_a_git_checkout_no_commit_is_claimed(monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> None:
+    from hgap_mj import provenance
+
+    monkeypatch.setattr(provenance, "CHECKOUT", tmp_path)  # an installed wheel: no .git above the package
+    assert provenance.provenance()["commit"] is None and provenance.provenance()["dirty"] is None
+
+
 def test_two_shards_merged_give_the_tables_of_one_unsharded_run(smoke: Path, tmp_path: Path) -> None:
     shards = [tmp_path / "s1", tmp_path / "s2"]
     first = _cli(["train.compare", "suite=smoke", "shard=1/2", f"out={shards[0]}"], tmp_path)  # as on two machines
@@ -339,8 +368,8 @@ def _flat(d: dict, prefix: str = "") -> dict:
     return out
 
 
-RUNNER_KEYS = ("run_dir", "progress", "resume")
-"""Keys a cell's config holds as its runner set them, not as its command composes them."""
+RUNNER_KEYS = ("run_dir", "progress", "resume", "commit", "dirty", "versions")
+"""Keys a cell's config holds as its runner set them (and its code's provenance), not as its command composes them."""
 
 
 def resolved_task(cfg: dict) -> dict:

@@ -78,6 +78,9 @@ class CompareConfig:
     copied into ``out`` and tabulated together. Runs nothing."""
     cell: Optional[str] = None
     """Run this one cell of the suite pinned in ``out`` (what each job of the multirun does)."""
+    allow_mixed_commits: bool = False
+    """Tabulate cells that ran on different commits (``commit`` in their config.yaml) together; by default a
+    folder whose cells ran on more than one is refused, since its rows would compare different code."""
 
 
 def register_compare_configs() -> None:
@@ -201,10 +204,38 @@ def pin_suite(out: Path, suite: SuiteConfig) -> None:
     atomic_write_text(path, OmegaConf.to_yaml(OmegaConf.create(now)))
 
 
-def tabulate(out: Path, suite: SuiteConfig, cells: list[Cell]) -> list[results.Row]:
-    """Writes the tables and curves of every finished cell of ``out``; returns the table rows."""
+NOT_RECORDED = "not recorded"
+"""The commit of a cell whose config predates provenance records."""
+
+
+def cell_commits(out: Path, cells: list[Cell]) -> dict[str, list[str]]:
+    """The finished ``cells`` of ``out`` by the commit their config.yaml records (``<commit>+changes`` for a tree
+    with uncommitted changes, ``NOT_RECORDED`` for a cell run before configs held one)."""
+    commits: dict[str, list[str]] = {}
+    for c in cells:
+        if finished(out, c.id):
+            config = OmegaConf.to_container(OmegaConf.load(cell_dir(out, c.id) / "config.yaml"))
+            commit = config.get("commit") or NOT_RECORDED
+            commits.setdefault(commit + ("+changes" if config.get("dirty") else ""), []).append(c.id)
+    return commits
+
+
+def tabulate(out: Path, suite: SuiteConfig, cells: list[Cell], allow_mixed_commits: bool = False) -> list[results.Row]:
+    """Writes the tables and curves of every finished cell of ``out``; returns the table rows.
+
+    Raises:
+        ValueError: the finished cells ran on more than one commit, unless ``allow_mixed_commits``.
+    """
+    commits = cell_commits(out, cells)
+    if len(commits) > 1 and not allow_mixed_commits:
+        raise ValueError(f"{str(out)!r}: its cells ran on {len(commits)} commits ("
+                         + "; ".join(f"{k}: {', '.join(v)}" for k, v in commits.items())
+                         + "): rerun the odd ones on one commit, or pass allow_mixed_commits=true to tabulate them "
+                           "together")
     curves = {c.id: results.read_run(cell_dir(out, c.id)) for c in cells if finished(out, c.id)}
+    ran_on = "; ".join(f"`{k}` ({len(v)} cells)" for k, v in commits.items()) or "none yet"
     lines = [f"{len(curves)} of {len(cells)} cells finished; budget {suite.total_steps:,} env steps per cell. "
+             f"Commit(s): {ran_on}. "
              "Every cell's overrides (`suite.yaml`; per algorithm and model after the common ones):\n\n",
              f"- all: `{' '.join(suite.overrides) or '(none)'}`\n",
              *(f"- {k}: `{' '.join(v)}`\n" for k, v in {**suite.algo_overrides, **suite.model_overrides}.items()), "\n"]
@@ -224,7 +255,7 @@ def launch(out: Path, cells: list[Cell], jobs: int) -> None:
     subprocess.run(cmd, check=False)  # a failed cell fails the multirun once all ran; the caller counts done.json
 
 
-def run_suite(suite: SuiteConfig, out: Path, jobs: int, shard: str) -> list[str]:
+def run_suite(suite: SuiteConfig, out: Path, jobs: int, shard: str, allow_mixed_commits: bool = False) -> list[str]:
     """Runs the unfinished cells of ``suite``'s shard in ``out``, then tabulates ``out``; returns the cells that failed.
 
     Raises:
@@ -251,16 +282,17 @@ def run_suite(suite: SuiteConfig, out: Path, jobs: int, shard: str) -> list[str]
             done |= {c.id for c in ready if finished(out, c.id)}
             pending = [c for c in pending if c not in ready]
     finally:  # after Ctrl-C too: the tables of the cells finished so far
-        tabulate(out, suite, cells)
+        tabulate(out, suite, cells, allow_mixed_commits)
         print(f"tables: {out / 'results.md'}, {out / 'results.csv'}", flush=True)
     return [c.id for c in mine if c.id not in done]
 
 
-def merge(folders: list[Path], out: Path) -> None:
+def merge(folders: list[Path], out: Path, allow_mixed_commits: bool = False) -> None:
     """Copies the finished cells of ``folders`` (results of one suite, e.g. its shards) into ``out`` and tabulates it.
 
     Raises:
-        ValueError: A folder without suite.yaml, folders of different suite configs, or a cell finished in two.
+        ValueError: A folder without suite.yaml, folders of different suite configs, a cell finished in two, or
+            cells of several commits (unless ``allow_mixed_commits``).
     """
     suites = [load_suite(f) for f in folders]
     for f, s in zip(folders[1:], suites[1:]):
@@ -287,7 +319,7 @@ def merge(folders: list[Path], out: Path) -> None:
             if log.is_file():
                 (out / "logs").mkdir(exist_ok=True)
                 shutil.copy2(log, out / "logs" / log.name)
-    tabulate(out, suite, cells)
+    tabulate(out, suite, cells, allow_mixed_commits)
     print(f"merged {len(folders)} folders into {out}: {sum(finished(out, c.id) for c in cells)} of {len(cells)} "
           f"cells finished; tables: {out / 'results.md'}")
 
@@ -312,7 +344,7 @@ def run(cfg: DictConfig) -> list[str]:
         if not all(isinstance(f, str) for f in folders) or not folders:
             raise ValueError(f"merge={cfg.merge}: expected a folder or a list of folders, e.g. "
                              "merge=[results/a,results/b]")
-        merge([Path(f) for f in folders], Path(cfg.out))
+        merge([Path(f) for f in folders], Path(cfg.out), cfg.allow_mixed_commits)
         return []
     if cfg.suite is None:
         raise ValueError(f"pass suite=<name> (one of {', '.join(suite_names())}) or merge=[<folder>,...] out=<folder>")
@@ -321,7 +353,7 @@ def run(cfg: DictConfig) -> list[str]:
     if added:  # `+suite.<key>=` gets past the schema, and the dataclass would drop it
         raise ValueError(f"unknown suite key(s) {', '.join(added)}; a suite's keys are the fields of "
                          "train.suite.SuiteConfig")
-    return run_suite(suite, Path(cfg.out or f"results/{suite.name}"), cfg.jobs, cfg.shard)
+    return run_suite(suite, Path(cfg.out or f"results/{suite.name}"), cfg.jobs, cfg.shard, cfg.allow_mixed_commits)
 
 
 def _extra_keys(given: Any, known: Any, path: str) -> list[str]:

@@ -28,24 +28,27 @@ from hgap_mj.algos.checkpoint import (
 )
 from hgap_mj.algos.config import Algorithm, ExperimentConfig, to_plain
 from hgap_mj.env import TaskSpec, VecEnv
+from hgap_mj.provenance import provenance
 from hgap_mj.nets import AgentNet
 from hgap_mj.nets.critics import Critic
 
 RESUME_MAY_CHANGE = ("resume", "run_dir", "init_from", "total_steps", "eval", "record", "checkpoint_every",
-                     "env_threads", "progress", "tensorboard", "ray")
+                     "env_threads", "progress", "tensorboard", "ray", "commit", "dirty", "versions")
 """Config keys a resumed run may change; any other difference is an error (it would not be the same run).
 ``total_steps`` may grow to extend a run (an LR schedule then differs from the original one). The physics
 does not depend on ``env_threads``; torch's reductions do depend on ``torch_threads`` and ``device``, which must
-stay. ``ray`` says where the workers run (a run may move to another cluster); ``num_workers`` must stay."""
+stay. ``ray`` says where the workers run (a run may move to another cluster); ``num_workers`` must stay. The
+provenance keys (``hgap_mj.provenance``) say which code ran the run's last part."""
 
 
 def resolved_config(cfg: ExperimentConfig, task: TaskSpec, actor: AgentNet, critic: Critic) -> dict[str, Any]:
-    """The full config as plain data: every task, model and critic key spelled out."""
+    """The full config as plain data: every task, model and critic key spelled out, and the code's provenance
+    (``commit``, ``dirty``, ``versions``)."""
     d = to_plain(dataclasses.asdict(cfg))
     d["task"] = to_plain(dataclasses.asdict(task))
     d["model"] = {"name": actor.name, **{k: v for k, v in actor.config.items() if k != "feature_names"}}
     d["critic"] = {"name": critic.name, **{k: v for k, v in critic.config.items() if k != "feature_names"}}
-    return d
+    return {**d, **provenance()}
 
 
 def host_copy(x: Any) -> Any:

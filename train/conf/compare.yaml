@@ -33,6 +33,7 @@ hydra:
       shard=<i>/<n>     run only slice i of n of the grid (1 <= i <= n)
       out=<folder>      results folder (default results/<suite>); it keeps the suite it was run with
       merge=[<a>,<b>]   copy the finished cells of these results folders into out= and tabulate them
+      allow_mixed_commits=true   tabulate cells that ran on different commits together (refused by default)
       Fields: train.compare.CompareConfig and train.suite.SuiteConfig, documented there.
     footer: |
       Each cell's command is in <out>/commands.sh; use --hydra-help to view Hydra specific help
