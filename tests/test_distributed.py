@@ -15,7 +15,7 @@ import torch
 from run_helpers import interrupt_at, metric_rows
 from test_maddpg import tiny_config as tiny_maddpg_config
 from test_mappo import tiny_config
-from test_mappo_learning import BUDGET, CONFIG, SEEDS, check_learns, learning_curve
+from test_mappo_learning import BUDGET, FULL_CONFIG, SEEDS, check_learns, learning_curve
 
 from hgap_mj.algos import MADDPG, MAPPO
 from hgap_mj.algos.checkpoint import CheckpointError, load_checkpoint
@@ -88,7 +88,7 @@ def test_two_ray_workers_learn_arena_3v3_vs_static_as_the_plain_run_does(tmp_pat
     deterministic wins after 57.6k env steps) with its 16 arenas stepped by two Ray workers."""
     finals, curves = {}, {}
     for seed in SEEDS:
-        out = train(MAPPO, {**CONFIG, "seed": seed, "distributed": "ray", "num_workers": 2,
+        out = train(MAPPO, {**FULL_CONFIG, "seed": seed, "distributed": "ray", "num_workers": 2,
                             "run_dir": str(tmp_path / f"seed{seed}")})
         curves[seed], _ = learning_curve(Path(out["run_dir"]))
         finals[seed] = out["eval"]["win_rate"]

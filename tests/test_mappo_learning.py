@@ -9,10 +9,11 @@ drive at them, face them and fire never wins, and the initial policy wins 0%. Th
 is the **deterministic** one (the distribution's mode, what ``train.evaluate`` reports) on 100
 fixed-seed episodes; the sampled policy's training win rate is printed beside it.
 
-Three seeds, and the median must reach the bar: the budget ends just after the jump in the curve, where a
-single seed's outcome turns on the last bits of float arithmetic. Seed 0 reached 95% on one machine and 81%
-(sampled: 100%) on a machine whose CPU has no AVX-512 (torch runs other kernels there); seeds 1 and 2 reached
-98% on the latter.
+The full check bounds the move std, from 1 down to 0.1 over the run (``FULL_CONFIG``): without the bound the
+deterministic policy fell back late on a third of the runs while the sampled one kept winning, so the check turned
+on the CPU kernels; with it every seed that learns is at 0.99-1.00 at the budget under each kernel setting
+(docs/reproducibility.md). Three seeds, and the median must reach the bar. The short check runs the default
+learner (no bound): a bound that falls over its shorter budget leaves seed 0 without a reward to find.
 """
 
 from __future__ import annotations
@@ -40,6 +41,9 @@ CONFIG = {
     "eval": {"every": 19_200, "episodes": 100},
 }
 
+
+FULL_CONFIG = {**CONFIG, "move_std_cap": 1.0}
+"""The full checks' config: ``CONFIG`` with the move std bounded from 1 down to ``move_std_cap_end`` (0.1)."""
 
 SEEDS = (0, 1, 2)
 
@@ -89,7 +93,7 @@ def test_hgap_mappo_improves_on_arena_3v3_vs_static_within_a_short_budget(tmp_pa
 def test_hgap_mappo_learns_arena_3v3_vs_static(tmp_path: Path) -> None:
     finals, curves = {}, {}
     for seed in SEEDS:
-        out = train(MAPPO, {**CONFIG, "seed": seed, "run_dir": str(tmp_path / f"seed{seed}")})
+        out = train(MAPPO, {**FULL_CONFIG, "seed": seed, "run_dir": str(tmp_path / f"seed{seed}")})
         curves[seed], sampled = learning_curve(Path(out["run_dir"]))
         finals[seed] = out["eval"]["win_rate"]
         print(f"\nseed {seed}: env steps | deterministic eval win rate | eval return | wall s")
