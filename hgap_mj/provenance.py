@@ -9,6 +9,8 @@ import subprocess
 from pathlib import Path
 from typing import Any
 
+KEYS = ("commit", "dirty", "versions")
+"""The keys `provenance` adds to a run's config: records, not settings (a saved config read back drops them)."""
 CHECKOUT = Path(__file__).resolve().parents[1]
 """The folder above the package: a git checkout for an editable install, site-packages for a wheel."""
 

@@ -9,7 +9,7 @@ from __future__ import annotations
 import dataclasses
 import importlib.util
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, ClassVar, Protocol, Self
@@ -20,6 +20,7 @@ from hgap_mj.algos.normalizers import ValueNorm
 from hgap_mj.env import VecEnv
 from hgap_mj.nets import AgentNet, ValueCritic
 from hgap_mj.nets.critics import Critic
+from hgap_mj.provenance import KEYS as PROVENANCE_KEYS
 
 
 # ============================================================================ configuration
@@ -124,7 +125,9 @@ class ExperimentConfig:
     def from_any(cls, config: Any) -> Self:
         """A validated config of this class from an instance, a dict or an OmegaConf config.
 
-        Unknown keys and wrongly typed values are rejected by OmegaConf against this dataclass.
+        Unknown keys and wrongly typed values are rejected by OmegaConf against this dataclass. A run's saved
+        config is taken as it is: its provenance records (``hgap_mj.provenance.KEYS``) are not settings and are
+        dropped.
 
         Raises:
             ValueError: On an unknown key, a wrong type or an invalid value, naming it.
@@ -134,6 +137,8 @@ class ExperimentConfig:
 
         if isinstance(config, cls):
             config = dataclasses.asdict(config)
+        elif isinstance(config, Mapping) or OmegaConf.is_dict(config):
+            config = {k: v for k, v in config.items() if k not in PROVENANCE_KEYS}
         try:
             merged = OmegaConf.merge(OmegaConf.structured(cls), config)
         except OmegaConfBaseException as err:

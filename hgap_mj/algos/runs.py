@@ -28,12 +28,13 @@ from hgap_mj.algos.checkpoint import (
 )
 from hgap_mj.algos.config import Algorithm, ExperimentConfig, to_plain
 from hgap_mj.env import TaskSpec, VecEnv
+from hgap_mj.provenance import KEYS as PROVENANCE_KEYS
 from hgap_mj.provenance import provenance
 from hgap_mj.nets import AgentNet
 from hgap_mj.nets.critics import Critic
 
 RESUME_MAY_CHANGE = ("resume", "run_dir", "init_from", "total_steps", "eval", "record", "checkpoint_every",
-                     "env_threads", "progress", "tensorboard", "ray", "commit", "dirty", "versions")
+                     "env_threads", "progress", "tensorboard", "ray", *PROVENANCE_KEYS)
 """Config keys a resumed run may change; any other difference is an error (it would not be the same run).
 ``total_steps`` may grow to extend a run (an LR schedule then differs from the original one). The physics
 does not depend on ``env_threads``; torch's reductions do depend on ``torch_threads`` and ``device``, which must
