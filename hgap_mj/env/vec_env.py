@@ -3,7 +3,8 @@
 Shapes: B arenas, N learners, E opponents, R = N + E robots, L landmarks, M = R - 1 + L entity slots per agent
 (allies N-1 first, then enemies, then landmarks). Dead learners keep their slot and are flagged in `alive`.
 Each arena auto-resets when its episode ends; the last observation is kept in `info["final_obs"]`.
-The task's scenario (`hgap_mj.env.scenarios`) decides what engaging means, the reward and termination.
+The task's scenario (`hgap_mj.env.scenarios`) owns the game: its state (battle's health and cooldowns, spread's
+landmarks), its extra entity rows, what engaging means, the reward, termination and its built-in controller.
 
 The env's arrays live where its world's readouts do (`hgap_mj.arrays`): numpy arrays from a world that returns
 numpy (both backends today: the Warp world mirrors its state on the host), torch tensors on their device from one
