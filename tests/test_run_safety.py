@@ -230,3 +230,40 @@ def test_atomic_write_keeps_the_old_file_when_the_writer_fails(tmp_path: Path) -
             tmp.write_text("half")
             raise RuntimeError("crash")
     assert target.read_text() == "old" and sorted(p.name for p in tmp_path.iterdir()) == ["out.json"]
+
+
+# ------------------------------------------------------------------------------ the stop rule
+def test_stop_at_ends_the_run_at_the_first_evaluation_that_reaches_it(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+                                                                       capsys: pytest.CaptureFixture) -> None:
+    """Evaluations after every iteration read 0 (start), 0.5, 0.95, ...: the run stops after iteration 2 with its
+    checkpoint and metrics of that iteration, and ``resume=true eval.stop_at=null`` trains on to total_steps."""
+    import dataclasses
+
+    import hgap_mj.algos.experiment as experiment
+
+    real, win_rates = experiment.evaluate_policy, iter([0.0, 0.5, 0.95, 1.0, 1.0])
+    monkeypatch.setattr(experiment, "evaluate_policy",
+                        lambda *a, **k: dataclasses.replace(real(*a, **k), win_rate=next(win_rates)))
+    run = tmp_path / "run"
+    out = train(MAPPO, tiny_config(run, eval={"every": 20, "episodes": 2, "num_envs": 2, "stop_at": 0.95}))
+    assert out["iterations"] == 2 and out["eval"]["win_rate"] == 0.95
+    assert "eval.stop_at=0.95: the win rate reached 0.95 at 40 env steps" in capsys.readouterr().out
+    assert load_checkpoint(run / "checkpoints" / "last.pt")["progress"]["iteration"] == 2
+    rows = (run / "metrics.csv").read_text().splitlines()[1:]
+    assert [int(r.split(",")[0]) for r in rows] == [0, 1, 2]
+
+    monkeypatch.setattr(experiment, "evaluate_policy", real)
+    out = train(MAPPO, tiny_config(run, resume=True, eval={"every": 20, "episodes": 2, "num_envs": 2}))
+    assert out["iterations"] == 4 and load_checkpoint(run / "checkpoints" / "last.pt")["progress"]["iteration"] == 4
+
+
+@pytest.mark.parametrize(("overrides", "error"), [
+    ({"eval": {"stop_at": 0.0}}, "eval.stop_at is a win rate in \\(0, 1\\]"),
+    ({"eval": {"stop_at": 1.5}}, "eval.stop_at is a win rate in \\(0, 1\\]"),
+    ({"eval": {"stop_at": 0.9, "every": 0}}, "set eval.every > 0"),
+    ({"eval": {"stop_at": 0.9}, "task": {"name": "spread_3"}}, "task 'spread_3' has no wins"),
+])
+def test_bad_stop_rules_are_refused_before_any_work(tmp_path: Path, overrides: dict, error: str) -> None:
+    with pytest.raises(ValueError, match=error):
+        train(MAPPO, tiny_config(tmp_path / "run", **overrides))
+    assert not (tmp_path / "run").exists()

@@ -106,6 +106,9 @@ def train(algorithm: type[Algorithm], config: Any, callback: Callable[[int, dict
 
     # ---- env and the algorithm (nets, optimisers, normalisers, rollout state)
     env = VecEnv(task, cfg.num_envs, cfg.env_threads, seed=cfg.seed)
+    cfg.require(cfg.eval.stop_at is None or env.scenario.has_wins,
+                f"eval.stop_at={cfg.eval.stop_at} ends the run on a win rate, and task {task.name!r} has no wins "
+                f"(scenario {env.scenario.name!r}); drop eval.stop_at")
     algo = algorithm(cfg, env)
     actor = algo.actor
     resolved = resolved_config(cfg, task, actor, algo.critic)
@@ -221,18 +224,27 @@ def train(algorithm: type[Algorithm], config: Any, callback: Callable[[int, dict
             metrics = {"iteration": iteration, "env_steps": progress["env_steps"],
                        "agent_steps": progress["env_steps"] * env.num_agents, "wall_time": progress["wall_time"], **stats}
             every = cfg.eval.every
-            if iteration == num_iterations or (every and progress["env_steps"] // every > max(progress["last_eval_env_steps"], 0) // every):
+            evaluated = iteration == num_iterations or (
+                every and progress["env_steps"] // every > max(progress["last_eval_env_steps"], 0) // every)
+            if evaluated:
                 evaluate_now(metrics)
+            stop = bool(evaluated and cfg.eval.stop_at is not None and last_eval is not None
+                        and last_eval.win_rate >= cfg.eval.stop_at)
             logger.log(metrics)
             win = metrics.get("train/win_rate", math.nan)
             bar.set_postfix(sps=f"{metrics.get('perf/sps', math.nan):.0f}", win="-" if math.isnan(win) else f"{win:.2f}",
                             eval=f"{last_eval.win_rate:.2f}" if last_eval else "-", refresh=False)
             boundary = snapshot()
-            if iteration % cfg.checkpoint_every == 0 or iteration == num_iterations:
+            if iteration % cfg.checkpoint_every == 0 or iteration == num_iterations or stop:
                 save_checkpoint(ckpt_dir / "last.pt", boundary)
                 logger.plot()
             if callback is not None:
                 callback(iteration, metrics)
+            if stop:
+                tqdm.write(f"eval.stop_at={cfg.eval.stop_at}: the win rate reached {last_eval.win_rate:.2f} at "
+                           f"{progress['env_steps']:,} env steps, so the run ends here (of total_steps={cfg.total_steps:,}); "
+                           f"to train on: python -m train.{algo.name} resume=true run_dir={run_dir} eval.stop_at=null")
+                break
     except DivergedError:
         save_checkpoint(ckpt_dir / "last.pt", boundary)
         raise
@@ -251,4 +263,4 @@ def train(algorithm: type[Algorithm], config: Any, callback: Callable[[int, dict
             logger.plot()
         logger.close()
     return {"run_dir": str(run_dir), "eval": last_eval.as_dict() if last_eval else None, "metrics": metrics,
-            "iterations": num_iterations}
+            "iterations": progress["iteration"]}
