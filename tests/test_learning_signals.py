@@ -20,7 +20,8 @@ from test_mappo import _random_rollout, _tiny_setup
 import hgap_mj
 from hgap_mj.algos import maddpg
 from hgap_mj.algos.buffers import Rollout
-from hgap_mj.algos.mappo import MAPPOConfig, Optimisers, critic_values, policy_distribution, ppo_update
+from hgap_mj.algos.mappo import MAPPOConfig, critic_values, policy_distribution, ppo_update
+from hgap_mj.algos.optimisers import Optimisers
 
 
 # ------------------------------------------------------------------------------------------ MAPPO
@@ -164,7 +165,7 @@ def test_the_maddpg_actor_step_climbs_the_critic_it_was_taken_on(maddpg_batch) -
     cfg, nets, batch = maddpg_batch
     frozen = copy.deepcopy(nets.critic)  # the critic the actor's gradient is taken on, before its own step
     before = _q_of_policy(nets, frozen, batch, cfg)
-    opt = maddpg.Optimisers(torch.optim.Adam(nets.actor.parameters(), lr=1e-3),
+    opt = Optimisers(torch.optim.Adam(nets.actor.parameters(), lr=1e-3),
                             torch.optim.Adam(nets.critic.parameters(), lr=1e-3))
     torch.manual_seed(7)
     out = maddpg.maddpg_update(nets, opt, batch, cfg)
@@ -191,7 +192,7 @@ def test_the_maddpg_critic_step_moves_q_towards_its_td_targets(maddpg_batch) -> 
             learn = batch["active"][:, trained] & valid.unsqueeze(-1)
             return float((q - target)[learn].square().mean())
 
-    opt = maddpg.Optimisers(torch.optim.Adam(nets.actor.parameters(), lr=0.0),
+    opt = Optimisers(torch.optim.Adam(nets.actor.parameters(), lr=0.0),
                             torch.optim.Adam(nets.critic.parameters(), lr=1e-2))
     cfg = dataclasses.replace(cfg, tau=1e-9)  # the targets stay (almost) where they were
     before = td_error()

@@ -26,6 +26,7 @@ from hgap_mj.algos import maddpg, runs
 from hgap_mj.algos.acting import Runner
 from hgap_mj.algos.checkpoint import load_checkpoint
 from hgap_mj.algos.experiment import train
+from hgap_mj.algos.optimisers import Optimisers
 from hgap_mj.algos.buffers import SequenceReplay, Sequences
 from hgap_mj.algos.collector import collect
 from hgap_mj.algos.maddpg import MADDPG, MADDPGConfig, NoisyMoves, gumbel_softmax_st, polyak_update
@@ -116,7 +117,7 @@ def test_truncated_steps_are_masked_out_of_the_td_loss() -> None:
     results = []
     for b in (batch, garbage):
         nets = copy.deepcopy(algo.nets)
-        opt = maddpg.Optimisers(torch.optim.Adam(nets.actor.parameters()), torch.optim.Adam(nets.critic.parameters()))
+        opt = Optimisers(torch.optim.Adam(nets.actor.parameters()), torch.optim.Adam(nets.critic.parameters()))
         torch.manual_seed(1)  # the same Gumbel noise
         results.append((maddpg.maddpg_update(nets, opt, b, algo.cfg), nets))
     (out_a, nets_a), (out_b, nets_b) = results
@@ -137,7 +138,7 @@ def test_reward_scale_scales_the_rewards_in_the_td_targets_only() -> None:
     results = []
     for b, cfg in ((batch, dataclasses.replace(algo.cfg, reward_scale=0.25)), (scaled, algo.cfg)):
         nets = copy.deepcopy(algo.nets)
-        opt = maddpg.Optimisers(torch.optim.Adam(nets.actor.parameters()), torch.optim.Adam(nets.critic.parameters()))
+        opt = Optimisers(torch.optim.Adam(nets.actor.parameters()), torch.optim.Adam(nets.critic.parameters()))
         torch.manual_seed(1)  # the same Gumbel noise
         results.append((maddpg.maddpg_update(nets, opt, b, cfg), nets))
     (out_a, nets_a), (out_b, nets_b) = results

@@ -33,7 +33,8 @@ from hgap_mj.algos.checkpoint import (
 )
 from hgap_mj.algos.evaluation import EvalResult, evaluate_policy, t_interval, t_quantile_975, wilson_interval
 from hgap_mj.algos.experiment import train
-from hgap_mj.algos.mappo import MAPPO, MAPPOConfig, Optimisers, compute_targets, ppo_update
+from hgap_mj.algos.mappo import MAPPO, MAPPOConfig, compute_targets, ppo_update
+from hgap_mj.algos.optimisers import Optimisers
 from hgap_mj.nets.base import NO_CAP, unroll_steps
 from hgap_mj.algos.normalizers import ValueNorm, masked_mean, normalize_advantages
 

@@ -16,9 +16,18 @@ import numpy as np
 import torch
 from torch import Tensor
 
+from hgap_mj.algos.checkpoint import observation_space
 from hgap_mj.env import VecEnv
-from hgap_mj.nets import AgentNet, AgentOut, HybridAction, HybridActionDist
+from hgap_mj.nets import AgentNet, AgentOut, HybridAction, HybridActionDist, build_agent
 from hgap_mj.nets.base import episode_keep
+
+
+def build_actor(model: dict[str, Any], env: VecEnv) -> AgentNet:
+    """The shared actor ``model`` (``{"name": ..., <net config key>: value}``) for ``env``'s sizes and features, on
+    the CPU (so that every device starts from the same weights)."""
+    space = observation_space(env.own_dim, env.num_entities, env.entity_dim)
+    return build_agent(model["name"], space, feature_names=env.feature_names(),
+                       **{k: v for k, v in model.items() if k != "name"})
 
 
 @dataclass

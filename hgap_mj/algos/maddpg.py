@@ -57,15 +57,16 @@ import torch
 from torch import Tensor
 from torch.nn import functional as F
 
-from hgap_mj.algos.acting import Acted, RolloutStats, Runner, act
+from hgap_mj.algos.acting import Acted, RolloutStats, Runner, act, build_actor
 from hgap_mj.algos.buffers import SequenceReplay, Sequences
 from hgap_mj.algos.checkpoint import load_weights, observation_space, restoring
 from hgap_mj.algos.collector import collect
 from hgap_mj.algos.distributed import RayRollouts
 from hgap_mj.algos.config import ExperimentConfig
 from hgap_mj.algos.normalizers import masked_mean
+from hgap_mj.algos.optimisers import Optimisers
 from hgap_mj.env import VecEnv
-from hgap_mj.nets import AgentNet, JointQCritic, build_agent, build_joint_q_critic
+from hgap_mj.nets import AgentNet, JointQCritic, build_joint_q_critic
 from hgap_mj.nets.base import unroll_steps
 
 
@@ -169,19 +170,12 @@ class Nets:
     target_critic: JointQCritic
 
 
-def build_actor(cfg: MADDPGConfig, env: VecEnv) -> AgentNet:
-    """The shared actor (``cfg.model``) for ``env``'s sizes, on the CPU."""
-    space = observation_space(env.own_dim, env.num_entities, env.entity_dim)
-    model = {k: v for k, v in cfg.model.items() if k != "name"}
-    return build_agent(cfg.model["name"], space, feature_names=env.feature_names(), **model)
-
-
 def build_nets(cfg: MADDPGConfig, env: VecEnv) -> Nets:
     """Actor (``cfg.model``), joint-action critic (``cfg.critic``) and copies of both as targets, on ``cfg.device``
     (initialised on the CPU, so every device starts from the same weights)."""
     space = observation_space(env.own_dim, env.num_entities, env.entity_dim)
     crit = {k: v for k, v in cfg.critic.items() if k != "name"}
-    actor = build_actor(cfg, env)
+    actor = build_actor(cfg.model, env)
     critic = build_joint_q_critic(cfg.critic["name"], space, feature_names=env.feature_names(), **crit)
     device = torch.device(cfg.device)
     actor, critic = actor.to(device), critic.to(device)
@@ -267,7 +261,7 @@ class SequenceCollection:
 
     def __init__(self, cfg: MADDPGConfig, env: VecEnv, seed: int) -> None:
         self.cfg = cfg
-        self.actor = build_actor(cfg, env)
+        self.actor = build_actor(cfg.model, env)
         self.runner = Runner.start(env, self.actor, seed)
         self.pending = Sequences.allocate(env.num_envs, cfg.burn_in + cfg.sequence_length, env.num_agents,
                                           env.num_entities, env.own_dim, env.entity_dim, self.actor.hidden_dim)
@@ -292,12 +286,6 @@ class SequenceCollection:
 
 
 # ============================================================================ update
-@dataclass
-class Optimisers:
-    actor: torch.optim.Adam
-    critic: torch.optim.Adam
-
-
 def unroll_actions(actor: AgentNet, batch: dict[str, Tensor], steps: slice, tau: float
                    ) -> tuple[Tensor, Tensor, Tensor]:
     """Unrolls ``actor`` over a batch of sequences from their recorded hidden state; returns, for ``steps``,
@@ -423,8 +411,7 @@ class MADDPG:
         self.cfg = cfg
         self.nets = build_nets(cfg, env)
         self.actor, self.critic = self.nets.actor, self.nets.critic
-        self.opt = Optimisers(torch.optim.Adam(self.actor.parameters(), lr=cfg.lr_actor, eps=cfg.adam_eps),
-                              torch.optim.Adam(self.critic.parameters(), lr=cfg.lr_critic, eps=cfg.adam_eps))
+        self.opt = Optimisers.adam(self.actor, self.critic, cfg.lr_actor, cfg.lr_critic, cfg.adam_eps)
         self.num_envs, self.num_agents = env.num_envs, env.num_agents
         # the arenas are stepped here (runner, with its exploration noise), or by Ray workers that never touch ``env``
         # and keep their own (workers)

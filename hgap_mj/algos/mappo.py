@@ -62,7 +62,7 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from hgap_mj.algos.acting import Acted, RolloutStats, Runner, act, on_device
+from hgap_mj.algos.acting import Acted, RolloutStats, Runner, act, build_actor, on_device
 from hgap_mj.algos.buffers import Rollout, compute_gae, minibatch_units
 from hgap_mj.algos.collector import Explore, collect
 from hgap_mj.algos.checkpoint import load_weights, observation_space, restoring
@@ -70,8 +70,9 @@ from hgap_mj.algos.data_parallel import GradientHelpers
 from hgap_mj.algos.distributed import RayRollouts
 from hgap_mj.algos.config import ExperimentConfig
 from hgap_mj.algos.normalizers import ValueNorm, normalize_advantages
+from hgap_mj.algos.optimisers import Optimisers
 from hgap_mj.env import VecEnv
-from hgap_mj.nets import AgentNet, HybridActionDist, ValueCritic, build_agent, build_critic
+from hgap_mj.nets import AgentNet, HybridActionDist, ValueCritic, build_critic
 from hgap_mj.nets.base import unroll_steps
 
 
@@ -184,18 +185,11 @@ METRICS = (
 
 
 # ============================================================================ building blocks
-def build_actor(cfg: MAPPOConfig, env: VecEnv) -> AgentNet:
-    """The shared actor (``cfg.model``) for ``env``'s sizes."""
-    space = observation_space(env.own_dim, env.num_entities, env.entity_dim)
-    model = {k: v for k, v in cfg.model.items() if k != "name"}
-    return build_agent(cfg.model["name"], space, feature_names=env.feature_names(), **model)
-
-
 def build_nets(cfg: MAPPOConfig, env: VecEnv) -> tuple[AgentNet, ValueCritic]:
     """The shared actor (``cfg.model``) and the centralised critic (``cfg.critic``) for ``env``'s sizes."""
     space = observation_space(env.own_dim, env.num_entities, env.entity_dim)
     crit = {k: v for k, v in cfg.critic.items() if k != "name"}
-    return build_actor(cfg, env), build_critic(cfg.critic["name"], space, feature_names=env.feature_names(), **crit)
+    return build_actor(cfg.model, env), build_critic(cfg.critic["name"], space, feature_names=env.feature_names(), **crit)
 
 
 def move_std_cap(cfg: MAPPOConfig, progress: float) -> float:
@@ -263,7 +257,7 @@ class RolloutCollection:
               "logp", "reward", "done", "terminated", "state_own", "state_entities")
 
     def __init__(self, cfg: MAPPOConfig, env: VecEnv, seed: int) -> None:
-        self.actor = build_actor(cfg, env)
+        self.actor = build_actor(cfg.model, env)
         self.runner = Runner.start(env, self.actor, seed)
         self.buf = Rollout.allocate(cfg.rollout_length, env.num_envs, env.num_agents, env.num_entities, env.own_dim,
                                     env.entity_dim, self.actor.hidden_dim)
@@ -317,12 +311,6 @@ def compute_targets(buf: Rollout, stats: RolloutStats, critic: ValueCritic, valu
 
 
 # ============================================================================ update
-@dataclass
-class Optimisers:
-    actor: torch.optim.Adam
-    critic: torch.optim.Adam
-
-
 LOSS_FIELDS = ("own", "entities", "entity_mask", "starts", "hidden", "engage_mask", "move", "engage", "logp",
                "advantages", "active", "state_own", "state_entities", "targets", "values")
 """The chunked rollout fields ``ppo_loss`` reads (``targets``: the returns, normalised)."""
@@ -463,10 +451,7 @@ class MAPPO:
         device = torch.device(cfg.device)
         actor, critic = build_nets(cfg, env)  # initialised on the CPU, so every device starts from the same weights
         self.actor, self.critic = actor.to(device), critic.to(device)
-        self.opt = Optimisers(
-            torch.optim.Adam(self.actor.parameters(), lr=cfg.lr_actor, eps=cfg.adam_eps, weight_decay=cfg.weight_decay),
-            torch.optim.Adam(self.critic.parameters(), lr=cfg.lr_critic, eps=cfg.adam_eps, weight_decay=cfg.weight_decay),
-        )
+        self.opt = Optimisers.adam(self.actor, self.critic, cfg.lr_actor, cfg.lr_critic, cfg.adam_eps, cfg.weight_decay)
         self.value_norm = ValueNorm(device=device) if cfg.value_norm else None
         self.num_envs, self.num_agents, self.num_entities = env.num_envs, env.num_agents, env.num_entities
         # the arenas are stepped here (runner), or by Ray workers (workers) that never touch ``env``
