@@ -133,8 +133,17 @@ def test_rows_summarise_seeds_and_transfer_savings() -> None:
     csv_row = results.csv_rows(rows)[2]
     assert (csv_row["saved_pct_50"], csv_row["saved_pct_80"]) == ("50", "66.6667")
     assert results.saved(None, 300) is None and results.saved(100, None) is None
+    # normalised AUCs (trapezoids over 0..400): ft 0.80625, 0.825, 0.79375; scratch 0.4875, 0.39375, 0.5625
+    assert f.aucs == pytest.approx((0.80625, 0.825, 0.79375)) and s.aucs == pytest.approx((0.4875, 0.39375, 0.5625))
+    assert f.auc.value == pytest.approx(0.808333, abs=1e-6) and f.auc.low <= f.auc.value <= f.auc.high
+    assert f.final3.value == pytest.approx((0.91667 + 0.93333 + 0.91667) / 3, abs=1e-4)
     md = results.markdown("t", "", rows, cells, curves, [])
-    assert "| ft | arena_5v5 | mappo | hgap | 3 | 96.7% ± " in md and "67%" in _section(md, "Transfer")
+    assert "| ft | arena_5v5 | mappo | hgap | 3 | 80.8 [" in md and "67%" in _section(md, "Transfer")
+    assert "| 96.7% ± " in _section(md, "Results")
+    [comp] = results.comparisons(rows)  # arena_5v5: scratch (listed first) against ft, by grid label
+    assert (comp.reference, comp.other, comp.varies) == (s, f, "label")
+    assert comp.auc.probability.value == 0.0 and comp.auc.p_value == pytest.approx(1.0) and comp.holm_p == 1.0
+    assert "| arena_5v5 | label | scratch mappo hgap | ft mappo hgap | 3 / 3 | 0.00 [0.00, 0.00] |" in md
     assert "not reached (" not in md
     assert "not reached (0/3 seeds)" in results.markdown("t", "", results.summarise(
         cells[3:6], {c.id: _curve([0.0, 0.1]) for c in cells[3:6]}), cells, curves, [])

@@ -1,8 +1,13 @@
 """A suite's tables and curves, from its cells' ``metrics.csv``: statistics over seeds, steps to a threshold.
 
-* Final score: the last deterministic evaluation of each seed (at the end of the budget): the win rate, or the
-  landmark coverage on tasks that log ``eval/coverage`` (spread: no wins); mean and 95% Student-t interval
-  over seeds (``hgap_mj.algos.evaluation.t_interval``).
+* Scores of a run (``train.statistics``): the normalised area under its deterministic evaluation curve (the
+  primary metric: sample efficiency) and the mean of its last three evaluations (final performance), each as
+  the interquartile mean over seeds with its 95% stratified-bootstrap CI (rliable). The score is the win rate,
+  or the landmark coverage on tasks that log ``eval/coverage`` (spread: no wins).
+* Final evaluation: the last evaluation of each seed, mean and 95% Student-t interval over seeds
+  (``hgap_mj.algos.evaluation.t_interval``), shown beside the bootstrap CIs.
+* Comparisons: within a task, the first row of a family (rows that differ in one of grid, algorithm, model)
+  against each later one: the probability of improvement of its AUC, its CI, and Holm-corrected p-values.
 * Env steps to a threshold: the first evaluation at which the mean over seeds is at or above it.
 * Cost: wall time per cell (the runner's, evaluations included) and agent steps per second of wall time.
 """
@@ -21,6 +26,8 @@ import numpy as np
 from hgap_mj.algos.evaluation import t_interval
 from hgap_mj.algos.runlog import rate_metric
 from hgap_mj.atomic import atomic_path, atomic_write_text
+from train import statistics
+from train.statistics import Estimate
 from train.suite import Cell
 
 THRESHOLDS = (0.5, 0.8)
@@ -80,10 +87,15 @@ def steps_to(steps: Sequence[int], values: Sequence[float], threshold: float) ->
     return next((s for s, v in zip(steps, values) if v >= threshold - TOLERANCE), None)
 
 
+def _table(curves: Sequence[RunCurve], key: str) -> tuple[list[int], np.ndarray]:
+    """The evaluations all ``curves`` share, and their values ``key`` as a (seeds, evaluations) table."""
+    common = sorted(set.intersection(*(set(c.steps) for c in curves)))
+    return common, np.array([[dict(zip(c.steps, getattr(c, key)))[s] for s in common] for c in curves])
+
+
 def mean_curve(curves: Sequence[RunCurve], key: str = "rate") -> tuple[list[int], np.ndarray, np.ndarray, np.ndarray]:
     """Mean over seeds and its 95% t-interval at each evaluation all ``curves`` share: ``(steps, mean, low, high)``."""
-    common = sorted(set.intersection(*(set(c.steps) for c in curves)))
-    table = np.array([[dict(zip(c.steps, getattr(c, key)))[s] for s in common] for c in curves])  # (seeds, steps)
+    common, table = _table(curves, key)
     ci = np.array([t_interval(table[:, j]) for j in range(len(common))]).reshape(len(common), 2)
     return common, table.mean(axis=0), ci[:, 0], ci[:, 1]
 
@@ -104,6 +116,14 @@ class Row:
     """Mean, CI low, CI high of the final win rate (or coverage)."""
     ret: tuple[float, float, float]
     """The same for the final return."""
+    auc: Estimate
+    """IQM over seeds of the normalised area under the evaluation curve, with its bootstrap CI."""
+    final3: Estimate
+    """IQM over seeds of the mean of the last three evaluations, with its bootstrap CI."""
+    aucs: tuple[float, ...]
+    """Each seed's normalised AUC (the comparisons' data)."""
+    finals3: tuple[float, ...]
+    """Each seed's mean of its last three evaluations."""
     reach: tuple[tuple[int | None, int], ...]
     """Per threshold: env steps at which the mean curve first reaches it (None: never), and seeds that reach it."""
     wall_s: float
@@ -128,10 +148,13 @@ def summarise(cells: Sequence[Cell], curves: dict[str, RunCurve]) -> list[Row]:
         steps, mean, _, _ = mean_curve(runs)
         finals = np.array([r.rate[-1] for r in runs])
         returns = np.array([r.ret[-1] for r in runs])
+        aucs = tuple(statistics.normalised_auc(r.steps, r.rate) for r in runs)
+        finals3 = tuple(statistics.final_score(r.rate) for r in runs)
         rows.append(Row(
             label=label, task=task, algo=algo, model=model,
             init_from=f"{src.task} ({src.label})" if src else "", metric=runs[0].metric, seeds=len(runs),
             final=(float(finals.mean()), *t_interval(finals)), ret=(float(returns.mean()), *t_interval(returns)),
+            auc=statistics.iqm(aucs), final3=statistics.iqm(finals3), aucs=aucs, finals3=finals3,
             reach=tuple((steps_to(steps, mean, t), sum(steps_to(r.steps, r.rate, t) is not None for r in runs))
                         for t in THRESHOLDS),
             wall_s=float(np.mean([r.wall_s for r in runs])),
@@ -152,13 +175,53 @@ def transfer_pairs(rows: Sequence[Row]) -> list[tuple[Row, Row]]:
     return [(r, scratch[r.key]) for r in rows if r.init_from and r.key in scratch]
 
 
+FAMILY_FIELDS = ("label", "algo", "model")
+"""What a comparison varies, one at a time: the grid, the algorithm or the model."""
+
+
+@dataclass(frozen=True)
+class Comparison:
+    """The reference row of a family against one other row of the same task."""
+
+    reference: Row
+    other: Row
+    varies: str
+    """The field in which they differ (``FAMILY_FIELDS``)."""
+    auc: statistics.Improvement
+    final: statistics.Improvement
+    holm_p: float
+    """The AUC comparison's p-value, Holm-corrected over its family (the reference against every other row)."""
+
+
+def comparisons(rows: Sequence[Row]) -> list[Comparison]:
+    """Within each task, every family of rows that differ in one of ``FAMILY_FIELDS`` and agree on the others:
+    its first row (in the suite's order: e.g. HGAP before the baselines) against each later one."""
+    out = []
+    for varies in FAMILY_FIELDS:
+        fixed = [f for f in FAMILY_FIELDS if f != varies]
+        families: dict[tuple, list[Row]] = {}
+        for r in rows:
+            families.setdefault((r.task, *(getattr(r, f) for f in fixed)), []).append(r)
+        for members in families.values():
+            ref, others = members[0], members[1:]
+            tests = [(o, statistics.probability_of_improvement(ref.aucs, o.aucs),
+                      statistics.probability_of_improvement(ref.finals3, o.finals3)) for o in others]
+            for (o, auc, final), p in zip(tests, statistics.holm([t[1].p_value for t in tests])):
+                out.append(Comparison(ref, o, varies, auc, final, p))
+    return out
+
+
 # ------------------------------------------------------------------------------------------------ writing
-CSV_COLUMNS = ("label", "task", "algo", "model", "init_from", "seeds", "metric", "final_mean", "final_ci_low",
+CSV_COLUMNS = ("label", "task", "algo", "model", "init_from", "seeds", "metric", "auc_iqm", "auc_ci_low", "auc_ci_high",
+               "final3_iqm", "final3_ci_low", "final3_ci_high", "final_mean", "final_ci_low",
                "final_ci_high", "return_mean", "return_ci_low", "return_ci_high",
                *(f"{k}_{round(100 * t)}" for t in THRESHOLDS for k in ("steps_to", "seeds_reached", "saved_pct")),
                *TIMING_COLUMNS)
 CELL_COLUMNS = ("cell", "label", "task", "algo", "model", "seed", "metric", "final", "final_return", "agent_steps",
                 *TIMING_COLUMNS, "config", "command")
+COMPARISON_COLUMNS = ("task", "varies", "reference", "other", "seeds_reference", "seeds_other", "auc_poi",
+                      "auc_poi_ci_low", "auc_poi_ci_high", "auc_p", "auc_p_holm", "final3_poi", "final3_poi_ci_low",
+                      "final3_poi_ci_high", "final3_p")
 
 
 def _num(x: float | int | None) -> str:
@@ -175,6 +238,9 @@ def csv_rows(rows: Sequence[Row]) -> list[dict[str, str]]:
         d = {"label": r.label, "task": r.task, "algo": r.algo, "model": r.model, "init_from": r.init_from,
              "seeds": str(r.seeds), "metric": r.metric, "wall_s": _num(r.wall_s),
              "agent_steps_per_s": _num(r.agent_steps_per_s)}
+        d.update(zip(("auc_iqm", "auc_ci_low", "auc_ci_high"), map(_num, (r.auc.value, r.auc.low, r.auc.high))))
+        d.update(zip(("final3_iqm", "final3_ci_low", "final3_ci_high"),
+                     map(_num, (r.final3.value, r.final3.low, r.final3.high))))
         d.update(zip(("final_mean", "final_ci_low", "final_ci_high"), map(_num, r.final)))
         d.update(zip(("return_mean", "return_ci_low", "return_ci_high"), map(_num, r.ret)))
         for j, t in enumerate(THRESHOLDS):
@@ -185,6 +251,21 @@ def csv_rows(rows: Sequence[Row]) -> list[dict[str, str]]:
             d[f"saved_pct_{round(100 * t)}"] = _num(saved(steps, base.reach[j][0])) if base else ""
         out.append(d)
     return out
+
+
+def _name(r: Row) -> str:
+    return " ".join(filter(None, (r.label, r.algo, r.model)))
+
+
+def comparison_rows(comps: Sequence[Comparison]) -> list[dict[str, str]]:
+    """comparisons.csv's rows."""
+    return [{"task": c.reference.task, "varies": c.varies, "reference": _name(c.reference), "other": _name(c.other),
+             "seeds_reference": str(c.auc.seeds[0]), "seeds_other": str(c.auc.seeds[1]),
+             "auc_poi": _num(c.auc.probability.value), "auc_poi_ci_low": _num(c.auc.probability.low),
+             "auc_poi_ci_high": _num(c.auc.probability.high), "auc_p": _num(c.auc.p_value),
+             "auc_p_holm": _num(c.holm_p), "final3_poi": _num(c.final.probability.value),
+             "final3_poi_ci_low": _num(c.final.probability.low), "final3_poi_ci_high": _num(c.final.probability.high),
+             "final3_p": _num(c.final.p_value)} for c in comps]
 
 
 def _write_csv(path: Path, columns: Sequence[str], rows: Sequence[dict[str, str]]) -> None:
@@ -200,6 +281,12 @@ def _pm(value: tuple[float, float, float], seeds: int, pct: bool) -> str:
     mean, low, high = (100 * v for v in value) if pct else value
     text = f"{mean:.1f}%" if pct else f"{mean:.2f}"
     return text + (f" ± {(high - low) / 2:.{1 if pct else 2}f}" if seeds > 1 else "")
+
+
+def _estimate(e: Estimate, seeds: int, pct: bool) -> str:
+    """``value [low, high]`` (no interval for one seed)."""
+    f = (lambda v: f"{100 * v:.1f}") if pct else (lambda v: f"{v:.2f}")
+    return f(e.value) + (f" [{f(e.low)}, {f(e.high)}]" if seeds > 1 else "")
 
 
 def _reach(steps: int | None, n: int, seeds: int) -> str:
@@ -225,16 +312,37 @@ def _lead(rows: Sequence[Row]) -> tuple[list[str], list[list[str]]]:
 def _results_section(rows: Sequence[Row]) -> str:
     head, names = _lead(rows)
     pct = [f"{round(100 * t)}%" for t in THRESHOLDS]
-    lines = [[*name, str(r.seeds), ("coverage " if r.metric == "coverage" else "") + _pm(r.final, r.seeds, True),
+    lines = [[*name, str(r.seeds), _estimate(r.auc, r.seeds, True), _estimate(r.final3, r.seeds, True),
+              ("coverage " if r.metric == "coverage" else "") + _pm(r.final, r.seeds, True),
               _pm(r.ret, r.seeds, False), *(_reach(steps, n, r.seeds) for steps, n in r.reach)]
              for name, r in zip(names, rows)]
     return ("## Results\n"
-            "Final deterministic evaluation at the end of the budget: win rate (coverage: the landmark coverage of a "
-            f"spread task, which has no wins) and return, as {CI_METHOD}. Env steps to {' / '.join(pct)}: the first "
+            "Scores of the deterministic evaluations: win rate (coverage: the landmark coverage of a spread task, "
+            "which has no wins), in %. AUC: the area under a seed's evaluation curve over the budget, normalised "
+            "(100: the best score from the start), the primary metric; last 3: the mean of a seed's last three "
+            "evaluations. Both as the interquartile mean over seeds [95% stratified-bootstrap CI] (rliable). The last "
+            f"evaluation's win rate and return, as {CI_METHOD}. Env steps to {' / '.join(pct)}: the first "
             "evaluation at which the mean over seeds is at or above it, \"not reached\" if none within the budget; in "
             "brackets, the seeds that reached it on their own.\n"
-            + _md_table([*head, "seeds", "final win rate / coverage", "final return",
-                         *(f"env steps to {p}" for p in pct)], lines))
+            + _md_table([*head, "seeds", "AUC, IQM [CI]", "last 3, IQM [CI]", "final win rate / coverage",
+                         "final return", *(f"env steps to {p}" for p in pct)], lines))
+
+
+def _comparisons_section(comps: Sequence[Comparison]) -> str:
+    def poi(i: statistics.Improvement) -> str:
+        e = i.probability
+        return f"{e.value:.2f} [{e.low:.2f}, {e.high:.2f}]"
+
+    return ("\n## Comparisons\n"
+            "P(A > B): the probability that a seed of A scores above a seed of B (ties count ½), over every pair of "
+            "seeds, with its 95% stratified-bootstrap CI (rliable); p: the one-sided Mann–Whitney test of P > ½; Holm: "
+            "that p corrected over the comparisons of A with every row of its family. A family is the rows of one "
+            "task that differ only in the field named. With 3 seeds against 3, p cannot go below 0.05.\n"
+            + _md_table(["task", "varies", "A", "B", "seeds", "AUC: P(A > B) [CI]", "p", "Holm p",
+                         "last 3: P(A > B) [CI]", "p"],
+                        [[c.reference.task, c.varies, _name(c.reference), _name(c.other),
+                          f"{c.auc.seeds[0]} / {c.auc.seeds[1]}", poi(c.auc), f"{c.auc.p_value:.3f}",
+                          f"{c.holm_p:.3f}", poi(c.final), f"{c.final.p_value:.3f}"] for c in comps]))
 
 
 def _transfer_section(pairs: Sequence[tuple[Row, Row]]) -> str:
@@ -272,11 +380,16 @@ def _cells_section(cells: Sequence[Cell], curves: dict[str, RunCurve]) -> str:
 
 
 def markdown(title: str, preamble: str, rows: Sequence[Row], cells: Sequence[Cell], curves: dict[str, RunCurve],
-             tasks_plotted: Sequence[str]) -> str:
-    """results.md: results, transfer (if a grid fine-tunes), curves, cost, and every finished cell."""
-    pairs = transfer_pairs(rows)
-    return "".join([f"# {title}\n\n", preamble, _results_section(rows), _transfer_section(pairs) if pairs else "",
-                    "\n## Curves\n", "Mean deterministic evaluation over seeds, with the 95% t-interval band.\n",
+             tasks_plotted: Sequence[str], comps: Sequence[Comparison] | None = None) -> str:
+    """results.md: results, comparisons, transfer (if a grid fine-tunes), curves, cost, and every finished cell
+    (``comps``: ``comparisons(rows)``, computed if not given)."""
+    pairs, comps = transfer_pairs(rows), comparisons(rows) if comps is None else comps
+    return "".join([f"# {title}\n\n", preamble, _results_section(rows),
+                    _comparisons_section(comps) if comps else "", _transfer_section(pairs) if pairs else "",
+                    "\n## Curves\n", "Sample efficiency: the interquartile mean of the deterministic evaluations over "
+                    "seeds at each evaluation, with its 95% stratified-bootstrap band (rliable); the return's mean; "
+                    "and the performance profile of the normalised AUC (the fraction of seeds scoring above each "
+                    "level, with its band).\n",
                     *(f"\n![{task}](curves_{task}.png)\n" for task in tasks_plotted),
                     _cost_section(rows), _cells_section(cells, curves)])
 
@@ -295,7 +408,8 @@ def cell_rows(cells: Sequence[Cell], curves: dict[str, RunCurve], out: Path) -> 
 
 
 def plot_task(path: Path, task: str, cells: Sequence[Cell], curves: dict[str, RunCurve]) -> None:
-    """``curves_<task>.png``: one line per (grid, algorithm, model), the mean over seeds with its t-interval band."""
+    """``curves_<task>.png``: per (grid, algorithm, model), the IQM over seeds of the evaluations with its bootstrap
+    band, the mean return, and the performance profile of the normalised AUC."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -306,21 +420,34 @@ def plot_task(path: Path, task: str, cells: Sequence[Cell], curves: dict[str, Ru
         if c.task == task and c.id in curves:
             groups.setdefault(" ".join(filter(None, (c.label, c.algo, c.model))), []).append(curves[c.id])
     metric = next(iter(groups.values()))[0].metric
-    fig, axes = plt.subplots(1, 2, figsize=(11, 4))
-    for ax, key, ylabel in ((axes[0], "rate", "landmark coverage" if metric == "coverage" else "win rate"),
-                            (axes[1], "ret", "return")):
-        for name, runs in groups.items():
-            steps, mean, low, high = mean_curve(runs, key)
-            line, = ax.plot(steps, mean, "o-", markersize=3, label=f"{name} ({len(runs)} seed{'s' * (len(runs) > 1)})")
-            if len(runs) > 1:
-                ax.fill_between(steps, low, high, color=line.get_color(), alpha=0.2)
-        if key == "rate":
-            ax.set_ylim(-0.02, 1.02)
-        ax.set_xlabel("env steps")
-        ax.set_ylabel(f"{ylabel} (deterministic evaluation)")
+    score = "landmark coverage" if metric == "coverage" else "win rate"
+    fig, axes = plt.subplots(1, 3, figsize=(16, 4))
+    taus = np.linspace(0.0, 1.0, 41)
+    profiles, bands = statistics.performance_profile(
+        {name: [statistics.normalised_auc(r.steps, r.rate) for r in runs] for name, runs in groups.items()}, taus)
+    for name, runs in groups.items():
+        label = f"{name} ({len(runs)} seed{'s' * (len(runs) > 1)})"
+        steps, table = _table(runs, "rate")
+        mid, low, high = statistics.iqm_curve(table)
+        line, = axes[0].plot(steps, mid, "o-", markersize=3, label=label)
+        color = line.get_color()
+        steps, mean, ret_low, ret_high = mean_curve(runs, "ret")
+        axes[1].plot(steps, mean, "o-", markersize=3, color=color, label=label)
+        axes[2].plot(taus, profiles[name], color=color, label=label)
+        if len(runs) > 1:
+            axes[0].fill_between(steps, low, high, color=color, alpha=0.2)
+            axes[1].fill_between(steps, ret_low, ret_high, color=color, alpha=0.2)
+            axes[2].fill_between(taus, bands[name][0], bands[name][1], color=color, alpha=0.2)
+    for ax, xlabel, ylabel in ((axes[0], "env steps", f"{score}, IQM over seeds"),
+                               (axes[1], "env steps", "return, mean over seeds"),
+                               (axes[2], f"normalised AUC of the {score} (τ)", "fraction of seeds with AUC > τ")):
+        ax.set_xlabel(xlabel)
+        ax.set_ylabel(ylabel)
         ax.grid(alpha=0.3)
         ax.legend(loc="best", fontsize=8)
-    fig.suptitle(f"{task}: mean over seeds, 95% t-interval band")
+    axes[0].set_ylim(-0.02, 1.02)
+    axes[2].set_ylim(-0.02, 1.02)
+    fig.suptitle(f"{task}: deterministic evaluations; bands: 95% bootstrap CI (IQM, profile), t-interval (return)")
     fig.tight_layout()
     with atomic_path(path) as tmp:
         fig.savefig(tmp, dpi=100, format="png")
@@ -328,15 +455,18 @@ def plot_task(path: Path, task: str, cells: Sequence[Cell], curves: dict[str, Ru
 
 
 def write_all(out: Path, title: str, preamble: str, cells: Sequence[Cell], curves: dict[str, RunCurve]) -> list[Row]:
-    """Writes results.md, results.csv, cells.csv, commands.sh and curves_<task>.png under ``out``; returns the rows."""
+    """Writes results.md, results.csv, cells.csv, comparisons.csv, commands.sh and curves_<task>.png under ``out``;
+    returns the rows."""
     rows = summarise(cells, curves)
     tasks = list(dict.fromkeys(c.task for c in cells if c.id in curves))
     for task in tasks:
         plot_task(out / f"curves_{task}.png", task, cells, curves)
     _write_csv(out / "results.csv", CSV_COLUMNS, csv_rows(rows))
     _write_csv(out / "cells.csv", CELL_COLUMNS, cell_rows(cells, curves, out))
+    comps = comparisons(rows)
+    _write_csv(out / "comparisons.csv", COMPARISON_COLUMNS, comparison_rows(comps))
     atomic_write_text(out / "commands.sh", "# The command that reproduces each cell; run from the folder that "
                       "train.compare ran in (each makes a new runs/<task>/<algo>/<model>/<seed>-<time>).\n"
                       + "".join(f"# {c.id}\n{c.command(out)}\n" for c in cells))
-    atomic_write_text(out / "results.md", markdown(title, preamble, rows, cells, curves, tasks))
+    atomic_write_text(out / "results.md", markdown(title, preamble, rows, cells, curves, tasks, comps))
     return rows
