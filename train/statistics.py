@@ -12,6 +12,7 @@ the secondary one is the mean of its last three evaluations (final performance).
 
 from __future__ import annotations
 
+import logging
 import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -49,6 +50,7 @@ def _rng() -> np.random.RandomState:
 def _estimates(data: dict, func, reps: int) -> tuple[dict, dict]:
     from rliable import library as rly
 
+    logging.getLogger("absl").setLevel(logging.WARNING)  # rliable logs every estimate at INFO
     with warnings.catch_warnings():  # arch deprecates the RandomState that rliable passes it
         warnings.simplefilter("ignore", FutureWarning)
         return rly.get_interval_estimates(data, func, reps=reps, random_state=_rng())
