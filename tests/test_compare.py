@@ -251,6 +251,20 @@ def test_smoke_suite_writes_tables_curves_configs_and_commands(smoke: Path) -> N
     assert multirun._target_.endswith("JoblibLauncher") and multirun.n_jobs == 2
 
 
+def test_a_cell_command_from_commands_sh_reproduces_the_cell_bit_for_bit(smoke: Path, tmp_path: Path) -> None:
+    """The first MAPPO cell's line of commands.sh, run in a fresh folder as a reader would: every evaluation,
+    loss and statistic of its metrics.csv is the cell's (the wall-clock columns aside)."""
+    lines = (smoke / "commands.sh").read_text().splitlines()
+    command = lines[lines.index(f"# {SMOKE_CELLS[0]}") + 1]
+    args = shlex.split(command)
+    assert args[:3] == ["python", "-m", "train.mappo"]
+    _finish(_cli(args[2:], tmp_path))
+    [run] = list((tmp_path / "runs").glob("*/*/*/*"))
+    again, cell = _metrics(run), _metrics(cell_dir(smoke, SMOKE_CELLS[0]))
+    assert again[0]["eval/win_rate"] != "" and again[0]["eval/return"] == cell[0]["eval/return"]
+    assert again == cell
+
+
 def test_every_cell_records_the_code_it_ran_on_and_mixed_commits_are_refused(smoke: Path, tmp_path: Path) -> None:
     """Each cell's config.yaml holds the checkout's commit, whether it had changes, and the library versions;
     results.md names the commit. A folder whose cells ran on two commits is refused unless allowed."""
