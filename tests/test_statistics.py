@@ -52,3 +52,16 @@ def test_iqm_curve_and_performance_profile() -> None:
                                                      np.array([0.0, 0.35, 0.6]))
     assert profiles["a"] == pytest.approx([1.0, 2 / 3, 1 / 3]) and profiles["b"] == pytest.approx([1.0, 1 / 3, 0.0])
     assert bands["a"].shape == (2, 3)
+
+
+def test_the_bootstraps_are_seeded_whatever_numpys_global_state_and_leave_it_as_it_was() -> None:
+    """rliable draws from numpy's global RNG: a table must not depend on what ran before it in the process."""
+    x, y = [0.753, 0.809, 0.87], [0.751, 0.831, 0.772]
+    np.random.seed(1)
+    first = statistics.probability_of_improvement(x, y), statistics.iqm(x)
+    after = np.random.random()
+    np.random.seed(1)
+    statistics.probability_of_improvement(x, y)
+    assert np.random.random() == after  # the caller's stream goes on where it was
+    np.random.seed(2)
+    assert (statistics.probability_of_improvement(x, y), statistics.iqm(x)) == first

@@ -51,9 +51,16 @@ def _estimates(data: dict, func, reps: int) -> tuple[dict, dict]:
     from rliable import library as rly
 
     logging.getLogger("absl").setLevel(logging.WARNING)  # rliable logs every estimate at INFO
-    with warnings.catch_warnings():  # arch deprecates the RandomState that rliable passes it
-        warnings.simplefilter("ignore", FutureWarning)
-        return rly.get_interval_estimates(data, func, reps=reps, random_state=_rng())
+    # rliable's stratified bootstraps draw from numpy's global RNG (np.random.choice), whatever random_state says:
+    # seed it for the estimate and give the caller's state back
+    state = np.random.get_state()
+    np.random.seed(SEED)
+    try:
+        with warnings.catch_warnings():  # arch deprecates the RandomState that rliable passes it
+            warnings.simplefilter("ignore", FutureWarning)
+            return rly.get_interval_estimates(data, func, reps=reps, random_state=_rng())
+    finally:
+        np.random.set_state(state)
 
 
 @dataclass(frozen=True)
