@@ -399,7 +399,7 @@ LEARNING_CONFIG = {
     "model": {"name": "hgap", "embed_dim": 32, "hidden_dim": 32},
     "critic": {"name": "hgap", "embed_dim": 32, "hidden_dim": 64},
     "seed": 0, "total_steps": LEARNING_BUDGET, "torch_threads": 1, "env_threads": 1, "progress": False,
-    "tensorboard": False, "checkpoint_every": 50, "eval": {"every": 32_000, "episodes": 100, "num_envs": 50},
+    "tensorboard": False, "checkpoint_every": 50, "eval": {"every": 32_000, "episodes": 100, "num_envs": 50, "stop_at": None},
 }
 LEARNING_TARGET = 0.8
 

@@ -38,7 +38,8 @@ CONFIG = {
     "model": {"name": "hgap", "embed_dim": 32, "hidden_dim": 32, "init_log_std": -0.25},
     "critic": {"name": "hgap", "embed_dim": 32, "hidden_dim": 64},
     "seed": 0, "total_steps": BUDGET, "torch_threads": 1, "env_threads": 1, "progress": False, "tensorboard": False,
-    "eval": {"every": 19_200, "episodes": 100},
+    # the checks read the budget's last evaluation, and the short one was measured without the move-std bound
+    "eval": {"every": 19_200, "episodes": 100, "stop_at": None}, "move_std_cap": None,
 }
 
 
@@ -78,7 +79,7 @@ SHORT_MARGIN = 10.0
 def test_hgap_mappo_improves_on_arena_3v3_vs_static_within_a_short_budget(tmp_path: Path) -> None:
     """One seed, ``SHORT_BUDGET`` env steps, 50 evaluation episodes every 9.6k steps: the best evaluation's return
     (what ``best.pt`` keeps) beats the initial policy's by ``SHORT_MARGIN``."""
-    out = train(MAPPO, {**CONFIG, "total_steps": SHORT_BUDGET, "eval": {"every": 9_600, "episodes": 50},
+    out = train(MAPPO, {**CONFIG, "total_steps": SHORT_BUDGET, "eval": {"every": 9_600, "episodes": 50, "stop_at": None},
                         "run_dir": str(tmp_path / "run")})
     curve, sampled = learning_curve(Path(out["run_dir"]))
     print("\nenv steps | deterministic eval win rate | eval return | wall s")

@@ -257,13 +257,17 @@ def test_stop_at_ends_the_run_at_the_first_evaluation_that_reaches_it(tmp_path: 
     assert out["iterations"] == 4 and load_checkpoint(run / "checkpoints" / "last.pt")["progress"]["iteration"] == 4
 
 
-@pytest.mark.parametrize(("overrides", "error"), [
-    ({"eval": {"stop_at": 0.0}}, "eval.stop_at is a win rate in \\(0, 1\\]"),
-    ({"eval": {"stop_at": 1.5}}, "eval.stop_at is a win rate in \\(0, 1\\]"),
-    ({"eval": {"stop_at": 0.9, "every": 0}}, "set eval.every > 0"),
-    ({"eval": {"stop_at": 0.9}, "task": {"name": "spread_3"}}, "task 'spread_3' has no wins"),
-])
-def test_bad_stop_rules_are_refused_before_any_work(tmp_path: Path, overrides: dict, error: str) -> None:
-    with pytest.raises(ValueError, match=error):
-        train(MAPPO, tiny_config(tmp_path / "run", **overrides))
+@pytest.mark.parametrize("stop_at", [0.0, 1.5])
+def test_a_stop_rule_outside_the_win_rates_is_refused_before_any_work(tmp_path: Path, stop_at: float) -> None:
+    with pytest.raises(ValueError, match="eval.stop_at is a win rate in \\(0, 1\\]"):
+        train(MAPPO, tiny_config(tmp_path / "run", eval={"stop_at": stop_at}))
     assert not (tmp_path / "run").exists()
+
+
+def test_the_stop_rule_says_when_it_does_not_apply(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    """Spread has no wins, and eval.every=0 has no periodic evaluation: both runs train to total_steps."""
+    out = train(MAPPO, tiny_config(tmp_path / "spread", task={"name": "spread_3", "episode_limit": 15}))
+    assert out["iterations"] == 4
+    assert "eval.stop_at=0.95 does not apply (task 'spread_3' has no wins)" in capsys.readouterr().out
+    train(MAPPO, tiny_config(tmp_path / "end", eval={"every": 0, "episodes": 2, "num_envs": 2}))
+    assert "does not apply (eval.every=0 evaluates only at the end)" in capsys.readouterr().out

@@ -1,6 +1,6 @@
 """``python -m train.mappo``: train MAPPO with Hydra.
 
-    python -m train.mappo task=arena_5v5                       # the default research run (10M env steps)
+    python -m train.mappo task=arena_5v5                       # the main run: until 95% wins, at most 1.024M env steps
     python -m train.mappo task=arena_3v3 task.opponent=static total_steps=300000 num_envs=16
     python -m train.mappo task=arena_5v5 init_from=runs/arena_3v3/mappo/hgap/<run>/checkpoints/best.pt
     python -m train.mappo resume=true run_dir=runs/arena_5v5/mappo/hgap/<run> [total_steps=...]

@@ -28,7 +28,7 @@ from hgap_mj.provenance import KEYS as PROVENANCE_KEYS
 class EvalConfig:
     """Periodic deterministic evaluation."""
 
-    every: int = 250_000
+    every: int = 128_000
     """Evaluate every this many env steps (0: only at the end of the run)."""
     episodes: int = 100
     """Episodes per evaluation."""
@@ -40,10 +40,11 @@ class EvalConfig:
     """Also evaluate the initial policy (env step 0) for the start of the curve."""
     seed: int | None = None
     """Seed of the evaluation episodes (the same episodes every time); None: ``seed + 1_000_000``."""
-    stop_at: float | None = None
-    """End the run at the first evaluation whose win rate reaches this (tasks with wins only; None: train to
-    ``total_steps``). The learning-rate schedule still spans ``total_steps``, so a stopped run is the first part
-    of the full one, and ``resume=true eval.stop_at=null`` trains it on."""
+    stop_at: float | None = 0.95
+    """End the run at the first periodic evaluation whose win rate reaches this (None: train to ``total_steps``;
+    tasks without wins, such as spread, always train to it). The schedules (learning rate, move-std bound) still
+    span ``total_steps``, so a stopped run is the first part of the full one, and ``resume=true eval.stop_at=null``
+    trains it on. Fixed-budget comparisons (``train.compare`` suites) set it to null."""
 
 
 @dataclass
@@ -185,8 +186,6 @@ class ExperimentConfig:
         need(self.eval.episodes >= 1 and self.eval.num_envs >= 1, "eval.episodes and eval.num_envs must be >= 1")
         stop_at = self.eval.stop_at
         need(stop_at is None or 0.0 < stop_at <= 1.0, f"eval.stop_at is a win rate in (0, 1] (or null), got {stop_at}")
-        need(stop_at is None or self.eval.every > 0,
-             "eval.stop_at is checked at the periodic evaluations: set eval.every > 0 (or eval.stop_at=null)")
         need(self.record.every >= 0 and self.record.episodes >= 1, "record.every must be >= 0 and record.episodes >= 1")
         need(self.torch_threads >= 0 and self.env_threads >= 0, "torch_threads and env_threads must be >= 0")
         need(self.distributed in ("none", "ray"), f"distributed must be none or ray, got {self.distributed!r}")

@@ -106,9 +106,6 @@ def train(algorithm: type[Algorithm], config: Any, callback: Callable[[int, dict
 
     # ---- env and the algorithm (nets, optimisers, normalisers, rollout state)
     env = VecEnv(task, cfg.num_envs, cfg.env_threads, seed=cfg.seed)
-    cfg.require(cfg.eval.stop_at is None or env.scenario.has_wins,
-                f"eval.stop_at={cfg.eval.stop_at} ends the run on a win rate, and task {task.name!r} has no wins "
-                f"(scenario {env.scenario.name!r}); drop eval.stop_at")
     algo = algorithm(cfg, env)
     actor = algo.actor
     resolved = resolved_config(cfg, task, actor, algo.critic)
@@ -154,6 +151,12 @@ def train(algorithm: type[Algorithm], config: Any, callback: Callable[[int, dict
     print(f"run directory: {run_dir}\n--- config ---\n{yaml_text}--------------")
     print("cpu kernels:", " ".join(f"{k}={v}" for k, v in kernel_settings().items()), "(hgap_mj.kernels)")
     atomic_write_text(run_dir / "config.yaml", yaml_text)  # on resume: the same config, with resume=true and the new budget
+    stop_at = cfg.eval.stop_at if env.scenario.has_wins and cfg.eval.every > 0 else None
+    if cfg.eval.stop_at is not None:
+        why = f"task {task.name!r} has no wins" if not env.scenario.has_wins else "eval.every=0 evaluates only at the end"
+        print(f"eval.stop_at={stop_at}: the run ends at the first evaluation (every {cfg.eval.every:,} env steps) that "
+              "wins that share of its episodes, or at total_steps" if stop_at is not None else
+              f"eval.stop_at={cfg.eval.stop_at} does not apply ({why}): the run trains to total_steps")
     scenario_keys = env.scenario.episode_info  # spread: train/coverage and eval/coverage
     logger = RunLogger(run_dir, (*algo.metrics, *(f"train/{k}" for k in scenario_keys), *EVAL_METRICS,
                                  *(f"eval/{k}" for k in scenario_keys)),
@@ -228,8 +231,8 @@ def train(algorithm: type[Algorithm], config: Any, callback: Callable[[int, dict
                 every and progress["env_steps"] // every > max(progress["last_eval_env_steps"], 0) // every)
             if evaluated:
                 evaluate_now(metrics)
-            stop = bool(evaluated and cfg.eval.stop_at is not None and last_eval is not None
-                        and last_eval.win_rate >= cfg.eval.stop_at)
+            stop = bool(evaluated and iteration < num_iterations and stop_at is not None and last_eval is not None
+                        and last_eval.win_rate >= stop_at)
             logger.log(metrics)
             win = metrics.get("train/win_rate", math.nan)
             bar.set_postfix(sps=f"{metrics.get('perf/sps', math.nan):.0f}", win="-" if math.isnan(win) else f"{win:.2f}",
@@ -241,7 +244,7 @@ def train(algorithm: type[Algorithm], config: Any, callback: Callable[[int, dict
             if callback is not None:
                 callback(iteration, metrics)
             if stop:
-                tqdm.write(f"eval.stop_at={cfg.eval.stop_at}: the win rate reached {last_eval.win_rate:.2f} at "
+                tqdm.write(f"eval.stop_at={stop_at}: the win rate reached {last_eval.win_rate:.2f} at "
                            f"{progress['env_steps']:,} env steps, so the run ends here (of total_steps={cfg.total_steps:,}); "
                            f"to train on: python -m train.{algo.name} resume=true run_dir={run_dir} eval.stop_at=null")
                 break

@@ -82,6 +82,10 @@ class MAPPOConfig(ExperimentConfig):
     """MAPPO's hyperparameters, after the fields every trainer shares (``ExperimentConfig``). The Hydra CLI
     sets the same names (``python -m train.mappo lr_actor=3e-4``)."""
 
+    total_steps: int = 1_024_000
+    """Training budget in env steps (40 iterations of 64 arenas × 400 steps), the main command's: with the
+    move-std bound, arena_5v5 passes 90% deterministic wins well within it, and the stop rule (``eval.stop_at``)
+    usually ends the run earlier (docs/training_defaults.md). Larger tasks need more."""
     rollout_length: int = 400
     """T, control steps per arena per iteration (a multiple of chunk_length); episodes carry over between
     iterations. 400 (25,600 env steps per iteration at 64 arenas) learned faster per env step on arena_5v5
@@ -111,11 +115,11 @@ class MAPPOConfig(ExperimentConfig):
     """Entropy bonus of the Gaussian move part."""
     ent_coef_engage: float = 0.01
     """Entropy bonus of the masked categorical engage part."""
-    move_std_cap: float | None = None
+    move_std_cap: float | None = 1.0
     """Upper bound on the move's pre-squash std at the run's start, lowered log-linearly to ``move_std_cap_end`` by
     its end (None: the std is the policy's own). Without it the std stays near its start, the sampled moves keep
     scattering, and the deterministic policy, which training never executes, loses episodes the sampled one wins
-    (docs/reproducibility.md); with it the two converge."""
+    and falls back after its peak (docs/reproducibility.md, docs/training_defaults.md); with it the two converge."""
     move_std_cap_end: float = 0.1
     """The bound at the end of the run (with ``move_std_cap``)."""
     lr_actor: float = 5e-4

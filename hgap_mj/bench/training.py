@@ -210,7 +210,7 @@ def bench_soak_train(task: str, iterations: int, threads: int = 0) -> dict:
     rss: list[float] = []
     with tempfile.TemporaryDirectory() as tmp:
         train(MAPPO, {"task": {"name": task}, "total_steps": iterations * per_iter, "run_dir": f"{tmp}/run",
-                      "progress": False, "eval": {"every": 5 * per_iter, "episodes": 20, "num_envs": 20},
+                      "progress": False, "eval": {"every": 5 * per_iter, "episodes": 20, "num_envs": 20, "stop_at": None},
                       "torch_threads": threads, "env_threads": threads},
               callback=lambda _i, _m: rss.append(rss_mib()))
     half = len(rss) // 2

@@ -1,61 +1,61 @@
 # The command that reproduces each cell; run from the folder that train.compare ran in (each makes a new runs/<task>/<algo>/<model>/<seed>-<time>).
 # arena_3v3-mappo-hgap-s0
-python -m train.mappo task=arena_3v3 model=hgap seed=0 total_steps=512000 eval.every=51200 eval.episodes=50 torch_threads=1 env_threads=1
+python -m train.mappo task=arena_3v3 model=hgap seed=0 total_steps=512000 eval.every=51200 eval.episodes=50 eval.stop_at=null torch_threads=1 env_threads=1 move_std_cap=null
 # arena_3v3-mappo-hgap-s1
-python -m train.mappo task=arena_3v3 model=hgap seed=1 total_steps=512000 eval.every=51200 eval.episodes=50 torch_threads=1 env_threads=1
+python -m train.mappo task=arena_3v3 model=hgap seed=1 total_steps=512000 eval.every=51200 eval.episodes=50 eval.stop_at=null torch_threads=1 env_threads=1 move_std_cap=null
 # arena_3v3-mappo-hgap-s2
-python -m train.mappo task=arena_3v3 model=hgap seed=2 total_steps=512000 eval.every=51200 eval.episodes=50 torch_threads=1 env_threads=1
+python -m train.mappo task=arena_3v3 model=hgap seed=2 total_steps=512000 eval.every=51200 eval.episodes=50 eval.stop_at=null torch_threads=1 env_threads=1 move_std_cap=null
 # arena_3v3-mappo-hpn-s0
-python -m train.mappo task=arena_3v3 model=hpn seed=0 total_steps=512000 eval.every=51200 eval.episodes=50 torch_threads=1 env_threads=1
+python -m train.mappo task=arena_3v3 model=hpn seed=0 total_steps=512000 eval.every=51200 eval.episodes=50 eval.stop_at=null torch_threads=1 env_threads=1 move_std_cap=null
 # arena_3v3-mappo-hpn-s1
-python -m train.mappo task=arena_3v3 model=hpn seed=1 total_steps=512000 eval.every=51200 eval.episodes=50 torch_threads=1 env_threads=1
+python -m train.mappo task=arena_3v3 model=hpn seed=1 total_steps=512000 eval.every=51200 eval.episodes=50 eval.stop_at=null torch_threads=1 env_threads=1 move_std_cap=null
 # arena_3v3-mappo-hpn-s2
-python -m train.mappo task=arena_3v3 model=hpn seed=2 total_steps=512000 eval.every=51200 eval.episodes=50 torch_threads=1 env_threads=1
+python -m train.mappo task=arena_3v3 model=hpn seed=2 total_steps=512000 eval.every=51200 eval.episodes=50 eval.stop_at=null torch_threads=1 env_threads=1 move_std_cap=null
 # arena_3v3-mappo-updet-s0
-python -m train.mappo task=arena_3v3 model=updet seed=0 total_steps=512000 eval.every=51200 eval.episodes=50 torch_threads=1 env_threads=1
+python -m train.mappo task=arena_3v3 model=updet seed=0 total_steps=512000 eval.every=51200 eval.episodes=50 eval.stop_at=null torch_threads=1 env_threads=1 move_std_cap=null
 # arena_3v3-mappo-updet-s1
-python -m train.mappo task=arena_3v3 model=updet seed=1 total_steps=512000 eval.every=51200 eval.episodes=50 torch_threads=1 env_threads=1
+python -m train.mappo task=arena_3v3 model=updet seed=1 total_steps=512000 eval.every=51200 eval.episodes=50 eval.stop_at=null torch_threads=1 env_threads=1 move_std_cap=null
 # arena_3v3-mappo-updet-s2
-python -m train.mappo task=arena_3v3 model=updet seed=2 total_steps=512000 eval.every=51200 eval.episodes=50 torch_threads=1 env_threads=1
+python -m train.mappo task=arena_3v3 model=updet seed=2 total_steps=512000 eval.every=51200 eval.episodes=50 eval.stop_at=null torch_threads=1 env_threads=1 move_std_cap=null
 # arena_3v3-mappo-deepset-s0
-python -m train.mappo task=arena_3v3 model=deepset seed=0 total_steps=512000 eval.every=51200 eval.episodes=50 torch_threads=1 env_threads=1
+python -m train.mappo task=arena_3v3 model=deepset seed=0 total_steps=512000 eval.every=51200 eval.episodes=50 eval.stop_at=null torch_threads=1 env_threads=1 move_std_cap=null
 # arena_3v3-mappo-deepset-s1
-python -m train.mappo task=arena_3v3 model=deepset seed=1 total_steps=512000 eval.every=51200 eval.episodes=50 torch_threads=1 env_threads=1
+python -m train.mappo task=arena_3v3 model=deepset seed=1 total_steps=512000 eval.every=51200 eval.episodes=50 eval.stop_at=null torch_threads=1 env_threads=1 move_std_cap=null
 # arena_3v3-mappo-deepset-s2
-python -m train.mappo task=arena_3v3 model=deepset seed=2 total_steps=512000 eval.every=51200 eval.episodes=50 torch_threads=1 env_threads=1
+python -m train.mappo task=arena_3v3 model=deepset seed=2 total_steps=512000 eval.every=51200 eval.episodes=50 eval.stop_at=null torch_threads=1 env_threads=1 move_std_cap=null
 # arena_3v3-mappo-gru-s0
-python -m train.mappo task=arena_3v3 model=gru seed=0 total_steps=512000 eval.every=51200 eval.episodes=50 torch_threads=1 env_threads=1
+python -m train.mappo task=arena_3v3 model=gru seed=0 total_steps=512000 eval.every=51200 eval.episodes=50 eval.stop_at=null torch_threads=1 env_threads=1 move_std_cap=null
 # arena_3v3-mappo-gru-s1
-python -m train.mappo task=arena_3v3 model=gru seed=1 total_steps=512000 eval.every=51200 eval.episodes=50 torch_threads=1 env_threads=1
+python -m train.mappo task=arena_3v3 model=gru seed=1 total_steps=512000 eval.every=51200 eval.episodes=50 eval.stop_at=null torch_threads=1 env_threads=1 move_std_cap=null
 # arena_3v3-mappo-gru-s2
-python -m train.mappo task=arena_3v3 model=gru seed=2 total_steps=512000 eval.every=51200 eval.episodes=50 torch_threads=1 env_threads=1
+python -m train.mappo task=arena_3v3 model=gru seed=2 total_steps=512000 eval.every=51200 eval.episodes=50 eval.stop_at=null torch_threads=1 env_threads=1 move_std_cap=null
 # arena_5v5-mappo-hgap-s0
-python -m train.mappo task=arena_5v5 model=hgap seed=0 total_steps=512000 eval.every=51200 eval.episodes=50 torch_threads=1 env_threads=1
+python -m train.mappo task=arena_5v5 model=hgap seed=0 total_steps=512000 eval.every=51200 eval.episodes=50 eval.stop_at=null torch_threads=1 env_threads=1 move_std_cap=null
 # arena_5v5-mappo-hgap-s1
-python -m train.mappo task=arena_5v5 model=hgap seed=1 total_steps=512000 eval.every=51200 eval.episodes=50 torch_threads=1 env_threads=1
+python -m train.mappo task=arena_5v5 model=hgap seed=1 total_steps=512000 eval.every=51200 eval.episodes=50 eval.stop_at=null torch_threads=1 env_threads=1 move_std_cap=null
 # arena_5v5-mappo-hgap-s2
-python -m train.mappo task=arena_5v5 model=hgap seed=2 total_steps=512000 eval.every=51200 eval.episodes=50 torch_threads=1 env_threads=1
+python -m train.mappo task=arena_5v5 model=hgap seed=2 total_steps=512000 eval.every=51200 eval.episodes=50 eval.stop_at=null torch_threads=1 env_threads=1 move_std_cap=null
 # arena_5v5-mappo-hpn-s0
-python -m train.mappo task=arena_5v5 model=hpn seed=0 total_steps=512000 eval.every=51200 eval.episodes=50 torch_threads=1 env_threads=1
+python -m train.mappo task=arena_5v5 model=hpn seed=0 total_steps=512000 eval.every=51200 eval.episodes=50 eval.stop_at=null torch_threads=1 env_threads=1 move_std_cap=null
 # arena_5v5-mappo-hpn-s1
-python -m train.mappo task=arena_5v5 model=hpn seed=1 total_steps=512000 eval.every=51200 eval.episodes=50 torch_threads=1 env_threads=1
+python -m train.mappo task=arena_5v5 model=hpn seed=1 total_steps=512000 eval.every=51200 eval.episodes=50 eval.stop_at=null torch_threads=1 env_threads=1 move_std_cap=null
 # arena_5v5-mappo-hpn-s2
-python -m train.mappo task=arena_5v5 model=hpn seed=2 total_steps=512000 eval.every=51200 eval.episodes=50 torch_threads=1 env_threads=1
+python -m train.mappo task=arena_5v5 model=hpn seed=2 total_steps=512000 eval.every=51200 eval.episodes=50 eval.stop_at=null torch_threads=1 env_threads=1 move_std_cap=null
 # arena_5v5-mappo-updet-s0
-python -m train.mappo task=arena_5v5 model=updet seed=0 total_steps=512000 eval.every=51200 eval.episodes=50 torch_threads=1 env_threads=1
+python -m train.mappo task=arena_5v5 model=updet seed=0 total_steps=512000 eval.every=51200 eval.episodes=50 eval.stop_at=null torch_threads=1 env_threads=1 move_std_cap=null
 # arena_5v5-mappo-updet-s1
-python -m train.mappo task=arena_5v5 model=updet seed=1 total_steps=512000 eval.every=51200 eval.episodes=50 torch_threads=1 env_threads=1
+python -m train.mappo task=arena_5v5 model=updet seed=1 total_steps=512000 eval.every=51200 eval.episodes=50 eval.stop_at=null torch_threads=1 env_threads=1 move_std_cap=null
 # arena_5v5-mappo-updet-s2
-python -m train.mappo task=arena_5v5 model=updet seed=2 total_steps=512000 eval.every=51200 eval.episodes=50 torch_threads=1 env_threads=1
+python -m train.mappo task=arena_5v5 model=updet seed=2 total_steps=512000 eval.every=51200 eval.episodes=50 eval.stop_at=null torch_threads=1 env_threads=1 move_std_cap=null
 # arena_5v5-mappo-deepset-s0
-python -m train.mappo task=arena_5v5 model=deepset seed=0 total_steps=512000 eval.every=51200 eval.episodes=50 torch_threads=1 env_threads=1
+python -m train.mappo task=arena_5v5 model=deepset seed=0 total_steps=512000 eval.every=51200 eval.episodes=50 eval.stop_at=null torch_threads=1 env_threads=1 move_std_cap=null
 # arena_5v5-mappo-deepset-s1
-python -m train.mappo task=arena_5v5 model=deepset seed=1 total_steps=512000 eval.every=51200 eval.episodes=50 torch_threads=1 env_threads=1
+python -m train.mappo task=arena_5v5 model=deepset seed=1 total_steps=512000 eval.every=51200 eval.episodes=50 eval.stop_at=null torch_threads=1 env_threads=1 move_std_cap=null
 # arena_5v5-mappo-deepset-s2
-python -m train.mappo task=arena_5v5 model=deepset seed=2 total_steps=512000 eval.every=51200 eval.episodes=50 torch_threads=1 env_threads=1
+python -m train.mappo task=arena_5v5 model=deepset seed=2 total_steps=512000 eval.every=51200 eval.episodes=50 eval.stop_at=null torch_threads=1 env_threads=1 move_std_cap=null
 # arena_5v5-mappo-gru-s0
-python -m train.mappo task=arena_5v5 model=gru seed=0 total_steps=512000 eval.every=51200 eval.episodes=50 torch_threads=1 env_threads=1
+python -m train.mappo task=arena_5v5 model=gru seed=0 total_steps=512000 eval.every=51200 eval.episodes=50 eval.stop_at=null torch_threads=1 env_threads=1 move_std_cap=null
 # arena_5v5-mappo-gru-s1
-python -m train.mappo task=arena_5v5 model=gru seed=1 total_steps=512000 eval.every=51200 eval.episodes=50 torch_threads=1 env_threads=1
+python -m train.mappo task=arena_5v5 model=gru seed=1 total_steps=512000 eval.every=51200 eval.episodes=50 eval.stop_at=null torch_threads=1 env_threads=1 move_std_cap=null
 # arena_5v5-mappo-gru-s2
-python -m train.mappo task=arena_5v5 model=gru seed=2 total_steps=512000 eval.every=51200 eval.episodes=50 torch_threads=1 env_threads=1
+python -m train.mappo task=arena_5v5 model=gru seed=2 total_steps=512000 eval.every=51200 eval.episodes=50 eval.stop_at=null torch_threads=1 env_threads=1 move_std_cap=null

@@ -3,9 +3,12 @@ total_steps: 512000
 overrides:
 - eval.every=51200
 - eval.episodes=50
+- eval.stop_at=null
 - torch_threads=1
 - env_threads=1
-algo_overrides: {}
+algo_overrides:
+  mappo:
+  - move_std_cap=null
 model_overrides: {}
 grids:
 - tasks:

@@ -8,7 +8,10 @@ total_steps: 512000
 overrides:
   - eval.every=51200
   - eval.episodes=50
+  - eval.stop_at=null      # every cell trains its whole budget
   - torch_threads=1       # one core per cell: run with jobs=2 on 2 cores
   - env_threads=1
+algo_overrides:
+  mappo: [move_std_cap=null]   # these cells ran without the move-std bound
 grids:
   - {tasks: [arena_3v3, arena_5v5], algos: [mappo], models: [hgap, hpn, updet, deepset, gru], seeds: [0, 1, 2]}

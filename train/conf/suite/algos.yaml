@@ -12,9 +12,11 @@ total_steps: 102400
 overrides:
   - eval.every=25600
   - eval.episodes=50
+  - eval.stop_at=null      # every cell trains its whole budget
   - torch_threads=1
   - env_threads=1
 algo_overrides:
+  mappo: [move_std_cap=null]   # these cells ran without the move-std bound
   maddpg: [noise_decay_steps=51200]
 grids:
   - {tasks: [arena_5v5], algos: [mappo, maddpg], models: [hgap, gru], seeds: [0, 1, 2]}

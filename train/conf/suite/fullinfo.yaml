@@ -7,7 +7,10 @@ total_steps: 512000
 overrides:
   - eval.every=51200
   - eval.episodes=50
+  - eval.stop_at=null      # every cell trains its whole budget
   - torch_threads=1
   - env_threads=1
+algo_overrides:
+  mappo: [move_std_cap=null]   # these cells ran without the move-std bound
 grids:
   - {tasks: [arena_5v5_fullinfo], algos: [mappo], models: [hgap, hpn, updet, gru], seeds: [0, 1, 2]}

@@ -10,6 +10,7 @@ overrides:
   - rollout_length=200
   - eval.every=25600
   - eval.episodes=50
+  - eval.stop_at=null      # every cell trains its whole budget
   - torch_threads=1
   - env_threads=1
 grids:

@@ -10,6 +10,7 @@ overrides:
   - eval.every=320
   - eval.episodes=4
   - eval.num_envs=4
+  - eval.stop_at=null      # every cell trains its whole budget
   - model.hidden_dim=16
   - torch_threads=1       # one core per cell: cells run side by side (jobs=2 on 2 cores)
   - env_threads=1

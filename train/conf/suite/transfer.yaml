@@ -10,8 +10,11 @@ total_steps: 512000
 overrides:
   - eval.every=25600
   - eval.episodes=50
+  - eval.stop_at=null      # every cell trains its whole budget
   - torch_threads=1
   - env_threads=1
+algo_overrides:
+  mappo: [move_std_cap=null]   # these cells ran without the move-std bound
 grids:
   - {label: pretrain, tasks: [arena_3v3], algos: [mappo], models: [hgap], seeds: [0, 1, 2]}
   - {label: scratch, tasks: [arena_5v5, arena_8v9], algos: [mappo], models: [hgap], seeds: [0, 1, 2]}
