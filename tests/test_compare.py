@@ -85,8 +85,8 @@ def smoke(tmp_path_factory: pytest.TempPathFactory) -> Path:
 # ------------------------------------------------------------------------------------------- statistics
 def _curve(rate: list[float], ret: list[float] | None = None, steps: list[int] | None = None) -> RunCurve:
     steps = steps or [100 * i for i in range(len(rate))]
-    return RunCurve("win_rate", tuple(steps), tuple(rate), tuple(ret or [0.0] * len(rate)), agent_steps=3000,
-                    wall_s=10.0)
+    return RunCurve("win_rate", tuple(steps), tuple(rate), tuple(ret or [0.0] * len(rate)),
+                    wall=tuple(s / 10 for s in steps), agent_steps=3000, wall_s=10.0)
 
 
 def test_t_interval_matches_known_values() -> None:
@@ -129,16 +129,18 @@ def test_rows_summarise_seeds_and_transfer_savings() -> None:
     assert s.final == pytest.approx((0.85, 0.85 - half, 0.85 + half)) and f.init_from == "arena_3v3 (pre)"
     # scratch mean curve 0, .2, .5, .8, .85: 50% at 200, 80% at 300 (one seed never reaches 80% alone)
     assert s.reach == ((200, 3), (300, 2)) and f.reach == ((100, 3), (100, 3))
-    assert results.transfer_pairs(rows) == [(f, s)]
-    csv_row = results.csv_rows(rows)[2]
-    assert (csv_row["saved_pct_50"], csv_row["saved_pct_80"]) == ("50", "66.6667")
-    assert results.saved(None, 300) is None and results.saved(100, None) is None
+    [t] = results.transfers(rows)
+    assert (t.fine_tuned, t.scratch, t.pretrain) == (f, s, rows[0]) and t.pretrain_cost == (100, 10.0)
+    assert t.costs(0.9) == ((100 + 200, 10.0 + 20.0), None)  # ft's mean curve: .3 .8 .9 .9 .967; scratch never
+    assert results.saved(None, 300) is None and results.saved(100, None) is None and results.saved(450, 300) == -50
     # normalised AUCs (trapezoids over 0..400): ft 0.80625, 0.825, 0.79375; scratch 0.4875, 0.39375, 0.5625
     assert f.aucs == pytest.approx((0.80625, 0.825, 0.79375)) and s.aucs == pytest.approx((0.4875, 0.39375, 0.5625))
     assert f.auc.value == pytest.approx(0.808333, abs=1e-6) and f.auc.low <= f.auc.value <= f.auc.high
     assert f.final3.value == pytest.approx((0.91667 + 0.93333 + 0.91667) / 3, abs=1e-4)
     md = results.markdown("t", "", rows, cells, curves, [])
-    assert "| ft | arena_5v5 | mappo | hgap | 3 | 80.8 [" in md and "67%" in _section(md, "Transfer")
+    assert "| ft | arena_5v5 | mappo | hgap | 3 | 80.8 [" in md
+    assert ("| arena_5v5 | mappo | hgap | arena_3v3 (pre) | 30.0% | 0.0% | 100 (10 s) | 300 (30 s) / not reached / n/a |"
+            in _section(md, "Transfer"))
     assert "| 96.7% ± " in _section(md, "Results")
     [comp] = results.comparisons(rows)  # arena_5v5: scratch (listed first) against ft, by grid label
     assert (comp.reference, comp.other, comp.varies) == (s, f, "label")
@@ -150,6 +152,26 @@ def test_rows_summarise_seeds_and_transfer_savings() -> None:
 
 
 # ------------------------------------------------------------------------------------------- bad input
+def test_transfer_counts_the_pre_training_in_env_steps_and_wall_time() -> None:
+    """Pre-training of 100 env steps (10 s); fine-tuned reaches 90% at 100 (10 s), scratch at 400 (40 s): the
+    transfer costs 200 env steps and 20 s against 400 and 40, half of each saved. Zero-shot is its own column."""
+    suite = SuiteConfig(name="t", total_steps=400, grids=[
+        GridConfig(label="pre", tasks=["arena_3v3"], models=["hgap"], seeds=[0, 1]),
+        GridConfig(label="scratch", tasks=["arena_5v5"], models=["hgap"], seeds=[0, 1]),
+        GridConfig(label="ft", init_from="pre", tasks=["arena_5v5"], models=["hgap"], seeds=[0, 1])])
+    cells = plan(suite)
+    curves = {c.id: _curve([0.0, 1.0]) for c in cells[:2]}
+    curves |= {c.id: _curve([0.0, 0.2, 0.5, 0.8, 0.96]) for c in cells[2:4]}
+    curves |= {c.id: _curve([0.85, 0.96, 0.96, 0.96, 0.96]) for c in cells[4:]}
+    [t] = results.transfers(results.summarise(cells, curves))
+    assert t.costs(0.9) == ((200, 20.0), (400, 40.0)) and t.costs(0.95) == ((200, 20.0), (400, 40.0))
+    [row] = results.transfer_rows([t])
+    assert (row["zero_shot"], row["scratch_at_start"], row["pretrain_env_steps"]) == ("0.85", "0", "100")
+    assert (row["saved_env_steps_pct_90"], row["saved_wall_pct_95"]) == ("50", "50")
+    md = results.markdown("t", "", results.summarise(cells, curves), cells, curves, [])
+    assert "| 85.0% | 0.0% | 100 (10 s) | 200 (20 s) / 400 (40 s) / 50% (50% of the wall time) |" in md
+
+
 @pytest.mark.parametrize("shard", ["3/2", "0/2", "1/0", "2", "a/b"])
 def test_a_bad_shard_is_refused_naming_the_form(shard: str) -> None:
     with pytest.raises(ValueError, match=f"shard={shard}: .*shard=1/"):

@@ -52,6 +52,8 @@ class RunCurve:
     """The win rate (or coverage) of each evaluation."""
     ret: tuple[float, ...]
     """The mean return of each evaluation."""
+    wall: tuple[float, ...]
+    """The runner's wall time (s) when each evaluation began: the time it took to train that far."""
     agent_steps: int
     """Agent steps trained (env steps × learners)."""
     wall_s: float
@@ -78,7 +80,8 @@ def read_run(run_dir: Path) -> RunCurve:
     last = rows[-1]
     return RunCurve(metric=metric, steps=tuple(int(r["env_steps"]) for r in evals),
                     rate=tuple(float(r[f"eval/{metric}"]) for r in evals),
-                    ret=tuple(float(r["eval/return"]) for r in evals), agent_steps=int(last["agent_steps"]),
+                    ret=tuple(float(r["eval/return"]) for r in evals), wall=tuple(float(r["wall_time"]) for r in evals),
+                    agent_steps=int(last["agent_steps"]),
                     wall_s=float(last["wall_time"]) + float(last.get("perf/eval_s") or 0.0))
 
 
@@ -126,6 +129,8 @@ class Row:
     """Each seed's mean of its last three evaluations."""
     reach: tuple[tuple[int | None, int], ...]
     """Per threshold: env steps at which the mean curve first reaches it (None: never), and seeds that reach it."""
+    curve: tuple[tuple[int, float, float], ...]
+    """At each evaluation all seeds share: env steps, the mean win rate (or coverage), the mean wall time (s)."""
     wall_s: float
     agent_steps_per_s: float
 
@@ -146,6 +151,7 @@ def summarise(cells: Sequence[Cell], curves: dict[str, RunCurve]) -> list[Row]:
         runs = [curves[c.id] for c in members]
         src = by_id[members[0].source] if members[0].source else None
         steps, mean, _, _ = mean_curve(runs)
+        _, walls = _table(runs, "wall")
         finals = np.array([r.rate[-1] for r in runs])
         returns = np.array([r.ret[-1] for r in runs])
         aucs = tuple(statistics.normalised_auc(r.steps, r.rate) for r in runs)
@@ -157,22 +163,58 @@ def summarise(cells: Sequence[Cell], curves: dict[str, RunCurve]) -> list[Row]:
             auc=statistics.iqm(aucs), final3=statistics.iqm(finals3), aucs=aucs, finals3=finals3,
             reach=tuple((steps_to(steps, mean, t), sum(steps_to(r.steps, r.rate, t) is not None for r in runs))
                         for t in THRESHOLDS),
+            curve=tuple(zip(steps, map(float, mean), map(float, walls.mean(axis=0)))),
             wall_s=float(np.mean([r.wall_s for r in runs])),
             agent_steps_per_s=float(np.mean([r.agent_steps_per_s for r in runs]))))
     return rows
 
 
-def saved(fine_tuned: int | None, scratch: int | None) -> float | None:
-    """Percentage of the from-scratch env steps to a threshold that fine-tuning saved (None: not defined)."""
-    if fine_tuned is None or scratch is None or scratch == 0:
+TRANSFER_THRESHOLDS = (0.9, 0.95)
+"""The win rates (or coverages) the transfer table counts the cost to: above what a pre-trained policy already
+wins zero-shot on the bigger task (84-96% on arena_5v5), so that the fine-tuning has something to do."""
+
+
+def saved(cost: float | None, scratch: float | None) -> float | None:
+    """Percentage of the from-scratch cost to a threshold that the transfer saved (None: not defined; negative:
+    it cost more)."""
+    if cost is None or scratch is None or scratch == 0:
         return None
-    return 100.0 * (scratch - fine_tuned) / scratch
+    return 100.0 * (scratch - cost) / scratch
 
 
-def transfer_pairs(rows: Sequence[Row]) -> list[tuple[Row, Row]]:
-    """``(fine-tuned, from scratch)`` rows of the same task, algorithm and model."""
+def crossing(row: Row, threshold: float) -> tuple[int, float] | None:
+    """Env steps and wall time (s) at the first evaluation whose mean over seeds reaches ``threshold``."""
+    return next(((step, wall) for step, value, wall in row.curve if value >= threshold - TOLERANCE), None)
+
+
+@dataclass(frozen=True)
+class Transfer:
+    """A fine-tuned row against the same task's row from scratch, with the pre-training it started from counted."""
+
+    fine_tuned: Row
+    scratch: Row
+    pretrain: Row | None
+    """The row of the cells it started from (None: not in the suite, so its cost is unknown)."""
+
+    @property
+    def pretrain_cost(self) -> tuple[int, float] | None:
+        """Env steps and wall time (s, mean over seeds) of the pre-training: its whole budget."""
+        p = self.pretrain
+        return None if p is None else (p.curve[-1][0], p.wall_s)
+
+    def costs(self, threshold: float) -> tuple[tuple[int, float] | None, tuple[int, float] | None]:
+        """(pre-training + fine-tuning, scratch) env steps and wall time to ``threshold``; None where not reached."""
+        ft, pre = crossing(self.fine_tuned, threshold), self.pretrain_cost
+        total = None if ft is None or pre is None else (pre[0] + ft[0], pre[1] + ft[1])
+        return total, crossing(self.scratch, threshold)
+
+
+def transfers(rows: Sequence[Row]) -> list[Transfer]:
+    """Every fine-tuned row with the same task's, algorithm's and model's row from scratch."""
     scratch = {r.key: r for r in rows if not r.init_from}
-    return [(r, scratch[r.key]) for r in rows if r.init_from and r.key in scratch]
+    sources = {(f"{r.task} ({r.label})", r.algo, r.model): r for r in rows}
+    return [Transfer(r, scratch[r.key], sources.get((r.init_from, r.algo, r.model)))
+            for r in rows if r.init_from and r.key in scratch]
 
 
 FAMILY_FIELDS = ("label", "algo", "model")
@@ -215,10 +257,15 @@ def comparisons(rows: Sequence[Row]) -> list[Comparison]:
 CSV_COLUMNS = ("label", "task", "algo", "model", "init_from", "seeds", "metric", "auc_iqm", "auc_ci_low", "auc_ci_high",
                "final3_iqm", "final3_ci_low", "final3_ci_high", "final_mean", "final_ci_low",
                "final_ci_high", "return_mean", "return_ci_low", "return_ci_high",
-               *(f"{k}_{round(100 * t)}" for t in THRESHOLDS for k in ("steps_to", "seeds_reached", "saved_pct")),
+               *(f"{k}_{round(100 * t)}" for t in THRESHOLDS for k in ("steps_to", "seeds_reached")),
                *TIMING_COLUMNS)
 CELL_COLUMNS = ("cell", "label", "task", "algo", "model", "seed", "metric", "final", "final_return", "agent_steps",
                 *TIMING_COLUMNS, "config", "command")
+TRANSFER_COLUMNS = ("task", "algo", "model", "fine_tuned_from", "seeds", "zero_shot", "scratch_at_start",
+                    "pretrain_env_steps", "pretrain_wall_s",
+                    *(f"{k}_{round(100 * t)}" for t in TRANSFER_THRESHOLDS
+                      for k in ("fine_tuned_env_steps", "total_env_steps", "scratch_env_steps", "saved_env_steps_pct",
+                                "total_wall_s", "scratch_wall_s", "saved_wall_pct")))
 COMPARISON_COLUMNS = ("task", "varies", "reference", "other", "seeds_reference", "seeds_other", "auc_poi",
                       "auc_poi_ci_low", "auc_poi_ci_high", "auc_p", "auc_p_holm", "final3_poi", "final3_poi_ci_low",
                       "final3_poi_ci_high", "final3_p")
@@ -232,7 +279,6 @@ def _num(x: float | int | None) -> str:
 
 def csv_rows(rows: Sequence[Row]) -> list[dict[str, str]]:
     """results.csv's rows (numbers as text, empty where undefined)."""
-    pairs = {id(f): s for f, s in transfer_pairs(rows)}
     out = []
     for r in rows:
         d = {"label": r.label, "task": r.task, "algo": r.algo, "model": r.model, "init_from": r.init_from,
@@ -245,10 +291,8 @@ def csv_rows(rows: Sequence[Row]) -> list[dict[str, str]]:
         d.update(zip(("return_mean", "return_ci_low", "return_ci_high"), map(_num, r.ret)))
         for j, t in enumerate(THRESHOLDS):
             steps, n = r.reach[j]
-            base = pairs.get(id(r))
             d[f"steps_to_{round(100 * t)}"] = _num(steps)
             d[f"seeds_reached_{round(100 * t)}"] = str(n)
-            d[f"saved_pct_{round(100 * t)}"] = _num(saved(steps, base.reach[j][0])) if base else ""
         out.append(d)
     return out
 
@@ -266,6 +310,33 @@ def comparison_rows(comps: Sequence[Comparison]) -> list[dict[str, str]]:
              "auc_p_holm": _num(c.holm_p), "final3_poi": _num(c.final.probability.value),
              "final3_poi_ci_low": _num(c.final.probability.low), "final3_poi_ci_high": _num(c.final.probability.high),
              "final3_p": _num(c.final.p_value)} for c in comps]
+
+
+def _at_start(row: Row) -> float | None:
+    """The mean of the seeds' evaluations at env step 0 (zero-shot, for a fine-tuned row)."""
+    step, value, _ = row.curve[0]
+    return value if step == 0 else None
+
+
+def transfer_rows(ts: Sequence[Transfer]) -> list[dict[str, str]]:
+    """transfer.csv's rows."""
+    out = []
+    for t in ts:
+        f, pre = t.fine_tuned, t.pretrain_cost
+        d = {"task": f.task, "algo": f.algo, "model": f.model, "fine_tuned_from": f.init_from, "seeds": str(f.seeds),
+             "zero_shot": _num(_at_start(f)), "scratch_at_start": _num(_at_start(t.scratch)),
+             "pretrain_env_steps": _num(pre[0] if pre else None), "pretrain_wall_s": _num(pre[1] if pre else None)}
+        for th in TRANSFER_THRESHOLDS:
+            pct, (total, scratch), ft = round(100 * th), t.costs(th), crossing(f, th)
+            d.update({f"fine_tuned_env_steps_{pct}": _num(ft[0] if ft else None),
+                      f"total_env_steps_{pct}": _num(total[0] if total else None),
+                      f"scratch_env_steps_{pct}": _num(scratch[0] if scratch else None),
+                      f"saved_env_steps_pct_{pct}": _num(saved(total and total[0], scratch and scratch[0])),
+                      f"total_wall_s_{pct}": _num(total[1] if total else None),
+                      f"scratch_wall_s_{pct}": _num(scratch[1] if scratch else None),
+                      f"saved_wall_pct_{pct}": _num(saved(total and total[1], scratch and scratch[1]))})
+        out.append(d)
+    return out
 
 
 def _write_csv(path: Path, columns: Sequence[str], rows: Sequence[dict[str, str]]) -> None:
@@ -345,19 +416,31 @@ def _comparisons_section(comps: Sequence[Comparison]) -> str:
                           f"{c.holm_p:.3f}", poi(c.final), f"{c.final.p_value:.3f}"] for c in comps]))
 
 
-def _transfer_section(pairs: Sequence[tuple[Row, Row]]) -> str:
-    def compared(f: Row, s: Row, j: int) -> str:
-        p = saved(f.reach[j][0], s.reach[j][0])
-        return (f"{_reach(*f.reach[j], f.seeds)} / {_reach(*s.reach[j], s.seeds)} / "
-                + ("n/a" if p is None else f"{p:.0f}%"))
+def _transfer_section(ts: Sequence[Transfer]) -> str:
+    def cost(c: tuple[int, float] | None) -> str:
+        return "not reached" if c is None else f"{c[0]:,} ({_duration(c[1])})"
+
+    def compared(t: Transfer, th: float) -> str:
+        total, scratch = t.costs(th)
+        steps = saved(total and total[0], scratch and scratch[0])
+        wall = saved(total and total[1], scratch and scratch[1])
+        return (f"{cost(total)} / {cost(scratch)} / "
+                + ("n/a" if steps is None else f"{steps:.0f}% ({wall:.0f}% of the wall time)"))
+
+    def pct(v: float | None) -> str:
+        return "-" if v is None else f"{100 * v:.1f}%"
 
     return ("\n## Transfer\n"
-            "Env steps saved: 100 · (scratch − fine-tuned) / scratch, of the env steps each needs to reach the "
-            "threshold (mean curves, as above); the pre-training's own env steps are not counted.\n"
-            + _md_table(["task", "algo", "model", "fine-tuned from",
-                         *(f"to {round(100 * t)}%: fine-tuned / scratch / saved" for t in THRESHOLDS)],
-                        [[f.task, f.algo, f.model, f.init_from, *(compared(f, s, j) for j in range(len(THRESHOLDS)))]
-                         for f, s in pairs]))
+            "Zero-shot: the fine-tuned cells' evaluation before any fine-tuning (env step 0), mean over seeds, beside "
+            "the scratch cells' first. Cost to a threshold: env steps (and wall time) until the mean curve over seeds "
+            "first reaches it, the pre-training's whole budget included for the fine-tuned row; saved: 100 · "
+            "(scratch − pre-training − fine-tuning) / scratch (negative: the transfer cost more).\n"
+            + _md_table(["task", "algo", "model", "fine-tuned from", "zero-shot", "scratch at 0", "pre-training",
+                         *(f"to {round(100 * th)}%: pre-training + fine-tuning / scratch / saved"
+                           for th in TRANSFER_THRESHOLDS)],
+                        [[t.fine_tuned.task, t.fine_tuned.algo, t.fine_tuned.model, t.fine_tuned.init_from,
+                          pct(_at_start(t.fine_tuned)), pct(_at_start(t.scratch)), cost(t.pretrain_cost),
+                          *(compared(t, th) for th in TRANSFER_THRESHOLDS)] for t in ts]))
 
 
 def _cost_section(rows: Sequence[Row]) -> str:
@@ -383,9 +466,9 @@ def markdown(title: str, preamble: str, rows: Sequence[Row], cells: Sequence[Cel
              tasks_plotted: Sequence[str], comps: Sequence[Comparison] | None = None) -> str:
     """results.md: results, comparisons, transfer (if a grid fine-tunes), curves, cost, and every finished cell
     (``comps``: ``comparisons(rows)``, computed if not given)."""
-    pairs, comps = transfer_pairs(rows), comparisons(rows) if comps is None else comps
+    ts, comps = transfers(rows), comparisons(rows) if comps is None else comps
     return "".join([f"# {title}\n\n", preamble, _results_section(rows),
-                    _comparisons_section(comps) if comps else "", _transfer_section(pairs) if pairs else "",
+                    _comparisons_section(comps) if comps else "", _transfer_section(ts) if ts else "",
                     "\n## Curves\n", "Sample efficiency: the interquartile mean of the deterministic evaluations over "
                     "seeds at each evaluation, with its 95% stratified-bootstrap band (rliable); the return's mean; "
                     "and the performance profile of the normalised AUC (the fraction of seeds scoring above each "
@@ -455,16 +538,18 @@ def plot_task(path: Path, task: str, cells: Sequence[Cell], curves: dict[str, Ru
 
 
 def write_all(out: Path, title: str, preamble: str, cells: Sequence[Cell], curves: dict[str, RunCurve]) -> list[Row]:
-    """Writes results.md, results.csv, cells.csv, comparisons.csv, commands.sh and curves_<task>.png under ``out``;
-    returns the rows."""
+    """Writes results.md, results.csv, cells.csv, comparisons.csv, transfer.csv (if a grid fine-tunes), commands.sh
+    and curves_<task>.png under ``out``; returns the rows."""
     rows = summarise(cells, curves)
     tasks = list(dict.fromkeys(c.task for c in cells if c.id in curves))
     for task in tasks:
         plot_task(out / f"curves_{task}.png", task, cells, curves)
     _write_csv(out / "results.csv", CSV_COLUMNS, csv_rows(rows))
     _write_csv(out / "cells.csv", CELL_COLUMNS, cell_rows(cells, curves, out))
-    comps = comparisons(rows)
+    comps, ts = comparisons(rows), transfers(rows)
     _write_csv(out / "comparisons.csv", COMPARISON_COLUMNS, comparison_rows(comps))
+    if ts:
+        _write_csv(out / "transfer.csv", TRANSFER_COLUMNS, transfer_rows(ts))
     atomic_write_text(out / "commands.sh", "# The command that reproduces each cell; run from the folder that "
                       "train.compare ran in (each makes a new runs/<task>/<algo>/<model>/<seed>-<time>).\n"
                       + "".join(f"# {c.id}\n{c.command(out)}\n" for c in cells))
