@@ -186,6 +186,7 @@ def test_a_bad_shard_is_refused_naming_the_form(shard: str) -> None:
     ({"grids": [GridConfig(tasks=["arena_3v3"], models=["hgap"], algos=["qmix"])]}, "unknown algorithm 'qmix'"),
     ({"grids": [GridConfig(tasks=["arena_5v5"], models=["hgap"], init_from="pre")]}, "init_from='pre' must be"),
     ({"grids": [GridConfig(tasks=["arena_3v3"], models=["hgap"])] * 2}, "appears twice; give the grids distinct"),
+    ({"grids": [GridConfig(tasks=["arena_3v3"], models=["hgap"], total_steps=0)]}, "grids\\[0\\]: total_steps must be"),
 ])
 def test_a_bad_suite_is_refused_naming_the_problem(change: dict, match: str) -> None:
     with pytest.raises(ValueError, match=match):
@@ -390,7 +391,7 @@ def test_an_interrupted_suite_still_tabulates_its_finished_cells(smoke: Path, tm
     assert f"3 of {len(SMOKE_CELLS)} cells finished" in (out / "results.md").read_text()
 
 
-@pytest.mark.parametrize("name", ["smoke", "agents", "algos", "transfer", "fullinfo", "population", "graph"])
+@pytest.mark.parametrize("name", ["smoke", "agents", "algos", "transfer", "fullinfo", "population", "graph", "tasks"])
 def test_every_suite_file_plans_and_names_only_existing_tasks_and_models(name: str) -> None:
     suite = OmegaConf.to_object(_compose_compare([f"suite={name}"]).suite)
     cells = plan(suite)
@@ -403,6 +404,10 @@ def test_every_suite_file_plans_and_names_only_existing_tasks_and_models(name: s
         spread = {c.id for c in cells if "reward_scale=0.02" in c.overrides}
         assert len(cells) == 24 and spread == {c.id for c in cells if c.task == "spread_6" and c.algo == "maddpg"}
         assert len(spread) == 6
+    if name == "tasks":  # a grid's budget replaces the suite's for its cells only
+        budgets = {c.task: next(o for o in c.overrides if o.startswith("total_steps=")) for c in cells}
+        assert budgets["arena_8v9"] == "total_steps=3072000" and budgets["spread_6"] == "total_steps=2048000"
+        assert budgets["arena_5v5"] == "total_steps=1024000" and len(cells) == 27
 
 
 def _flat(d: dict, prefix: str = "") -> dict:

@@ -234,7 +234,10 @@ def tabulate(out: Path, suite: SuiteConfig, cells: list[Cell], allow_mixed_commi
                            "together")
     curves = {c.id: results.read_run(cell_dir(out, c.id)) for c in cells if finished(out, c.id)}
     ran_on = "; ".join(f"`{k}` ({len(v)} cells)" for k, v in commits.items()) or "none yet"
-    lines = [f"{len(curves)} of {len(cells)} cells finished; budget {suite.total_steps:,} env steps per cell. "
+    budgets = sorted({suite.total_steps if g.total_steps is None else g.total_steps for g in suite.grids})
+    budget = (f"budget {budgets[0]:,} env steps per cell" if len(budgets) == 1 else
+              f"budgets {', '.join(f'{b:,}' for b in budgets)} env steps per cell (by grid, `suite.yaml`)")
+    lines = [f"{len(curves)} of {len(cells)} cells finished; {budget}. "
              f"Commit(s): {ran_on}. "
              "Every cell's overrides (`suite.yaml`; per algorithm and model after the common ones):\n\n",
              f"- all: `{' '.join(suite.overrides) or '(none)'}`\n",

@@ -1,8 +1,8 @@
 """Comparison suites (``train/conf/suite/<name>.yaml``): the grid of cells, their overrides, commands and shards.
 
-A suite states one budget (``total_steps``) and one set of overrides for every cell, and one or more grids;
-every combination of a grid's tasks, algorithms, models and seeds is one cell, i.e. one training run of
-``python -m train.<algo>``. A grid with ``init_from: <label>`` fine-tunes: each of its cells starts from the
+A suite states one budget (``total_steps``, which a grid may replace for its tasks), one set of overrides for
+every cell, and one or more grids; every combination of a grid's tasks, algorithms, models and seeds is one cell,
+i.e. one training run of ``python -m train.<algo>``. A grid with ``init_from: <label>`` fine-tunes: each of its cells starts from the
 final ``checkpoints/last.pt`` of the cell of grid ``<label>`` with the same algorithm, model and seed.
 """
 
@@ -47,6 +47,8 @@ class GridConfig:
     init_from: Optional[str] = None
     """Label of an earlier grid with one task: each cell starts from the final ``checkpoints/last.pt`` of that
     grid's cell with the same algorithm, model and seed (``init_from=`` of the runner), after it finished."""
+    total_steps: Optional[int] = None
+    """This grid's budget in env steps, for tasks that need another than the suite's (None: the suite's)."""
 
 
 @dataclass
@@ -165,6 +167,9 @@ def plan(suite: SuiteConfig) -> list[Cell]:
         where = f"grids[{g}]" + (f" ({grid.label})" if grid.label else "")
         source = _check_grid(where, grid, grids, algos)
         _check_overrides(f"{where}.overrides", list(grid.overrides))
+        budget = suite.total_steps if grid.total_steps is None else grid.total_steps
+        if budget < 1:
+            raise ValueError(f"suite {where}: total_steps must be >= 1, got {budget}")
         for task, algo, model, seed in itertools.product(grid.tasks, grid.algos, grid.models, grid.seeds):
             base = f"{task}-{algo}-{model}-s{seed}"
             cell_id = f"{grid.label}-{base}" if grid.label else base
@@ -176,7 +181,7 @@ def plan(suite: SuiteConfig) -> list[Cell]:
                                      f"grid {grid.init_from!r} does not hold")
             if cell_id in cells:
                 raise ValueError(f"suite {where}: cell {cell_id} appears twice; give the grids distinct labels")
-            overrides = (f"task={task}", f"model={model}", f"seed={seed}", f"total_steps={suite.total_steps}",
+            overrides = (f"task={task}", f"model={model}", f"seed={seed}", f"total_steps={budget}",
                          *suite.overrides, *suite.algo_overrides.get(algo, ()), *suite.model_overrides.get(model, ()),
                          *grid.overrides)
             cells[cell_id] = Cell(cell_id, grid.label, task, algo, model, seed, overrides, src)
