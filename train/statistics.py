@@ -72,28 +72,27 @@ class Estimate:
     high: float
 
 
-def iqm(scores: Sequence[float]) -> Estimate:
-    """The interquartile mean of one score per run, with its CI (one run: no interval)."""
+def _aggregate(scores: Sequence[float], name: str) -> Estimate:
+    """rliable's ``aggregate_<name>`` of one score per run, with its CI (one run: no interval)."""
     from rliable import metrics
 
+    func = getattr(metrics, f"aggregate_{name}")
     x = np.asarray(scores, dtype=float).reshape(-1, 1)
-    point = float(metrics.aggregate_iqm(x))
+    point = float(func(x))
     if len(x) < 2:
         return Estimate(point, point, point)
-    _, ci = _estimates({"x": x}, lambda s: np.array([metrics.aggregate_iqm(s)]), AGGREGATE_REPS)
+    _, ci = _estimates({"x": x}, lambda s: np.array([func(s)]), AGGREGATE_REPS)
     return Estimate(point, float(ci["x"][0, 0]), float(ci["x"][1, 0]))
+
+
+def iqm(scores: Sequence[float]) -> Estimate:
+    """The interquartile mean of one score per run, with its CI (one run: no interval)."""
+    return _aggregate(scores, "iqm")
 
 
 def mean(scores: Sequence[float]) -> Estimate:
     """The mean of one score per run, with its CI (one run: no interval)."""
-    from rliable import metrics
-
-    x = np.asarray(scores, dtype=float).reshape(-1, 1)
-    point = float(metrics.aggregate_mean(x))
-    if len(x) < 2:
-        return Estimate(point, point, point)
-    _, ci = _estimates({"x": x}, lambda s: np.array([metrics.aggregate_mean(s)]), AGGREGATE_REPS)
-    return Estimate(point, float(ci["x"][0, 0]), float(ci["x"][1, 0]))
+    return _aggregate(scores, "mean")
 
 
 @dataclass(frozen=True)
