@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import dataclasses
+import json
 import math
 import os
 import shlex
@@ -86,7 +87,7 @@ def smoke(tmp_path_factory: pytest.TempPathFactory) -> Path:
 def _curve(rate: list[float], ret: list[float] | None = None, steps: list[int] | None = None) -> RunCurve:
     steps = steps or [100 * i for i in range(len(rate))]
     return RunCurve("win_rate", tuple(steps), tuple(rate), tuple(ret or [0.0] * len(rate)),
-                    wall=tuple(s / 10 for s in steps), agent_steps=3000, wall_s=10.0)
+                    wall=tuple(s / 10 for s in steps), agent_steps=3000, final_eval=None, wall_s=10.0)
 
 
 def test_t_interval_matches_known_values() -> None:
@@ -247,6 +248,8 @@ def test_smoke_suite_writes_tables_curves_configs_and_commands(smoke: Path) -> N
         finals.setdefault((c["algo"], c["model"]), set()).add(c["final_return"])
     for r in rows:
         assert 0 <= float(r["final_ci_low"]) <= float(r["final_mean"]) <= float(r["final_ci_high"]) <= 1
+        assert 0 <= float(r["final_eval_ci_low"]) <= float(r["final_eval_mean"]) <= float(r["final_eval_ci_high"]) <= 1
+        assert r["final_eval_episodes"] == "4"
         low, mean, high = (float(r[k]) for k in ("return_ci_low", "return_mean", "return_ci_high"))
         assert (low < mean < high) if len(finals[r["algo"], r["model"]]) > 1 else (low == mean == high)
         assert float(r["wall_s"]) > 0 and float(r["agent_steps_per_s"]) > 0
@@ -260,6 +263,8 @@ def test_smoke_suite_writes_tables_curves_configs_and_commands(smoke: Path) -> N
     for cell, command in zip(cells, commands):
         run = cell_dir(smoke, cell["cell"])
         assert (run / "checkpoints" / "last.pt").is_file() and (run / compare.DONE).is_file()
+        final = json.loads((run / compare.FINAL_EVAL).read_text())  # the final policy on its own 4 episodes
+        assert final["episodes"] == 4 and final["seed"] == int(cell["seed"]) + compare.FINAL_SEED_OFFSET
         assert int(_read_csv(run / "metrics.csv")[-1]["env_steps"]) == 640
         saved = OmegaConf.to_container(OmegaConf.load(smoke / cell["config"]))
         args = shlex.split(command)

@@ -162,12 +162,30 @@ def run_cell(out: Path, cell_id: str) -> None:
         except Exception as err:
             traceback.print_exc()
             raise RuntimeError(f"cell {cell_id} failed ({type(err).__name__}: {err}); its log: {log}") from None
+    if suite.final_episodes:
+        with log.open("a") as f, contextlib.redirect_stdout(f), contextlib.redirect_stderr(f):
+            evaluate_final(run_dir, cell.seed, suite.final_episodes)
     curve = results.read_run(run_dir)
     done = {"cell": cell_id, "command": cell.command(out), "agent_steps": curve.agent_steps,
             "finished": f"{_dt.datetime.now():%Y-%m-%d %H:%M:%S}"}
     atomic_write_text(run_dir / DONE, json.dumps(done, indent=1) + "\n")
     print(f"cell {cell_id}: finished in {time.perf_counter() - t0:.0f} s, final {curve.metric} "
           f"{100 * curve.rate[-1]:.1f}%, return {curve.ret[-1]:.2f}", flush=True)
+
+
+FINAL_EVAL = "final_eval.json"
+FINAL_SEED_OFFSET = 2_000_000
+"""The final evaluation's episodes are seeded ``seed + FINAL_SEED_OFFSET``: other than the periodic evaluations'
+(``seed + 1_000_000``)."""
+
+
+def evaluate_final(run_dir: Path, seed: int, episodes: int) -> None:
+    """Evaluates a finished run's last.pt on ``episodes`` deterministic episodes into ``<run_dir>/final_eval.json``."""
+    from train import evaluate
+
+    evaluate.run({"checkpoint": str(run_dir / "checkpoints" / "last.pt"),
+                  "eval": {"episodes": episodes, "num_envs": min(50, episodes), "seed": seed + FINAL_SEED_OFFSET},
+                  "torch_threads": 1, "env_threads": 1, "output": str(run_dir / FINAL_EVAL)})
 
 
 # ------------------------------------------------------------------------------------------------ suites

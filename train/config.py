@@ -48,7 +48,7 @@ class EvaluateConfig:
     """Task preset and overrides (``task=arena_5v5 task.opponent=static``). Without a preset, the checkpoint's own
     task, with any ``+task.<key>=`` overrides applied to it (``+task.opponent_difficulty=hard``)."""
     eval: EvalConfig = dataclasses.field(default_factory=EvalConfig)
-    """Episodes, arenas, determinism and seed (``every`` and ``at_start`` are unused here)."""
+    """Episodes, arenas, determinism and seed (``every``, ``at_start`` and ``stop_at`` are unused here)."""
     seed: int = 0
     """Evaluation seed when ``eval.seed`` is null (episodes use ``seed + 1_000_000``, as in training)."""
     env_threads: int = 0

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import csv
 import io
+import json
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -56,12 +57,23 @@ class RunCurve:
     """The runner's wall time (s) when each evaluation began: the time it took to train that far."""
     agent_steps: int
     """Agent steps trained (env steps × learners)."""
+    final_eval: tuple[float, int] | None
+    """The final policy's score and episodes in its own evaluation (``final_eval.json``; None: not evaluated)."""
     wall_s: float
     """Wall time of the run, evaluations included (summed over resumes, as the runner counts it)."""
 
     @property
     def agent_steps_per_s(self) -> float:
         return self.agent_steps / self.wall_s if self.wall_s > 0 else math.nan
+
+
+def _final_eval(run_dir: Path, metric: str) -> tuple[float, int] | None:
+    path = run_dir / "final_eval.json"
+    if not path.is_file():
+        return None
+    d = json.loads(path.read_text())
+    score = d["win_rate"] if metric == "win_rate" else d["scenario_info"][metric]
+    return float(score), int(d["episodes"])
 
 
 def read_run(run_dir: Path) -> RunCurve:
@@ -81,7 +93,7 @@ def read_run(run_dir: Path) -> RunCurve:
     return RunCurve(metric=metric, steps=tuple(int(r["env_steps"]) for r in evals),
                     rate=tuple(float(r[f"eval/{metric}"]) for r in evals),
                     ret=tuple(float(r["eval/return"]) for r in evals), wall=tuple(float(r["wall_time"]) for r in evals),
-                    agent_steps=int(last["agent_steps"]),
+                    agent_steps=int(last["agent_steps"]), final_eval=_final_eval(run_dir, metric),
                     wall_s=float(last["wall_time"]) + float(last.get("perf/eval_s") or 0.0))
 
 
@@ -127,6 +139,9 @@ class Row:
     """Each seed's normalised AUC (the comparisons' data)."""
     finals3: tuple[float, ...]
     """Each seed's mean of its last three evaluations."""
+    final_eval: tuple[Estimate, int] | None
+    """Mean over seeds of the final policy's own evaluation, with its bootstrap CI, and its episodes per seed (None:
+    not every seed has one)."""
     reach: tuple[tuple[int | None, int], ...]
     """Per threshold: env steps at which the mean curve first reaches it (None: never), and seeds that reach it."""
     curve: tuple[tuple[int, float, float], ...]
@@ -137,6 +152,13 @@ class Row:
     @property
     def key(self) -> tuple[str, str, str]:
         return self.task, self.algo, self.model
+
+
+def _final_evals(runs: Sequence[RunCurve]) -> tuple[Estimate, int] | None:
+    finals = [r.final_eval for r in runs]
+    if any(f is None for f in finals):
+        return None
+    return statistics.mean([f[0] for f in finals if f]), min(f[1] for f in finals if f)
 
 
 def summarise(cells: Sequence[Cell], curves: dict[str, RunCurve]) -> list[Row]:
@@ -161,6 +183,7 @@ def summarise(cells: Sequence[Cell], curves: dict[str, RunCurve]) -> list[Row]:
             init_from=f"{src.task} ({src.label})" if src else "", metric=runs[0].metric, seeds=len(runs),
             final=(float(finals.mean()), *t_interval(finals)), ret=(float(returns.mean()), *t_interval(returns)),
             auc=statistics.iqm(aucs), final3=statistics.iqm(finals3), aucs=aucs, finals3=finals3,
+            final_eval=_final_evals(runs),
             reach=tuple((steps_to(steps, mean, t), sum(steps_to(r.steps, r.rate, t) is not None for r in runs))
                         for t in THRESHOLDS),
             curve=tuple(zip(steps, map(float, mean), map(float, walls.mean(axis=0)))),
@@ -255,7 +278,8 @@ def comparisons(rows: Sequence[Row]) -> list[Comparison]:
 
 # ------------------------------------------------------------------------------------------------ writing
 CSV_COLUMNS = ("label", "task", "algo", "model", "init_from", "seeds", "metric", "auc_iqm", "auc_ci_low", "auc_ci_high",
-               "final3_iqm", "final3_ci_low", "final3_ci_high", "final_mean", "final_ci_low",
+               "final3_iqm", "final3_ci_low", "final3_ci_high", "final_eval_mean", "final_eval_ci_low",
+               "final_eval_ci_high", "final_eval_episodes", "final_mean", "final_ci_low",
                "final_ci_high", "return_mean", "return_ci_low", "return_ci_high",
                *(f"{k}_{round(100 * t)}" for t in THRESHOLDS for k in ("steps_to", "seeds_reached")),
                *TIMING_COLUMNS)
@@ -287,6 +311,9 @@ def csv_rows(rows: Sequence[Row]) -> list[dict[str, str]]:
         d.update(zip(("auc_iqm", "auc_ci_low", "auc_ci_high"), map(_num, (r.auc.value, r.auc.low, r.auc.high))))
         d.update(zip(("final3_iqm", "final3_ci_low", "final3_ci_high"),
                      map(_num, (r.final3.value, r.final3.low, r.final3.high))))
+        fe = r.final_eval
+        d.update(zip(("final_eval_mean", "final_eval_ci_low", "final_eval_ci_high", "final_eval_episodes"),
+                     map(_num, (fe[0].value, fe[0].low, fe[0].high, fe[1]) if fe else (None,) * 4)))
         d.update(zip(("final_mean", "final_ci_low", "final_ci_high"), map(_num, r.final)))
         d.update(zip(("return_mean", "return_ci_low", "return_ci_high"), map(_num, r.ret)))
         for j, t in enumerate(THRESHOLDS):
@@ -384,6 +411,7 @@ def _results_section(rows: Sequence[Row]) -> str:
     head, names = _lead(rows)
     pct = [f"{round(100 * t)}%" for t in THRESHOLDS]
     lines = [[*name, str(r.seeds), _estimate(r.auc, r.seeds, True), _estimate(r.final3, r.seeds, True),
+              _estimate(r.final_eval[0], r.seeds, True) + f" ({r.final_eval[1]})" if r.final_eval else "-",
               ("coverage " if r.metric == "coverage" else "") + _pm(r.final, r.seeds, True),
               _pm(r.ret, r.seeds, False), *(_reach(steps, n, r.seeds) for steps, n in r.reach)]
              for name, r in zip(names, rows)]
@@ -391,11 +419,14 @@ def _results_section(rows: Sequence[Row]) -> str:
             "Scores of the deterministic evaluations: win rate (coverage: the landmark coverage of a spread task, "
             "which has no wins), in %. AUC: the area under a seed's evaluation curve over the budget, normalised "
             "(100: the best score from the start), the primary metric; last 3: the mean of a seed's last three "
-            "evaluations. Both as the interquartile mean over seeds [95% stratified-bootstrap CI] (rliable). The last "
+            "evaluations. Both as the interquartile mean over seeds [95% stratified-bootstrap CI] (rliable). Final "
+            "policy: its own deterministic evaluation after training (in brackets, episodes per seed; other episodes "
+            "than the periodic ones), mean over seeds [bootstrap CI]. The last "
             f"evaluation's win rate and return, as {CI_METHOD}. Env steps to {' / '.join(pct)}: the first "
             "evaluation at which the mean over seeds is at or above it, \"not reached\" if none within the budget; in "
             "brackets, the seeds that reached it on their own.\n"
-            + _md_table([*head, "seeds", "AUC, IQM [CI]", "last 3, IQM [CI]", "final win rate / coverage",
+            + _md_table([*head, "seeds", "AUC, IQM [CI]", "last 3, IQM [CI]", "final policy, mean [CI]",
+                         "final win rate / coverage",
                          "final return", *(f"env steps to {p}" for p in pct)], lines))
 
 

@@ -67,6 +67,10 @@ class SuiteConfig:
     """Overrides for the cells of one model (its own sizes), after ``algo_overrides``."""
     grids: list[GridConfig] = MISSING
     """The grids, run in this order (a grid named by a later ``init_from`` runs first)."""
+    final_episodes: int = 200
+    """After a cell trains, its final policy (``last.pt``) is evaluated deterministically on this many episodes,
+    other ones than the periodic evaluations' (``final_eval.json``; 0: not): the secondary metric, with far less
+    evaluation noise than one periodic evaluation of 50 episodes."""
 
 
 @dataclass(frozen=True)
@@ -155,6 +159,9 @@ def plan(suite: SuiteConfig) -> list[Cell]:
     algos = [a.name for a in ALGORITHMS]
     if suite.total_steps < 1:
         raise ValueError(f"suite {suite.name}: total_steps must be >= 1, got {suite.total_steps}")
+    if suite.final_episodes < 0:
+        raise ValueError(f"suite {suite.name}: final_episodes must be >= 0 (0: no final evaluation), got "
+                         f"{suite.final_episodes}")
     _check_overrides("overrides", list(suite.overrides))
     for where, table, known, what in (("algo_overrides", suite.algo_overrides, algos, "algorithm"),
                                       ("model_overrides", suite.model_overrides, list(AGENTS), "model")):

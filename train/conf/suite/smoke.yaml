@@ -4,6 +4,7 @@
 # Wall time on 2 cores with jobs=2: see docs/compare.md.
 name: smoke
 total_steps: 640          # env steps per cell: 2 MAPPO iterations of 8 arenas x 40 steps, 4 of MADDPG
+final_episodes: 4         # the final policy's own evaluation
 overrides:
   - task.episode_limit=50
   - num_envs=8
