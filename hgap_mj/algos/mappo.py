@@ -83,9 +83,9 @@ class MAPPOConfig(ExperimentConfig):
     sets the same names (``python -m train.mappo lr_actor=3e-4``)."""
 
     total_steps: int = 1_024_000
-    """Training budget in env steps (40 iterations of 64 arenas × 400 steps), the main command's: with the
-    move-std bound, arena_5v5 passes 90% deterministic wins well within it, and the stop rule (``eval.stop_at``)
-    usually ends the run earlier (docs/training_defaults.md). Larger tasks need more."""
+    """Training budget in env steps (40 iterations of 64 arenas × 400 steps), the main command's; the stop rule
+    (``eval.stop_at``) can end the run earlier. On arena_5v5 a seed has reached 95% by 384k and another stayed at
+    81-84% from 512k on (docs/training_defaults.md). Larger tasks need more."""
     rollout_length: int = 400
     """T, control steps per arena per iteration (a multiple of chunk_length); episodes carry over between
     iterations. 400 (25,600 env steps per iteration at 64 arenas) learned faster per env step on arena_5v5
