@@ -13,7 +13,6 @@ the secondary one is the mean of its last three evaluations (final performance).
 from __future__ import annotations
 
 import logging
-import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -43,10 +42,6 @@ def final_score(values: Sequence[float]) -> float:
     return float(np.mean(np.asarray(values, dtype=float)[-FINAL_EVALUATIONS:]))
 
 
-def _rng() -> np.random.RandomState:
-    return np.random.RandomState(SEED)
-
-
 def _estimates(data: dict, func, reps: int) -> tuple[dict, dict]:
     from rliable import library as rly
 
@@ -56,9 +51,7 @@ def _estimates(data: dict, func, reps: int) -> tuple[dict, dict]:
     state = np.random.get_state()
     np.random.seed(SEED)
     try:
-        with warnings.catch_warnings():  # arch deprecates the RandomState that rliable passes it
-            warnings.simplefilter("ignore", FutureWarning)
-            return rly.get_interval_estimates(data, func, reps=reps, random_state=_rng())
+        return rly.get_interval_estimates(data, func, reps=reps)
     finally:
         np.random.set_state(state)
 
