@@ -322,6 +322,28 @@ def test_outside_a_git_checkout_no_commit_is_claimed(monkeypatch: pytest.MonkeyP
     assert provenance.provenance()["commit"] is None and provenance.provenance()["dirty"] is None
 
 
+def test_the_marl_eval_export_holds_every_run_on_one_schedule_with_its_final_evaluation(smoke: Path) -> None:
+    doc = json.loads((smoke / "marl_eval.json").read_text())
+    assert list(doc) == ["hgap_mj_arena_3v3"] and list(doc["hgap_mj_arena_3v3"]) == ["arena_3v3"]
+    algos = doc["hgap_mj_arena_3v3"]["arena_3v3"]
+    assert {a: sorted(runs) for a, runs in algos.items()} == {
+        "mappo-hgap": ["seed_0", "seed_1"], "mappo-gru": ["seed_0", "seed_1"], "maddpg-hgap": ["seed_0"]}
+    schedules = set()
+    for algo, runs in algos.items():
+        for seed, run in runs.items():
+            cell = f"arena_3v3-{algo}-s{seed.removeprefix('seed_')}"
+            curve = results.read_run(cell_dir(smoke, cell))
+            steps = [k for k in run if k != "absolute_metrics"]
+            assert steps == [f"step_{i}" for i in range(len(curve.steps))] and list(run)[-1] == "absolute_metrics"
+            assert [run[k]["step_count"] for k in steps] == list(curve.steps)
+            assert [run[k]["win_rate"] for k in steps] == [[r] for r in curve.rate]
+            assert [run[k]["return"] for k in steps] == [[g] for g in curve.ret]
+            final = json.loads((cell_dir(smoke, cell) / "final_eval.json").read_text())
+            assert run["absolute_metrics"] == {"win_rate": [final["win_rate"]], "return": [final["mean_return"]]}
+            schedules.add(tuple(curve.steps))
+    assert len(schedules) == 1  # marl-eval aggregates runs only on a shared evaluation schedule
+
+
 def test_two_shards_merged_give_the_tables_of_one_unsharded_run(smoke: Path, tmp_path: Path) -> None:
     shards = [tmp_path / "s1", tmp_path / "s2"]
     first = _cli(["train.compare", "suite=smoke", "shard=1/2", f"out={shards[0]}"], tmp_path)  # as on two machines

@@ -11,8 +11,8 @@ overrides for every cell. Each cell is one ``train.<algo>`` run in ``<out>/cells
 metrics.csv, checkpoints; its output in ``<out>/logs/<cell>.log``), and is finished once its ``done.json`` is
 written (atomically, after the run). The cells still to run are launched as one Hydra multirun of this app
 (``cell=<id>,<id>,...``) through the joblib launcher, ``jobs`` at a time; fine-tuning cells wait for the run
-they start from. Then (after a Ctrl-C too) ``<out>`` gets results.md, results.csv, cells.csv, commands.sh and curves_<task>.png
-(``train.results``) of every finished cell. ``out`` defaults to ``results/<suite>`` and is pinned to its suite:
+they start from. Then (after a Ctrl-C too) ``<out>`` gets results.md, results.csv, cells.csv, commands.sh, curves_<task>.png
+(``train.results``) and marl_eval.json (``train.marl_eval``) of every finished cell. ``out`` defaults to ``results/<suite>`` and is pinned to its suite:
 ``<out>/suite.yaml`` holds the suite it was run with, and another one is refused there.
 
 An interrupted MAPPO cell resumes from its last.pt (``resume=true``: bit-exact at its thread counts); an
@@ -47,7 +47,7 @@ from hgap_mj.algos.config import Algorithm
 from hgap_mj.algos.experiment import train
 from hgap_mj.atomic import atomic_write_text
 from hgap_mj.env import TaskSpec
-from train import results
+from train import marl_eval, results
 from train.config import ALGORITHMS, register_configs
 from train.suite import Cell, SuiteConfig, as_dict, cell_dir, parse_shard, plan, shard_cells, suite_names
 
@@ -260,7 +260,9 @@ def tabulate(out: Path, suite: SuiteConfig, cells: list[Cell], allow_mixed_commi
              "Every cell's overrides (`suite.yaml`; per algorithm and model after the common ones):\n\n",
              f"- all: `{' '.join(suite.overrides) or '(none)'}`\n",
              *(f"- {k}: `{' '.join(v)}`\n" for k, v in {**suite.algo_overrides, **suite.model_overrides}.items()), "\n"]
-    return results.write_all(out, f"Suite `{suite.name}`", "".join(lines), cells, curves)
+    rows = results.write_all(out, f"Suite `{suite.name}`", "".join(lines), cells, curves)
+    marl_eval.write(out, cells, curves)
+    return rows
 
 
 def _hydra_value(s: str) -> str:
