@@ -3,7 +3,7 @@
 Every value Hydra composes is type-checked against a dataclass (BenchMARL style):
 
 * ``<algo>_config``: each trainer's one config dataclass (``ALGORITHMS``; ``mappo_config`` is
-  ``hgap_mj.algos.mappo.MAPPOConfig``: ``ExperimentConfig``'s shared fields and MAPPO's own).
+  ``hgap_mj.algos.mappo_config.MAPPOConfig``: ``ExperimentConfig``'s shared fields and MAPPO's own).
 * ``task/<name>``: one node per preset in ``tasks/*.yaml`` (``hgap_mj.list_tasks()``), typed by a
   schema generated from ``TaskSpec``'s fields and holding the preset's *full* resolved spec, so
   every TaskSpec key can be overridden (``task.opponent=static``) and an unknown key fails.

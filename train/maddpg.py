@@ -5,7 +5,7 @@
     python -m train.maddpg task=arena_5v5 init_from=runs/arena_3v3/maddpg/hgap/<run>/checkpoints/best.pt
     python -m train.maddpg resume=true run_dir=runs/arena_5v5/maddpg/hgap/<run> [total_steps=...]
 
-Every key is a field of ``hgap_mj.algos.maddpg.MADDPGConfig`` (the shared ones from ``ExperimentConfig``);
+Every key is a field of ``hgap_mj.algos.maddpg_config.MADDPGConfig`` (the shared ones from ``ExperimentConfig``);
 ``task``, ``model`` and ``critic`` are config groups (``train/config.py``; ``critic=hgap``, the joint-action
 Q critic, is the only choice). A bad key or value fails before any work starts.
 """

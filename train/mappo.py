@@ -6,7 +6,7 @@
     python -m train.mappo resume=true run_dir=runs/arena_5v5/mappo/hgap/<run> [total_steps=...]
     python -m train.mappo -m seed=0,1,2 model=hgap,gru         # multirun sweep, jobs run one after another
 
-Every key is a field of ``hgap_mj.algos.mappo.MAPPOConfig`` (the shared ones from ``ExperimentConfig``);
+Every key is a field of ``hgap_mj.algos.mappo_config.MAPPOConfig`` (the shared ones from ``ExperimentConfig``);
 ``task``, ``model`` and ``critic`` are config groups (``train/config.py``). A bad key or value fails before
 any work starts.
 """

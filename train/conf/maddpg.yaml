@@ -1,5 +1,5 @@
 # python -m train.maddpg task=<tasks/*.yaml> model=<hgap|gru|hpn|updet|deepset> [key=value ...]
-# Every top-level key is a field of hgap_mj.algos.maddpg.MADDPGConfig (docstrings there); the schema
+# Every top-level key is a field of hgap_mj.algos.maddpg_config.MADDPGConfig (docstrings there); the schema
 # `maddpg_config` and the task/model/critic groups are registered by train/config.py, and trainer.yaml
 # holds what every trainer shares. This file sets no values: the composed config equals the dataclass defaults
 # (critic: hgap, the joint-action Q critic, MADDPG's only one).
