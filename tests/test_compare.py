@@ -209,6 +209,15 @@ def test_bad_keys_fail_before_any_cell_runs(tmp_path: Path) -> None:
     assert not (tmp_path / "out").exists()
 
 
+def test_a_cell_that_could_stop_before_its_budget_is_refused(tmp_path: Path) -> None:
+    smoke = _smoke_suite()
+    early = dataclasses.replace(smoke, overrides=[o for o in smoke.overrides if not o.startswith("eval.stop_at")])
+    with pytest.raises(ValueError, match="cell arena_3v3-mappo-hgap-s0 .*eval.stop_at=0.95 would end the run before "
+                                         "its budget.*add eval.stop_at=null"):
+        compare.run_suite(early, tmp_path / "out", jobs=1, shard="1/1")
+    assert not (tmp_path / "out").exists()
+
+
 def test_a_results_folder_refuses_another_suite_config(tmp_path: Path) -> None:
     suite = _smoke_suite()
     compare.pin_suite(tmp_path, suite)

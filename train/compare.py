@@ -109,6 +109,9 @@ def compose_cell(cell: Cell, overrides: list[str]) -> DictConfig:
 def check_cells(cells: list[Cell], out: Path) -> None:
     """Composes and validates every cell's config (and its task), so that a bad key fails before any run.
 
+    A cell must train its whole budget: a stop rule (``eval.stop_at``) would end its curve where it first scores
+    well, which biases the areas under the curves and leaves the seeds on different evaluation schedules.
+
     Raises:
         ValueError: Naming the cell and the problem.
     """
@@ -116,6 +119,9 @@ def check_cells(cells: list[Cell], out: Path) -> None:
         try:
             cfg = ALGOS[cell.algo].config_cls.from_any(compose_cell(cell, cell.train_overrides(out)))
             TaskSpec.from_config(cfg.task)
+            if cfg.eval.stop_at is not None:
+                raise ValueError(f"eval.stop_at={cfg.eval.stop_at} would end the run before its budget; a suite's "
+                                 "cells train their whole budget: add eval.stop_at=null to the suite's overrides")
         except (HydraException, OmegaConfBaseException, ValueError) as err:
             raise ValueError(f"cell {cell.id} (python -m train.{cell.algo} {' '.join(cell.overrides)}): "
                              f"{err}") from None
