@@ -221,3 +221,25 @@ def test_straight_through_gradient_is_the_softmax_jacobian_of_the_allowed_option
     expected = s * (w - (s * w).sum(-1, keepdim=True)) / tau
     torch.testing.assert_close(logits.grad, expected.masked_fill(~allowed, 0.0))
     assert torch.equal(y.detach().argmax(-1), s.argmax(-1))
+
+
+@pytest.mark.parametrize("shape", [(3, 2), (2, 3, 4, 2)], ids=["N,D", "U,l,N,D"])
+def test_every_learner_sees_the_joint_action_with_gradient_through_its_own_only(shape: tuple[int, ...]) -> None:
+    """MADDPG's per-agent policy gradient: view ``i`` of ``own_gradient_only`` holds every learner's action, and
+    only learner ``i``'s action carries gradient in it."""
+    torch.manual_seed(0)
+    x = torch.randn(shape, dtype=torch.float64, requires_grad=True)
+    views = maddpg.own_gradient_only(x)
+    n = shape[-2]
+    assert views.shape == (*shape[:-2], n, n, shape[-1])
+    assert torch.equal(views.detach(), x.detach().unsqueeze(-3).expand_as(views))
+    for i in range(n):
+        (grad,) = torch.autograd.grad(views[..., i, :, :].sum(), x, retain_graph=True)
+        own = torch.zeros(n, 1, dtype=x.dtype)
+        own[i] = 1.0
+        torch.testing.assert_close(grad, own.expand(shape).clone(), rtol=0, atol=0)
+
+
+def test_the_exploration_noise_decays_linearly_from_its_start_to_its_end_then_holds() -> None:
+    cfg = maddpg.MADDPGConfig(noise_start=0.5, noise_end=0.1, noise_decay_steps=1000)
+    assert [maddpg.noise_std(cfg, s) for s in (0, 250, 500, 1000, 5000)] == pytest.approx([0.5, 0.4, 0.3, 0.1, 0.1])
