@@ -243,3 +243,31 @@ def test_every_learner_sees_the_joint_action_with_gradient_through_its_own_only(
 def test_the_exploration_noise_decays_linearly_from_its_start_to_its_end_then_holds() -> None:
     cfg = maddpg.MADDPGConfig(noise_start=0.5, noise_end=0.1, noise_decay_steps=1000)
     assert [maddpg.noise_std(cfg, s) for s in (0, 250, 500, 1000, 5000)] == pytest.approx([0.5, 0.4, 0.3, 0.1, 0.1])
+
+
+def test_the_maddpg_update_replays_what_the_actor_observed_from_its_recorded_hidden_state(maddpg_batch) -> None:
+    """``unroll_actions`` re-acts on a replayed sequence as the actor acted on it: on the sensed rows only (the replay
+    holds the true rows), from the hidden state recorded at the sequence's first step, reset at episode starts.
+    The reference steps ``AgentNet.forward`` one env step at a time."""
+    cfg, nets, batch = maddpg_batch
+    batch = dict(batch)
+    g = torch.Generator().manual_seed(0)
+    batch["entity_mask"] = batch["entity_mask"] & (torch.rand(batch["entity_mask"].shape, generator=g) < 0.7)
+    batch["starts"] = batch["starts"].clone()
+    batch["starts"][::2, cfg.burn_in + 1] = True  # an episode that starts inside the trained steps of some units
+    assert (~batch["entity_mask"]).any()
+    U, S, N = batch["own"].shape[:3]
+    trained = slice(cfg.burn_in, S)
+    with torch.no_grad():
+        move, _, mean = maddpg.unroll_actions(nets.actor, batch, trained, cfg.gumbel_tau)
+        h = batch["hidden"][:, 0].reshape(U * N, -1)
+        means = []
+        for t in range(S):
+            h = h * (~batch["starts"][:, t]).repeat_interleave(N).unsqueeze(-1)
+            out = nets.actor(batch["own"][:, t].reshape(U * N, -1), batch["entities"][:, t].flatten(0, 1),
+                             batch["entity_mask"][:, t].flatten(0, 1), h)
+            means.append(out.move_mean.view(U, N, 2))
+            h = out.hidden
+    expected = torch.stack(means, 1)[:, trained]
+    torch.testing.assert_close(mean, expected)
+    torch.testing.assert_close(move, torch.tanh(expected))
