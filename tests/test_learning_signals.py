@@ -271,3 +271,25 @@ def test_the_maddpg_update_replays_what_the_actor_observed_from_its_recorded_hid
     expected = torch.stack(means, 1)[:, trained]
     torch.testing.assert_close(mean, expected)
     torch.testing.assert_close(move, torch.tanh(expected))
+
+
+def test_a_dead_learners_move_does_not_reach_the_critic(maddpg_batch) -> None:
+    """A dead robot's wheels are braked whatever its actor outputs, so ``q_values`` must not see that output."""
+    cfg, nets, batch = maddpg_batch
+    batch = dict(batch)
+    batch["active"] = batch["active"].clone()
+    batch["active"][:, :, 0] = False  # learner 0 is dead at every step
+    S = batch["move"].shape[1]
+    trained = slice(cfg.burn_in, S)
+    g = torch.Generator().manual_seed(0)
+    engage = torch.nn.functional.one_hot(batch["engage"][:, trained], batch["engage_mask"].shape[-1]).float()
+    move = torch.rand(batch["move"][:, trained].shape, generator=g) * 2 - 1
+    braked = move.clone()
+    braked[:, :, 0] = 0.0
+    with torch.no_grad():
+        q = maddpg.q_values(nets.critic, batch, trained, move, engage)
+        q_braked = maddpg.q_values(nets.critic, batch, trained, braked, engage)
+        batch["active"][:, :, 0] = True
+        q_alive = maddpg.q_values(nets.critic, batch, trained, move, engage)
+    torch.testing.assert_close(q, q_braked, rtol=0, atol=0)
+    assert not torch.allclose(q_alive, q)  # the move does reach it while the learner lives
