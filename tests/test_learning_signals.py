@@ -174,31 +174,50 @@ def test_the_maddpg_actor_step_climbs_the_critic_it_was_taken_on(maddpg_batch) -
     assert after > before + 1e-4, f"Q(s, μ(o)) under the pre-update critic: {before:.5f} -> {after:.5f}"
 
 
-def test_the_maddpg_critic_step_moves_q_towards_its_td_targets(maddpg_batch) -> None:
-    cfg, nets, batch = maddpg_batch
+def _td_errors(nets: maddpg.Nets, batch, cfg) -> torch.Tensor:
+    """``Q(s, a) - target`` of the steps with a target, the Gumbel noise of the target actions seeded as the update
+    that follows it draws them."""
     K, S = cfg.burn_in, batch["move"].shape[1]
     trained, following = slice(K, S), slice(K + 1, S + 1)
+    torch.manual_seed(5)
+    with torch.no_grad():
+        move_next, engage_next, _ = maddpg.unroll_actions(nets.target_actor, batch, following, cfg.gumbel_tau)
+        q_next = maddpg.q_values(nets.target_critic, batch, following, move_next, engage_next)
+        target, valid = maddpg.n_step_targets(cfg.reward_scale * batch["reward"][:, trained],
+                                              batch["terminated"][:, trained], batch["truncated"][:, trained],
+                                              q_next, cfg.gamma, cfg.n_step)
+        engage = torch.nn.functional.one_hot(batch["engage"][:, trained], batch["engage_mask"].shape[-1])
+        q = maddpg.q_values(nets.critic, batch, trained, batch["move"][:, trained], engage.to(q_next.dtype))
+        learn = batch["active"][:, trained] & valid.unsqueeze(-1)
+        return (q - target)[learn]
 
-    def td_error() -> float:
-        torch.manual_seed(5)
-        with torch.no_grad():
-            move_next, engage_next, _ = maddpg.unroll_actions(nets.target_actor, batch, following, cfg.gumbel_tau)
-            q_next = maddpg.q_values(nets.target_critic, batch, following, move_next, engage_next)
-            target, valid = maddpg.n_step_targets(cfg.reward_scale * batch["reward"][:, trained],
-                                                  batch["terminated"][:, trained], batch["truncated"][:, trained],
-                                                  q_next, cfg.gamma, cfg.n_step)
-            engage = torch.nn.functional.one_hot(batch["engage"][:, trained], batch["engage_mask"].shape[-1])
-            q = maddpg.q_values(nets.critic, batch, trained, batch["move"][:, trained], engage.to(q_next.dtype))
-            learn = batch["active"][:, trained] & valid.unsqueeze(-1)
-            return float((q - target)[learn].square().mean())
 
+def test_the_maddpg_critic_step_moves_q_towards_its_td_targets(maddpg_batch) -> None:
+    cfg, nets, batch = maddpg_batch
     opt = Optimisers(torch.optim.Adam(nets.actor.parameters(), lr=0.0),
                             torch.optim.Adam(nets.critic.parameters(), lr=1e-2))
     cfg = dataclasses.replace(cfg, tau=1e-9)  # the targets stay (almost) where they were
-    before = td_error()
+    before = float(_td_errors(nets, batch, cfg).square().mean())
     torch.manual_seed(5)
     maddpg.maddpg_update(nets, opt, batch, cfg)
-    assert td_error() < before - 1e-4, f"squared TD error {before:.5f} -> {td_error():.5f}"
+    after = float(_td_errors(nets, batch, cfg).square().mean())
+    assert after < before - 1e-4, f"squared TD error {before:.5f} -> {after:.5f}"
+
+
+@pytest.mark.parametrize("huber_delta", [0.5, 1e6])
+def test_the_maddpg_critic_loss_is_the_huber_loss_of_its_td_errors_at_huber_delta(maddpg_batch,
+                                                                                   huber_delta: float) -> None:
+    cfg, nets, batch = maddpg_batch
+    cfg = dataclasses.replace(cfg, huber_delta=huber_delta)
+    batch = {**batch, "reward": 3 * torch.randn(batch["reward"].shape, generator=torch.Generator().manual_seed(0))}
+    err = _td_errors(nets, batch, cfg).abs().double()
+    assert (err < 1).any() and (err > 2).any()
+    opt = Optimisers(torch.optim.Adam(nets.actor.parameters(), lr=0.0), torch.optim.Adam(nets.critic.parameters(), lr=0.0))
+    torch.manual_seed(5)
+    out = maddpg.maddpg_update(nets, opt, batch, cfg)
+    d = huber_delta
+    expected = torch.where(err <= d, 0.5 * err.square(), d * (err - 0.5 * d)).mean()
+    assert out["loss/critic"] == pytest.approx(float(expected), rel=1e-5)
 
 
 def test_straight_through_gradient_is_the_softmax_jacobian_of_the_allowed_options() -> None:
