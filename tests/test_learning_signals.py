@@ -220,6 +220,22 @@ def test_the_maddpg_critic_loss_is_the_huber_loss_of_its_td_errors_at_huber_delt
     assert out["loss/critic"] == pytest.approx(float(expected), rel=1e-5)
 
 
+def test_the_action_regulariser_pulls_the_actors_pre_squash_means_towards_zero(maddpg_batch) -> None:
+    cfg, nets, batch = maddpg_batch
+    cfg = dataclasses.replace(cfg, action_reg=1e3)  # dominates the critic's term
+    trained = slice(cfg.burn_in, batch["move"].shape[1])
+
+    def mean_square() -> float:
+        with torch.no_grad():
+            return float(maddpg.unroll_actions(nets.actor, batch, trained, cfg.gumbel_tau)[2].square().mean())
+
+    before = mean_square()
+    opt = Optimisers(torch.optim.Adam(nets.actor.parameters(), lr=1e-3), torch.optim.Adam(nets.critic.parameters(), lr=0.0))
+    maddpg.maddpg_update(nets, opt, batch, cfg)
+    after = mean_square()
+    assert after < 0.9 * before, f"mean squared pre-squash move mean {before:.4f} -> {after:.4f}"
+
+
 def test_straight_through_gradient_is_the_softmax_jacobian_of_the_allowed_options() -> None:
     """``∂(w·y)/∂z_k = s_k (w_k − s·w) / tau`` with ``s = softmax((z + g) / tau)`` over the allowed options, and
     0 on masked ones: gradient ascent on ``w·y`` raises the best option's probability."""
