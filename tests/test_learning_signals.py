@@ -236,6 +236,18 @@ def test_the_action_regulariser_pulls_the_actors_pre_squash_means_towards_zero(m
     assert after < 0.9 * before, f"mean squared pre-squash move mean {before:.4f} -> {after:.4f}"
 
 
+def test_a_non_finite_maddpg_loss_skips_the_update_and_changes_nothing(maddpg_batch) -> None:
+    cfg, nets, batch = maddpg_batch
+    batch = {**batch, "reward": batch["reward"].clone()}
+    batch["reward"][0, cfg.burn_in] = float("nan")
+    opt = Optimisers(torch.optim.Adam(nets.actor.parameters(), lr=1e-3), torch.optim.Adam(nets.critic.parameters(), lr=1e-3))
+    before = copy.deepcopy(nets)
+    assert maddpg.maddpg_update(nets, opt, batch, cfg) == {"stats/updates": 0, "stats/skipped_updates": 1}
+    for net in ("actor", "critic", "target_actor", "target_critic"):
+        for (name, a), b in zip(getattr(nets, net).state_dict().items(), getattr(before, net).state_dict().values()):
+            assert torch.equal(a, b), f"{net}.{name} changed"
+
+
 def test_straight_through_gradient_is_the_softmax_jacobian_of_the_allowed_options() -> None:
     """``∂(w·y)/∂z_k = s_k (w_k − s·w) / tau`` with ``s = softmax((z + g) / tau)`` over the allowed options, and
     0 on masked ones: gradient ascent on ``w·y`` raises the best option's probability."""
