@@ -147,6 +147,8 @@ def test_advantage_normalisation_excludes_dead_agents() -> None:
     assert a.tolist() == pytest.approx([-z, 0.0, z, 0.0])
     assert torch.equal(a, b)
     assert masked_mean(torch.tensor([1.0, 3.0, 1000.0]), torch.tensor([True, True, False])).item() == 2.0
+    assert masked_mean(torch.tensor([5.0, 1000.0]), torch.tensor([True, False])).item() == 5.0  # one alive agent
+    assert masked_mean(torch.tensor([5.0, 1000.0]), torch.tensor([False, False])).item() == 0.0  # none
 
 
 def test_confidence_intervals() -> None:
