@@ -248,19 +248,20 @@ def test_a_non_finite_maddpg_loss_skips_the_update_and_changes_nothing(maddpg_ba
             assert torch.equal(a, b), f"{net}.{name} changed"
 
 
-def test_straight_through_gradient_is_the_softmax_jacobian_of_the_allowed_options() -> None:
+@pytest.mark.parametrize("shape", [(64, 5), (4, 16, 5)], ids=["B,K", "U,l,K"])
+def test_straight_through_gradient_is_the_softmax_jacobian_of_the_allowed_options(shape: tuple[int, ...]) -> None:
     """``∂(w·y)/∂z_k = s_k (w_k − s·w) / tau`` with ``s = softmax((z + g) / tau)`` over the allowed options, and
     0 on masked ones: gradient ascent on ``w·y`` raises the best option's probability."""
     torch.manual_seed(0)
-    logits = torch.randn(64, 5, dtype=torch.float64, requires_grad=True)
-    mask = torch.rand(64, 5) < 0.6
-    w = torch.randn(64, 5, dtype=torch.float64)
+    logits = torch.randn(shape, dtype=torch.float64, requires_grad=True)
+    mask = torch.rand(shape) < 0.6
+    w = torch.randn(shape, dtype=torch.float64)
     tau = 0.7
     y = maddpg.gumbel_softmax_st(logits, mask, tau, generator=torch.Generator().manual_seed(3))
     (y * w).sum().backward()
 
     allowed = mask.clone()
-    allowed[:, 0] = True
+    allowed[..., 0] = True
     u = torch.rand(logits.shape, generator=torch.Generator().manual_seed(3), dtype=logits.dtype)
     exponential = -torch.log(u.clamp(min=1e-20))
     g = -torch.log(exponential.clamp(min=1e-20))
