@@ -271,6 +271,53 @@ def test_straight_through_gradient_is_the_softmax_jacobian_of_the_allowed_option
     assert torch.equal(y.detach().argmax(-1), s.argmax(-1))
 
 
+def _noisy_moves(actor, correlation: float, steps: int, std: float = 0.3, seed: int = 0):
+    """Runs MADDPG's exploration ``steps`` times on one fixed batch of arena_3v3 observations; returns the inputs'
+    deterministic action, and per step the noise, the env's move and engage commands."""
+    env = hgap_mj.make_vec_env("arena_3v3", 8, nthread=1, opponent="static")
+    obs, _ = env.reset(seed=0)
+    inputs = {k: torch.as_tensor(obs[k]).flatten(0, 1) for k in ("own", "entities", "entity_mask", "engage_mask")}
+    inputs["engage_mask"] = torch.ones_like(inputs["engage_mask"])  # every option open: the draws show
+    hidden = actor.initial_state(inputs["own"].shape[0])
+    gen = torch.Generator().manual_seed(seed)
+    explore = maddpg.NoisyMoves(actor, env.num_agents, std, torch.randn(inputs["own"].shape[0], 2, generator=gen),
+                                correlation)
+    with torch.no_grad():
+        mode = maddpg.act(actor, inputs, hidden, deterministic=True).action
+        out = []
+        for _ in range(steps):
+            _, move, engage = explore(inputs, hidden, gen)
+            out.append((explore.noise.clone(), move.flatten(0, 1), engage.flatten()))
+    return mode, out
+
+
+def test_maddpgs_exploration_noise_is_a_unit_variance_ar1_process_of_its_correlation(maddpg_batch) -> None:
+    _, nets, _ = maddpg_batch
+    _, out = _noisy_moves(nets.actor, correlation=0.9, steps=400)
+    noise = torch.stack([n for n, _, _ in out]).double()  # (T, B·N, 2), started at unit variance
+    assert noise.var().item() == pytest.approx(1.0, abs=0.15)
+    lag1 = (noise[1:] * noise[:-1]).mean() / noise.square().mean()
+    assert lag1.item() == pytest.approx(0.9, abs=0.03)
+
+
+def test_maddpgs_exploring_move_is_the_deterministic_move_plus_scaled_noise_clipped(maddpg_batch) -> None:
+    _, nets, _ = maddpg_batch
+    mode, out = _noisy_moves(nets.actor, correlation=0.5, steps=3, std=0.3)
+    for noise, move, engage in out:
+        torch.testing.assert_close(move, (mode.move + 0.3 * noise).clamp(-1.0, 1.0))
+        assert move.abs().max() <= 1.0
+
+
+def test_maddpgs_exploring_engagements_come_from_the_collectors_generator(maddpg_batch) -> None:
+    _, nets, _ = maddpg_batch
+    torch.manual_seed(1)
+    _, a = _noisy_moves(nets.actor, correlation=0.5, steps=5)
+    torch.manual_seed(2)  # another state of torch's global RNG: the same draws
+    _, b = _noisy_moves(nets.actor, correlation=0.5, steps=5)
+    assert all(torch.equal(x[2], y[2]) for x, y in zip(a, b))
+    assert len({tuple(e.tolist()) for _, _, e in a}) > 1  # engagements are sampled, not the mode
+
+
 @pytest.mark.parametrize("shape", [(3, 2), (2, 3, 4, 2)], ids=["N,D", "U,l,N,D"])
 def test_every_learner_sees_the_joint_action_with_gradient_through_its_own_only(shape: tuple[int, ...]) -> None:
     """MADDPG's per-agent policy gradient: view ``i`` of ``own_gradient_only`` holds every learner's action, and
