@@ -236,6 +236,23 @@ def test_the_action_regulariser_pulls_the_actors_pre_squash_means_towards_zero(m
     assert after < 0.9 * before, f"mean squared pre-squash move mean {before:.4f} -> {after:.4f}"
 
 
+def test_the_action_regulariser_counts_the_alive_learners_only(maddpg_batch) -> None:
+    cfg, nets, batch = maddpg_batch
+    batch = {**batch, "active": batch["active"].clone()}
+    batch["active"][:, :, 0] = False  # learner 0 is dead: its means are no part of the loss
+    trained = slice(cfg.burn_in, batch["move"].shape[1])
+    opt = Optimisers(torch.optim.Adam(nets.actor.parameters(), lr=0.0), torch.optim.Adam(nets.critic.parameters(), lr=0.0))
+
+    def actor_loss(action_reg: float) -> float:
+        torch.manual_seed(5)
+        return maddpg.maddpg_update(nets, opt, batch, dataclasses.replace(cfg, action_reg=action_reg, tau=0.0))["loss/actor"]
+
+    with torch.no_grad():
+        square = maddpg.unroll_actions(nets.actor, batch, trained, cfg.gumbel_tau)[2].square().mean(-1)
+    alive = batch["active"][:, trained]
+    assert actor_loss(1e4) - actor_loss(0.0) == pytest.approx(1e4 * float(square[alive].mean()), rel=1e-4)
+
+
 def test_a_non_finite_maddpg_loss_skips_the_update_and_changes_nothing(maddpg_batch) -> None:
     cfg, nets, batch = maddpg_batch
     batch = {**batch, "reward": batch["reward"].clone()}
