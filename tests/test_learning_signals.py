@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import copy
 import dataclasses
+import math
 
 import numpy as np
 import pytest
@@ -79,19 +80,37 @@ def test_the_surrogate_raises_the_log_prob_of_actions_with_positive_advantage_an
     assert sign * change > 1e-3, f"advantage {sign:+}: mean change of the taken actions' log-prob {change:.2e}"
 
 
-def test_a_ratio_clipped_in_the_advantages_direction_gives_no_policy_gradient(on_policy) -> None:
-    """Ratio e > 1 + clip_coef with a positive advantage: PPO's min picks the clipped, constant term."""
+@pytest.mark.parametrize("log_ratio, advantage", [(0.5, 1.0), (-0.5, -1.0)], ids=["above 1+clip", "below 1-clip"])
+def test_a_ratio_clipped_in_the_advantages_direction_gives_no_policy_gradient(on_policy, log_ratio: float,
+                                                                              advantage: float) -> None:
+    """A ratio e^±0.5 beyond ``1 ± clip_coef`` (0.2) in its advantage's direction: PPO's min picks the clipped,
+    constant term, so the policy does not move; against the opposite advantage it is not clipped, and it moves."""
     env, cfg, actor, critic, buf = on_policy
-    buf.logp.sub_(1.0)
-    buf.advantages.fill_(1.0)
+    buf.logp.sub_(log_ratio)
+    buf.advantages.fill_(advantage)
     before = {k: v.clone() for k, v in actor.state_dict().items()}
     _one_update(actor, critic, buf, cfg)
     assert all(torch.equal(before[k], v) for k, v in actor.state_dict().items())
-    buf.advantages.fill_(-1.0)  # the same ratio against a negative advantage is not clipped: the policy moves
+    buf.advantages.fill_(-advantage)
     before_logp, _, _, active = _policy_terms(actor, buf, cfg)
     _one_update(actor, critic, buf, cfg)
     after_logp, *_ = _policy_terms(actor, buf, cfg)
-    assert (after_logp - before_logp)[active].mean() < -1e-3
+    assert -advantage * (after_logp - before_logp)[active].mean() > 1e-3
+
+
+def test_the_reported_ppo_terms_are_means_over_the_alive_agent_steps(on_policy) -> None:
+    env, cfg, actor, critic, buf = on_policy
+    buf.active[:, :, 0] = False  # agent 0 is dead throughout: it counts in no mean
+    buf.logp.sub_(0.5)  # every ratio e^0.5: beyond 1 + clip_coef
+    _, ent_move, ent_engage, active = _policy_terms(actor, buf, cfg)
+    with torch.no_grad():
+        std = policy_distribution(actor, buf.chunks(cfg.chunk_length)).move_std.mean(-1)
+    out = _one_update(actor, critic, buf, cfg, lr=0.0)
+    assert out["loss/entropy_move"] == pytest.approx(float(ent_move[active].mean()), rel=1e-5)
+    assert out["loss/entropy_engage"] == pytest.approx(float(ent_engage[active].mean()), rel=1e-5)
+    assert out["stats/move_std"] == pytest.approx(float(std[active].mean()), rel=1e-5)
+    assert out["stats/approx_kl"] == pytest.approx(math.exp(0.5) - 1 - 0.5, rel=1e-4)  # E[(r - 1) - log r]
+    assert out["stats/clipfrac"] == 1.0
 
 
 @pytest.mark.parametrize("part", ["move", "engage"])
