@@ -113,6 +113,16 @@ def test_the_reported_ppo_terms_are_means_over_the_alive_agent_steps(on_policy) 
     assert out["stats/clipfrac"] == 1.0
 
 
+def test_a_minibatch_of_dead_agents_only_gives_zero_losses_and_leaves_the_nets(on_policy) -> None:
+    env, cfg, actor, critic, buf = on_policy
+    buf.active.fill_(False)
+    before = [{k: v.clone() for k, v in net.state_dict().items()} for net in (actor, critic)]
+    out = _one_update(actor, critic, buf, cfg)
+    assert out["loss/policy"] == out["loss/value"] == out["loss/entropy_move"] == 0.0
+    for net, old in zip((actor, critic), before):
+        assert all(torch.equal(old[k], v) for k, v in net.state_dict().items())
+
+
 @pytest.mark.parametrize("part", ["move", "engage"])
 def test_each_entropy_bonus_raises_its_own_parts_entropy(on_policy, part: str) -> None:
     """From random weights: the initial engagement logits are (almost) uniform, at the entropy's maximum."""
