@@ -123,6 +123,29 @@ def test_a_minibatch_of_dead_agents_only_gives_zero_losses_and_leaves_the_nets(o
         assert all(torch.equal(old[k], v) for k, v in net.state_dict().items())
 
 
+@pytest.mark.parametrize("value_clip_coef", [0.0, 0.2])
+@pytest.mark.parametrize("side", [1.0, -1.0])
+def test_the_value_loss_is_the_huber_loss_clipped_around_the_old_values(on_policy, value_clip_coef: float,
+                                                                        side: float) -> None:
+    """MAPPO's value clipping: ``max(huber(R - V), huber(R - clip(V, V_old ± c)))``, off at ``c = 0``. The old
+    values sit 1 behind the critic's and the returns 1-2 beyond them, so clipping moves every error."""
+    env, cfg, actor, critic, buf = on_policy
+    cfg = dataclasses.replace(cfg, value_clip_coef=value_clip_coef)
+    T = buf.length
+    with torch.no_grad():
+        v = critic_values(critic, buf.state_own[:T], buf.state_entities[:T])
+    u = torch.rand(v.shape, generator=torch.Generator().manual_seed(0))
+    buf.values.copy_(v - side)
+    buf.returns.copy_(v + side * (1 + u))
+    err = (buf.returns - v).double()
+    if value_clip_coef > 0:
+        clipped_err = (buf.returns - (buf.values + side * value_clip_coef)).double()
+        err = torch.maximum(err.abs(), clipped_err.abs())
+    huber = torch.where(err.abs() <= cfg.huber_delta, 0.5 * err.square(), cfg.huber_delta * (err.abs() - 0.5 * cfg.huber_delta))
+    out = _one_update(actor, critic, buf, cfg, lr=0.0)
+    assert out["loss/value"] == pytest.approx(float(huber[buf.active].mean()), rel=1e-5)
+
+
 @pytest.mark.parametrize("part", ["move", "engage"])
 def test_each_entropy_bonus_raises_its_own_parts_entropy(on_policy, part: str) -> None:
     """From random weights: the initial engagement logits are (almost) uniform, at the entropy's maximum."""
