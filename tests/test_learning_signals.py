@@ -101,7 +101,10 @@ def test_a_ratio_clipped_in_the_advantages_direction_gives_no_policy_gradient(on
 def test_the_reported_ppo_terms_are_means_over_the_alive_agent_steps(on_policy) -> None:
     env, cfg, actor, critic, buf = on_policy
     buf.active[:, :, 0] = False  # agent 0 is dead throughout: it counts in no mean
-    buf.logp.sub_(0.5)  # every ratio e^0.5: beyond 1 + clip_coef
+    buf.logp[:, ::2].sub_(0.5)  # ratio e^0.5 (beyond 1 + clip_coef) in every other arena, 1 in the rest
+    beyond = torch.zeros(buf.logp.shape, dtype=torch.bool)
+    beyond[:, ::2] = True
+    beyond = beyond[buf.active]
     _, ent_move, ent_engage, active = _policy_terms(actor, buf, cfg)
     with torch.no_grad():
         std = policy_distribution(actor, buf.chunks(cfg.chunk_length)).move_std.mean(-1)
@@ -109,8 +112,10 @@ def test_the_reported_ppo_terms_are_means_over_the_alive_agent_steps(on_policy) 
     assert out["loss/entropy_move"] == pytest.approx(float(ent_move[active].mean()), rel=1e-5)
     assert out["loss/entropy_engage"] == pytest.approx(float(ent_engage[active].mean()), rel=1e-5)
     assert out["stats/move_std"] == pytest.approx(float(std[active].mean()), rel=1e-5)
-    assert out["stats/approx_kl"] == pytest.approx(math.exp(0.5) - 1 - 0.5, rel=1e-4)  # E[(r - 1) - log r]
-    assert out["stats/clipfrac"] == 1.0
+    share = beyond.double().mean().item()
+    assert 0 < share < 1
+    assert out["stats/approx_kl"] == pytest.approx(share * (math.exp(0.5) - 1 - 0.5), rel=1e-4)  # E[(r - 1) - log r]
+    assert out["stats/clipfrac"] == pytest.approx(share, rel=1e-6)
 
 
 def test_a_minibatch_of_dead_agents_only_gives_zero_losses_and_leaves_the_nets(on_policy) -> None:
