@@ -233,3 +233,11 @@ def test_sampling_is_reproducible_with_a_generator() -> None:
     b = dist.sample(generator=torch.Generator().manual_seed(7))
     torch.testing.assert_close(a.move, b.move)
     assert torch.equal(a.engage, b.engage)
+
+
+def test_log_prob_refuses_actions_of_another_shape_naming_both() -> None:
+    d = HybridActionDist(torch.zeros(2, 4, 2), torch.zeros(2, 4, 2), torch.zeros(2, 4, 6))
+    with pytest.raises(ValueError, match=r"move: expected shape \(2, 4, 2\), got \(2, 4, 3\)"):
+        d.log_prob(torch.zeros(2, 4, 3), torch.zeros(2, 4, dtype=torch.long))
+    with pytest.raises(ValueError, match=r"engage: expected shape \(2, 4\), got \(2, 5\)"):
+        d.log_prob(torch.zeros(2, 4, 2), torch.zeros(2, 5, dtype=torch.long))

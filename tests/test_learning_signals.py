@@ -462,3 +462,10 @@ def test_a_dead_learners_move_does_not_reach_the_critic(maddpg_batch) -> None:
         q_alive = maddpg.q_values(nets.critic, batch, trained, move, engage)
     torch.testing.assert_close(q, q_braked, rtol=0, atol=0)
     assert not torch.allclose(q_alive, q)  # the move does reach it while the learner lives
+
+
+def test_the_value_losss_huber_is_quadratic_within_delta_and_linear_beyond() -> None:
+    from hgap_mj.algos.mappo import huber
+
+    err = torch.tensor([-3.0, -1.0, 0.0, 0.5, 2.0, 4.0], dtype=torch.float64)
+    assert huber(err, 2.0).tolist() == [4.0, 0.5, 0.0, 0.125, 2.0, 6.0]  # 2·(|e| − 1) beyond |e| = 2
