@@ -22,7 +22,7 @@ from pathlib import Path
 from typing import Any
 
 from hgap_mj.atomic import atomic_write_text
-from train.results import RunCurve
+from train.results import RunCurve, read_final_eval
 from train.suite import Cell, cell_dir
 
 ENVIRONMENT = "hgap_mj_{task}"
@@ -36,12 +36,9 @@ def algorithm_name(cell: Cell) -> str:
 
 
 def _final_metrics(run_dir: Path, curve: RunCurve) -> dict[str, list[float]]:
-    path = run_dir / "final_eval.json"
-    if not path.is_file():
-        return {curve.metric: [curve.rate[-1]], "return": [curve.ret[-1]]}
-    d = json.loads(path.read_text())
-    score = d["win_rate"] if curve.metric == "win_rate" else d["scenario_info"][curve.metric]
-    return {curve.metric: [float(score)], "return": [float(d["mean_return"])]}
+    final = read_final_eval(run_dir, curve.metric)
+    score, ret = (curve.rate[-1], curve.ret[-1]) if final is None else final[:2]
+    return {curve.metric: [score], "return": [ret]}
 
 
 def run_record(run_dir: Path, curve: RunCurve) -> dict[str, Any]:

@@ -67,13 +67,20 @@ class RunCurve:
         return self.agent_steps / self.wall_s if self.wall_s > 0 else math.nan
 
 
-def _final_eval(run_dir: Path, metric: str) -> tuple[float, int] | None:
+def read_final_eval(run_dir: Path, metric: str) -> tuple[float, float, int] | None:
+    """The final policy's own evaluation (``final_eval.json``): its score (``metric``), mean return and episodes;
+    None if it was not evaluated."""
     path = run_dir / "final_eval.json"
     if not path.is_file():
         return None
     d = json.loads(path.read_text())
     score = d["win_rate"] if metric == "win_rate" else d["scenario_info"][metric]
-    return float(score), int(d["episodes"])
+    return float(score), float(d["mean_return"]), int(d["episodes"])
+
+
+def _final_eval(run_dir: Path, metric: str) -> tuple[float, int] | None:
+    final = read_final_eval(run_dir, metric)
+    return None if final is None else (final[0], final[2])
 
 
 def read_run(run_dir: Path) -> RunCurve:
