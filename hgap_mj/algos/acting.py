@@ -149,6 +149,16 @@ class RolloutStats:
                 "train/episode_length": float(np.mean(self.lengths)) if n else math.nan, "train/episodes": n,
                 **{f"train/{k}": float(np.mean(v)) if n else math.nan for k, v in self.scenario_info.items()}}
 
+    def iteration_metrics(self, env_steps: int, num_agents: int, seconds: float) -> dict[str, float]:
+        """What every algorithm's iteration reports of its rollout: ``episode_metrics``, the invalid-engagement rate
+        per agent step, the physics faults, and the iteration's throughput over its ``seconds`` (rollout and
+        updates) and the env's share of them."""
+        return {**self.episode_metrics(),
+                "stats/invalid_engagements": self.invalid_engagements / (env_steps * num_agents),
+                "stats/physics_faults": self.physics_faults,
+                "perf/sps": env_steps / seconds, "perf/agent_sps": env_steps * num_agents / seconds,
+                "perf/env_s": self.env_s}
+
 
 @dataclass
 class Runner:

@@ -271,6 +271,13 @@ def load_weights(module: torch.nn.Module, state: dict[str, Any], path: str | Pat
                               f"{str(err).splitlines()[0]}") from None
 
 
+def same_critic(ckpt: dict[str, Any], critic: torch.nn.Module) -> bool:
+    """Whether the checkpoint's critic has ``critic``'s name and config (its feature names aside), so that
+    ``init_from`` can load its weights."""
+    return ckpt["critic"] == {"name": critic.name,
+                              "config": {k: v for k, v in critic.config.items() if k != "feature_names"}}
+
+
 def observation_space(own_dim: int, num_entities: int, entity_dim: int) -> Any:
     """The per-agent observation space for the given sizes, as a ``gymnasium.spaces.Dict``."""
     import numpy as np
