@@ -21,8 +21,10 @@ from test_mappo import _random_rollout, _tiny_setup
 import hgap_mj
 from hgap_mj.algos import maddpg
 from hgap_mj.algos.buffers import Rollout
-from hgap_mj.algos.mappo import MAPPOConfig, critic_values, policy_distribution, ppo_update
+from hgap_mj.algos.mappo import MAPPOConfig, policy_distribution, ppo_update
 from hgap_mj.algos.optimisers import Optimisers
+from hgap_mj.algos.value_targets import critic_values, n_step_targets
+from hgap_mj.nets.distributions import gumbel_softmax_st
 
 
 # ------------------------------------------------------------------------------------------ MAPPO
@@ -240,7 +242,7 @@ def _td_errors(nets: maddpg.Nets, batch, cfg) -> torch.Tensor:
     with torch.no_grad():
         move_next, engage_next, _ = maddpg.unroll_actions(nets.target_actor, batch, following, cfg.gumbel_tau)
         q_next = maddpg.q_values(nets.target_critic, batch, following, move_next, engage_next)
-        target, valid = maddpg.n_step_targets(cfg.reward_scale * batch["reward"][:, trained],
+        target, valid = n_step_targets(cfg.reward_scale * batch["reward"][:, trained],
                                               batch["terminated"][:, trained], batch["truncated"][:, trained],
                                               q_next, cfg.gamma, cfg.n_step)
         engage = torch.nn.functional.one_hot(batch["engage"][:, trained], batch["engage_mask"].shape[-1])
@@ -331,7 +333,7 @@ def test_straight_through_gradient_is_the_softmax_jacobian_of_the_allowed_option
     mask = torch.rand(shape) < 0.6
     w = torch.randn(shape, dtype=torch.float64)
     tau = 0.7
-    y = maddpg.gumbel_softmax_st(logits, mask, tau, generator=torch.Generator().manual_seed(3))
+    y = gumbel_softmax_st(logits, mask, tau, generator=torch.Generator().manual_seed(3))
     (y * w).sum().backward()
 
     allowed = mask.clone()

@@ -29,7 +29,9 @@ from hgap_mj.algos.experiment import train
 from hgap_mj.algos.optimisers import Optimisers
 from hgap_mj.algos.buffers import SequenceReplay, Sequences
 from hgap_mj.algos.collector import collect
-from hgap_mj.algos.maddpg import MADDPG, MADDPGConfig, NoisyMoves, gumbel_softmax_st, polyak_update
+from hgap_mj.algos.maddpg import MADDPG, MADDPGConfig, NoisyMoves, polyak_update
+from hgap_mj.nets.distributions import gumbel_softmax_st
+from hgap_mj.algos.value_targets import n_step_targets
 from hgap_mj.nets import build_joint_q_critic
 from hgap_mj.nets.base import unroll_steps
 from hgap_mj.nets.critics import _target_table
@@ -153,17 +155,17 @@ def test_n_step_targets_stop_at_sequence_ends_terminations_and_truncations() -> 
     r = torch.tensor([[1.0, 2.0, 3.0, 4.0, 5.0]])
     q = torch.tensor([[10.0, 20.0, 30.0, 40.0, 50.0]]).unsqueeze(-1)  # Q'(s_{t+1})
     none = torch.zeros(1, 5, dtype=torch.bool)
-    one_step, valid = maddpg.n_step_targets(r, none, none, q, 0.5, 1)
+    one_step, valid = n_step_targets(r, none, none, q, 0.5, 1)
     assert one_step.squeeze(-1)[0].tolist() == [6.0, 12.0, 18.0, 24.0, 30.0] and valid.all()
-    two_step, _ = maddpg.n_step_targets(r, none, none, q, 0.5, 2)
+    two_step, _ = n_step_targets(r, none, none, q, 0.5, 2)
     assert two_step.squeeze(-1)[0].tolist() == [7.0, 11.0, 15.0, 19.0, 30.0]  # the last step's window is cut
     terminated = none.clone()
     terminated[0, 2] = True  # no bootstrap past a termination
-    out, valid = maddpg.n_step_targets(r, terminated, none, q, 0.5, 3)
+    out, valid = n_step_targets(r, terminated, none, q, 0.5, 3)
     assert out.squeeze(-1)[0].tolist() == [2.75, 3.5, 3.0, 19.0, 30.0] and valid.all()
     truncated = none.clone()
     truncated[0, 2] = True  # windows stop before it and bootstrap with Q'(s_2); it has no target itself
-    out, valid = maddpg.n_step_targets(r, none, truncated, q, 0.5, 3)
+    out, valid = n_step_targets(r, none, truncated, q, 0.5, 3)
     assert out[0, [0, 1, 3, 4], 0].tolist() == [7.0, 12.0, 19.0, 30.0] and valid.tolist() == [[1, 1, 0, 1, 1]]
 
 

@@ -33,7 +33,8 @@ from hgap_mj.algos.checkpoint import (
 )
 from hgap_mj.algos.evaluation import EvalResult, evaluate_policy, t_interval, t_quantile_975, wilson_interval
 from hgap_mj.algos.experiment import train
-from hgap_mj.algos.mappo import MAPPO, MAPPOConfig, compute_targets, ppo_update
+from hgap_mj.algos.mappo import MAPPO, MAPPOConfig, ppo_update
+from hgap_mj.algos.value_targets import compute_targets
 from hgap_mj.algos.optimisers import Optimisers
 from hgap_mj.nets.base import NO_CAP, unroll_steps
 from hgap_mj.algos.normalizers import ValueNorm, masked_mean, normalize_advantages
@@ -88,8 +89,7 @@ def test_compute_targets_bootstraps_truncation_and_zeroes_termination() -> None:
     buf.done[1, 1] = buf.done[1, 2] = True
     buf.terminated[1, 2] = True
     finals = RolloutStats(finals=[(1, np.array([1]), torch.full((1, N, 1), 7.0), torch.zeros(1, N, 1, 1))])
-    cfg = MAPPOConfig(gamma=0.5, gae_lambda=1.0, norm_advantages=False, value_norm=False)
-    compute_targets(buf, finals, _OwnCritic(), None, cfg)
+    compute_targets(buf, finals, _OwnCritic(), None, gamma=0.5, gae_lambda=1.0, norm_advantages=False)
     # returns at t=1: 0.5·V(s_2)=1.5 (runs on), 0.5·7=3.5 (truncated), 0 (terminated)
     assert buf.returns[1, :, 0].tolist() == pytest.approx([1.5, 3.5, 0.0])
     assert buf.returns[0, :, 0].tolist() == pytest.approx([0.75, 1.75, 0.0])
@@ -105,8 +105,8 @@ def test_faulted_step_is_cut_out_of_gae() -> None:
     buf.reward[2, 1] = 0.0
     buf.done[2, 1] = True
     buf.active[2, 1] = False
-    cfg = MAPPOConfig(gamma=0.5, gae_lambda=1.0, norm_advantages=True, value_norm=False)
-    compute_targets(buf, RolloutStats(faults=[(2, np.array([1]))]), _OwnCritic(), None, cfg)
+    compute_targets(buf, RolloutStats(faults=[(2, np.array([1]))]), _OwnCritic(), None, gamma=0.5, gae_lambda=1.0,
+                    norm_advantages=True)
     assert torch.isfinite(buf.advantages).all() and torch.isfinite(buf.returns).all()
     # arena 0: R_2 = 1 + 0.5·4 = 3, R_1 = 1 + 0.5·3 = 2.5, R_0 = 2.25; arena 1: R_1 = 1 + 0.5·V(s_2) = 2.5, R_0 = 2.25
     assert buf.returns[:, 0, 0].tolist() == pytest.approx([2.25, 2.5, 3.0])
@@ -258,11 +258,10 @@ def test_fault_in_one_arena_leaves_other_arenas_advantages_unchanged() -> None:
 
         stats = mappo.collect_rollout(_runner(env, actor), actor, buf, on_step=on_step)
         assert stats.physics_faults == int(inject)
-        raw = MAPPOConfig(gamma=0.99, gae_lambda=0.95, norm_advantages=False, value_norm=False)
-        compute_targets(buf, stats, critic, None, raw)
+        compute_targets(buf, stats, critic, None, gamma=0.99, gae_lambda=0.95, norm_advantages=False)
         results.append(buf.advantages.clone())
         value_norm = ValueNorm()
-        compute_targets(buf, stats, critic, value_norm, MAPPOConfig())
+        compute_targets(buf, stats, critic, value_norm, gamma=0.99, gae_lambda=0.95)
         assert torch.isfinite(buf.advantages).all() and torch.isfinite(buf.returns).all()
         assert torch.isfinite(value_norm.mean) and torch.isfinite(value_norm.std)
         if inject:

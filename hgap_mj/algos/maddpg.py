@@ -1,4 +1,4 @@
-"""MADDPG (Lowe et al. 2017) with recurrent entity-set actors on hgap-mj, in one file, top to bottom.
+"""MADDPG (Lowe et al. 2017) with recurrent entity-set actors on hgap-mj, read top to bottom.
 
 ``hgap_mj.algos.experiment.train(MADDPG, config)`` runs it (run directory, resume, evaluation,
 checkpoints, logging); this file is the algorithm:
@@ -31,7 +31,7 @@ Details:
 * **Replay of sequences with burn-in** (R2D2): a sequence holds ``burn_in + L`` steps and the
   observation after them, and the actor hidden state recorded at its first step. Training unrolls
   from it, resetting at every episode start inside the sequence; only the last ``L`` steps get a
-  loss. Targets are n-step (``n_step_targets``): the reward window stops at the end of the sequence
+  loss. Targets are n-step (``value_targets.n_step_targets``): the reward window stops at the end of the sequence
   and of the episode; a termination ends it without bootstrap, a truncation (time limit, physics
   fault) before its last step, which is then left out (the next entry of the sequence is another
   episode's first observation). A step that is itself truncated has no target and is masked out
@@ -59,15 +59,17 @@ from torch.nn import functional as F
 
 from hgap_mj.algos.acting import Acted, RolloutStats, Runner, act, build_actor
 from hgap_mj.algos.buffers import SequenceReplay, Sequences
-from hgap_mj.algos.checkpoint import load_weights, observation_space, restoring
+from hgap_mj.algos.checkpoint import load_weights, observation_space, restoring, same_critic
 from hgap_mj.algos.collector import collect
 from hgap_mj.algos.distributed import RayRollouts
 from hgap_mj.algos.maddpg_config import MADDPGConfig
 from hgap_mj.algos.normalizers import masked_mean
 from hgap_mj.algos.optimisers import Optimisers
+from hgap_mj.algos.value_targets import n_step_targets
 from hgap_mj.env import VecEnv
 from hgap_mj.nets import AgentNet, JointQCritic, build_joint_q_critic
 from hgap_mj.nets.base import unroll_steps
+from hgap_mj.nets.distributions import gumbel_softmax_st
 
 
 METRICS = (
@@ -114,30 +116,6 @@ def polyak_update(target: torch.nn.Module, online: torch.nn.Module, tau: float) 
             t.lerp_(o, tau)
         else:
             t.copy_(o)
-
-
-def gumbel_softmax_st(logits: Tensor, mask: Tensor, tau: float, generator: torch.Generator | None = None) -> Tensor:
-    """A straight-through Gumbel-softmax sample over the allowed options: one-hot forward, softmax gradient.
-
-    Args:
-        logits: ``(..., K)`` unmasked engagement logits.
-        mask: ``(..., K)`` bool, allowed options (option 0, "none", always is).
-        tau: Temperature of the softmax.
-        generator: RNG of the Gumbel noise (torch's global one if None).
-
-    Returns:
-        ``(..., K)``: exactly one-hot in value, never on a masked option; ``∂/∂logits`` is that of
-        ``softmax((logits + g) / tau)`` restricted to the allowed options.
-    """
-    allowed = mask.to(torch.bool).clone()
-    allowed[..., 0] = True
-    u = torch.rand(logits.shape, generator=generator, dtype=logits.dtype, device=logits.device)
-    exponential = -torch.log(u.clamp(min=1e-20))
-    gumbel = -torch.log(exponential.clamp(min=1e-20))
-    noisy = ((logits + gumbel) / tau).masked_fill(~allowed, torch.finfo(logits.dtype).min)
-    soft = torch.softmax(noisy, dim=-1)
-    hard = F.one_hot(soft.argmax(-1), logits.shape[-1]).to(soft.dtype)
-    return hard - soft.detach() + soft
 
 
 def own_gradient_only(x: Tensor) -> Tensor:
@@ -229,41 +207,6 @@ def q_values(critic: JointQCritic, batch: dict[str, Tensor], steps: slice, move:
     entities = batch["entities"][:, steps].flatten(0, 1)
     return critic(own.flatten(0, 1), entities, torch.ones(entities.shape[:3], dtype=torch.bool, device=own.device),
                   move.flatten(0, 1), engage.flatten(0, 1)).view(U, l, N)
-
-
-def n_step_targets(reward: Tensor, terminated: Tensor, truncated: Tensor, q_next: Tensor, gamma: float, n: int
-                   ) -> tuple[Tensor, Tensor]:
-    """n-step TD targets of ``l`` consecutive steps.
-
-    Step ``t``'s window is steps ``t .. t+m−1``, ``m ≤ n``, cut at the last step and before a truncated step
-    (whose successor belongs to another episode); it ends with a terminated step, without bootstrap.
-
-    Args:
-        reward, terminated, truncated: ``(U, l)`` of the steps.
-        q_next: ``(U, l, N)``: ``Q'(s_{t+1})`` of each step's successor state.
-        gamma: Discount.
-        n: Longest window.
-
-    Returns:
-        ``targets (U, l, N)`` and ``valid (U, l)``: false where step ``t`` itself is truncated (no target).
-    """
-    U, l = reward.shape
-    steps = torch.arange(l, device=reward.device)
-    ret = torch.zeros_like(reward)
-    discount = torch.ones_like(reward)
-    running = torch.ones_like(terminated)  # the window of t is still open at offset j
-    ended = torch.zeros_like(terminated)  # it reached a terminated step
-    last = steps.expand(U, l).clone()  # the window's last step: the bootstrap is q_next there
-    for j in range(n):
-        at = (steps + j).clamp(max=l - 1)
-        running = running & (steps + j < l) & ~(truncated[:, at] & (j > 0))
-        ret = ret + torch.where(running, discount * reward[:, at], 0.0)
-        discount = torch.where(running, discount * gamma, discount)
-        last = torch.where(running, at, last)
-        ended = ended | (running & terminated[:, at])
-        running = running & ~terminated[:, at] & ~truncated[:, at]
-    bootstrap = q_next.gather(1, last.unsqueeze(-1).expand_as(q_next))
-    return ret.unsqueeze(-1) + (discount * ~ended).unsqueeze(-1) * bootstrap, ~truncated
 
 
 def maddpg_update(nets: Nets, opt: Optimisers, batch: dict[str, Tensor], cfg: MADDPGConfig) -> dict[str, float]:
@@ -388,12 +331,10 @@ class MADDPG:
         learn_s = time.perf_counter() - t_learn
         dt = time.perf_counter() - it_start
         return {
-            **stats.episode_metrics(), **losses,
+            **stats.iteration_metrics(self.steps_per_iteration, N, dt), **losses,
             "stats/noise_std": std, "stats/replay_sequences": self.replay.size,
-            "stats/invalid_engagements": stats.invalid_engagements / (self.steps_per_iteration * N),
-            "stats/physics_faults": stats.physics_faults, "stats/updates": updates, "stats/skipped_updates": skipped,
-            "perf/sps": self.steps_per_iteration / dt, "perf/agent_sps": self.steps_per_iteration * N / dt,
-            "perf/env_s": stats.env_s, "perf/inference_s": stats.inference_s, "perf/learn_s": learn_s,
+            "stats/updates": updates, "stats/skipped_updates": skipped,
+            "perf/inference_s": stats.inference_s, "perf/learn_s": learn_s,
         }
 
     def close(self) -> None:
@@ -409,8 +350,8 @@ class MADDPG:
         replay buffer (see the module docstring)."""
         return {"critic_state": self.critic.state_dict(), "target_actor": self.nets.target_actor.state_dict(),
                 "target_critic": self.nets.target_critic.state_dict(),
-                "actor_optim": self.opt.actor.state_dict(), "critic_optim": self.opt.critic.state_dict(),
-                "runner": self.rollouts().state_dict(), "pending": self.pending.tensors(), "noise": self.noise.clone()}
+                **self.opt.state_dict(), "runner": self.rollouts().state_dict(), "pending": self.pending.tensors(),
+                "noise": self.noise.clone()}
 
     def load_state_dict(self, state: dict[str, Any], path: Path) -> None:
         """Restores ``state_dict()`` from a checkpoint of this run; the replay buffer starts empty.
@@ -422,8 +363,7 @@ class MADDPG:
         load_weights(self.nets.target_actor, state["target_actor"], path, "target actor")
         load_weights(self.nets.target_critic, state["target_critic"], path, "target critic")
         with restoring(path, "optimiser or rollout state"):
-            self.opt.actor.load_state_dict(state["actor_optim"])
-            self.opt.critic.load_state_dict(state["critic_optim"])
+            self.opt.load_state_dict(state)
             self.rollouts().load_state_dict(state["runner"])
             for k, v in self.pending.tensors().items():
                 v.copy_(state["pending"][k])
@@ -432,9 +372,7 @@ class MADDPG:
     def transfer(self, ckpt: dict[str, Any], path: Path) -> str:
         """``init_from`` a MADDPG checkpoint: its critic too when the critic's config matches (the critic is
         entity-count independent); the targets start as copies of the online nets."""
-        config = {k: v for k, v in self.critic.config.items() if k != "feature_names"}
-        mine = {"name": self.critic.name, "config": config}
-        if ckpt["critic"] == mine:
+        if same_critic(ckpt, self.critic):
             load_weights(self.critic, ckpt["critic_state"], path, "critic")
             return "critic loaded"
         return "the critic starts fresh (its config differs)"

@@ -1,4 +1,4 @@
-"""MAPPO (Yu et al. 2022) with recurrent entity-set policies on hgap-mj, in one file, top to bottom.
+"""MAPPO (Yu et al. 2022) with recurrent entity-set policies on hgap-mj, read top to bottom.
 
 ``hgap_mj.algos.experiment.train(MAPPO, config)`` runs it (run directory, resume, evaluation,
 checkpoints, logging); this file is the algorithm:
@@ -7,8 +7,8 @@ checkpoints, logging); this file is the algorithm:
     MAPPO.iteration():
         rollout: T steps of B arenas, continuing their running episodes and hidden states,
                  actions sampled from TanhNormal(move) × MaskedCategorical(engage)
-        critic: values of every state of the rollout in large batches, bootstrap on truncation
-        GAE (γ, λ), value-normaliser update, advantage normalisation over alive agents
+        targets: the critic's values of the whole rollout, bootstraps, GAE (γ, λ), normalisers
+                 (``value_targets``)
         PPO: epochs × minibatches of whole (chunk, arena) sequences, separate Adam for actor/critic
 
 Details, after the MAPPO reference implementation (``marlbenchmark/on-policy``):
@@ -16,12 +16,6 @@ Details, after the MAPPO reference implementation (``marlbenchmark/on-policy``):
 * **Centralised critic** on the agent-specific global state (``VecEnv.state()``: own features and
   the true, unmasked rows of every entity). It is feed-forward, so its values are computed after
   the rollout for all ``(T+1)·B·N`` states at once, which is much cheaper than per step.
-* **Bootstrapping**: an episode that ends by *termination* (a team wiped out) has value 0 after its
-  last step; one that is *truncated* by the time limit bootstraps with the critic's value of its
-  final state (``info["final_state"]``); the last step of a rollout bootstraps with the value of
-  the state the next rollout continues from. An arena whose physics *faulted* is never
-  bootstrapped from its (non-finite) state: its last step gets no advantage and counts in no loss
-  or statistic (it is marked inactive).
 * **Rollouts carry over**: arenas are not reset between iterations, so episodes and hidden states run
   across rollouts (the MAPPO reference does the same) and ``rollout_length`` (T) is free of the episode
   limit. The default T = 400 was measured: shorter rollouts (50, 200) learned more slowly per env step.
@@ -38,15 +32,11 @@ Details, after the MAPPO reference implementation (``marlbenchmark/on-policy``):
 * **Exact resume**: ``state_dict`` holds the critic, both optimisers, the value normaliser and the
   ``Runner`` (env state, hidden states, action RNG; with Ray, every worker's); minibatch shuffling is derived
   from ``(seed, iteration)``.
-* **Data-parallel updates** (``learn_processes``; 2 by default on a CPU with 2+ threads): helper processes
-  (``algos.data_parallel``) compute ``ppo_loss``'s gradient on slices of every minibatch, with the nets'
-  parameters in shared memory; the main process adds their gradients to its own slice's in a fixed order,
-  clips and steps. Each loss term is a sum over a slice divided by the whole minibatch's count, so the slices
-  add up to the minibatch (up to float rounding; a seed still fixes every bit).
-* **Distributed rollouts** (``distributed=ray num_workers=K``): K Ray actors (``RolloutCollection``) step a shard of
-  the arenas each, with a CPU copy of the actor that takes the learner's weights before every rollout; their
-  rollouts fill the learner's buffer side by side, and everything after the rollout is unchanged. Worker 0 is
-  seeded as the plain run, so one worker reproduces the plain run exactly.
+* **Data-parallel updates** (``learn_processes``; ``algos.data_parallel``): helper processes compute ``ppo_loss``'s
+  gradient on slices of every minibatch; each term is a sum over a slice divided by the whole minibatch's count, so
+  the slices add up to the minibatch.
+* **Distributed rollouts** (``distributed=ray``; ``algos.distributed``): Ray workers fill shards of the rollout
+  (``RolloutCollection``); everything after the rollout is unchanged.
 """
 
 from __future__ import annotations
@@ -62,14 +52,15 @@ import torch
 from torch import Tensor
 
 from hgap_mj.algos.acting import Acted, RolloutStats, Runner, act, build_actor, on_device
-from hgap_mj.algos.buffers import Rollout, compute_gae, minibatch_units
+from hgap_mj.algos.buffers import Rollout, minibatch_units
 from hgap_mj.algos.collector import Explore, collect
-from hgap_mj.algos.checkpoint import load_weights, observation_space, restoring
+from hgap_mj.algos.checkpoint import load_weights, observation_space, restoring, same_critic
 from hgap_mj.algos.data_parallel import GradientHelpers
 from hgap_mj.algos.distributed import RayRollouts
 from hgap_mj.algos.mappo_config import MAPPOConfig
-from hgap_mj.algos.normalizers import ValueNorm, normalize_advantages
+from hgap_mj.algos.normalizers import ValueNorm
 from hgap_mj.algos.optimisers import Optimisers
+from hgap_mj.algos.value_targets import compute_targets, critic_values
 from hgap_mj.env import VecEnv
 from hgap_mj.nets import AgentNet, HybridActionDist, ValueCritic, build_critic
 from hgap_mj.nets.base import unroll_steps
@@ -111,23 +102,6 @@ def huber(err: Tensor, delta: float) -> Tensor:
     """Elementwise Huber loss: ``err²/2`` within ``±delta``, linear beyond."""
     a = err.abs()
     return torch.where(a <= delta, 0.5 * err.square(), delta * (a - 0.5 * delta))
-
-
-def explained_variance(pred: Tensor, target: Tensor, mask: Tensor) -> float:
-    """``1 - Var(target - pred) / Var(target)`` over the masked entries (nan if Var(target) is 0)."""
-    m = mask.to(torch.bool)
-    y, p = target[m].double(), pred[m].double()
-    var_y = y.var(unbiased=False) if y.numel() else torch.tensor(0.0)
-    return math.nan if var_y.item() == 0 else float(1.0 - (y - p).var(unbiased=False) / var_y)
-
-
-def critic_values(critic: ValueCritic, own: Tensor, entities: Tensor, batch: int = 8192) -> Tensor:
-    """Critic outputs for states ``own (..., d_own)``, ``entities (..., M, d_ent)`` in slices of ``batch``."""
-    lead = own.shape[:-1]
-    own, entities = own.reshape(-1, own.shape[-1]), entities.reshape(-1, *entities.shape[-2:])
-    mask = torch.ones(entities.shape[:2], dtype=torch.bool, device=entities.device)
-    out = [critic(own[i:i + batch], entities[i:i + batch], mask[i:i + batch]) for i in range(0, own.shape[0], batch)]
-    return torch.cat(out).view(lead)
 
 
 # ============================================================================ rollout
@@ -173,43 +147,6 @@ class RolloutCollection:
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         self.runner.load_state_dict(state)
-
-
-# ============================================================================ targets
-@torch.inference_mode()
-def compute_targets(buf: Rollout, stats: RolloutStats, critic: ValueCritic, value_norm: ValueNorm | None,
-                    cfg: MAPPOConfig) -> float:
-    """Fills ``buf.values`` (normalised critic outputs), ``buf.advantages`` and ``buf.returns``.
-
-    Bootstraps with ``V(final state)`` where an episode was truncated by the time limit, 0 where it
-    terminated, and ``V(state after the last step)`` at the end of the rollout. A step whose physics
-    faulted is cut out: the episode ends before it, bootstrapped with ``V`` of the last finite state,
-    and the (non-finite) state after it never reaches the critic; the step itself is inactive. Then updates the
-    value normaliser with the new returns of active agents and normalises the advantages over them.
-
-    Returns:
-        The explained variance of the returns by the values (active agents).
-    """
-    T, dev = buf.length, buf.values.device
-    denorm = value_norm.denormalize if value_norm is not None else (lambda x: x)
-    v = critic_values(critic, buf.state_own, buf.state_entities)  # (T+1, B, N), normalised
-    buf.values.copy_(v[:T])
-    values = denorm(v[:T])
-    next_values = denorm(v[1:]).clone()
-    next_values[buf.terminated] = 0.0
-    for t, ids, own, ents in stats.finals:
-        next_values[t, on_device(ids, dev)] = denorm(critic_values(critic, own, ents))
-    cuts = buf.done.clone()
-    for t, ids in stats.faults:  # the faulted step is inactive; the episode is cut (and bootstrapped) before it
-        next_values[t, on_device(ids, dev)] = 0.0
-        if t > 0:
-            cuts[t - 1, on_device(ids, dev)] = True
-    adv, ret = compute_gae(buf.reward, values, next_values, cuts.unsqueeze(-1), cfg.gamma, cfg.gae_lambda)
-    buf.returns.copy_(ret)
-    buf.advantages.copy_(normalize_advantages(adv, buf.active) if cfg.norm_advantages else adv)
-    if value_norm is not None:
-        value_norm.update(ret, buf.active)
-    return explained_variance(values, ret, buf.active)
 
 
 # ============================================================================ update
@@ -391,7 +328,7 @@ class MAPPO:
 
         # ---- values, bootstrap, GAE, normalisers
         t_values = time.perf_counter()
-        ev = compute_targets(buf, stats, critic, value_norm, cfg)
+        ev = compute_targets(buf, stats, critic, value_norm, cfg.gamma, cfg.gae_lambda, cfg.norm_advantages)
 
         # ---- PPO update
         t_learn = time.perf_counter()
@@ -412,16 +349,12 @@ class MAPPO:
         learn_s = time.perf_counter() - t_learn
         dt = time.perf_counter() - it_start
         return {
-            **stats.episode_metrics(), **losses,
+            **stats.iteration_metrics(T * B, N, dt), **losses,
             "stats/explained_variance": ev,
             "stats/value_norm_mean": float(value_norm.mean) if value_norm is not None else 0.0,
             "stats/value_norm_std": float(value_norm.std) if value_norm is not None else 1.0,
             "stats/lr_actor": opt.actor.param_groups[0]["lr"], "stats/lr_critic": opt.critic.param_groups[0]["lr"],
-            "stats/invalid_engagements": stats.invalid_engagements / (T * B * N),
-            "stats/physics_faults": stats.physics_faults,
-            "perf/sps": self.steps_per_iteration / dt, "perf/agent_sps": self.steps_per_iteration * N / dt,
-            "perf/env_s": stats.env_s, "perf/inference_s": stats.inference_s + (t_learn - t_values),
-            "perf/learn_s": learn_s,
+            "perf/inference_s": stats.inference_s + (t_learn - t_values), "perf/learn_s": learn_s,
         }
 
     def close(self) -> None:
@@ -432,8 +365,7 @@ class MAPPO:
 
     def state_dict(self) -> dict[str, Any]:
         """Critic, optimisers, value normaliser and the rollout state (``state_keys``)."""
-        return {"critic_state": self.critic.state_dict(),
-                "actor_optim": self.opt.actor.state_dict(), "critic_optim": self.opt.critic.state_dict(),
+        return {"critic_state": self.critic.state_dict(), **self.opt.state_dict(),
                 "value_norm": self.value_norm.state_dict() if self.value_norm is not None else {},
                 "runner": self.rollouts().state_dict()}
 
@@ -445,8 +377,7 @@ class MAPPO:
         """
         load_weights(self.critic, state["critic_state"], path, "critic")
         with restoring(path, "optimiser, value-normaliser or rollout state"):
-            self.opt.actor.load_state_dict(state["actor_optim"])
-            self.opt.critic.load_state_dict(state["critic_optim"])
+            self.opt.load_state_dict(state)
             if self.value_norm is not None:
                 self.value_norm.load_state_dict(state["value_norm"])
             self.rollouts().load_state_dict(state["runner"])
@@ -455,8 +386,7 @@ class MAPPO:
         """``init_from`` a MAPPO checkpoint: its critic and value normaliser when the critic's name and config match
         and it is entity-count independent (``hgap``) or M is unchanged; otherwise the critic starts fresh."""
         critic = self.critic
-        mine = {"name": critic.name, "config": {k: v for k, v in critic.config.items() if k != "feature_names"}}
-        if ckpt["critic"] == mine and (critic.name == "hgap"
+        if same_critic(ckpt, critic) and (critic.name == "hgap"
                                        or ckpt["obs_dims"]["num_entities"] == self.num_entities):
             load_weights(critic, ckpt["critic_state"], path, "critic")
             if self.value_norm is not None and ckpt["value_norm"]:

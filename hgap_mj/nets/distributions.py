@@ -18,6 +18,9 @@ Categorical(target | fire)`` defines the deterministic choice: fire when firing 
 not, at the most likely allowed target. (The flat argmax would choose "none" whenever the firing
 mass is split over several targets.)
 
+MADDPG's update differentiates through the engagement with ``gumbel_softmax_st``, a straight-through
+Gumbel-softmax sample of the same masked categorical.
+
 Sizes come from the tensors' last dimensions; any leading batch shape ``(...)`` works.
 """
 
@@ -186,3 +189,27 @@ class HybridActionDist:
         log_p = self.engage_log_probs.masked_fill(~self.engage_allowed, 0.0)  # p = 0 there; keep 0·log p = 0
         engage_ent = -(self.engage_probs * log_p).sum(-1)
         return ActionTerms(move=move_ent, engage=engage_ent)
+
+
+def gumbel_softmax_st(logits: Tensor, mask: Tensor, tau: float, generator: torch.Generator | None = None) -> Tensor:
+    """A straight-through Gumbel-softmax sample over the allowed options: one-hot forward, softmax gradient.
+
+    Args:
+        logits: ``(..., K)`` unmasked engagement logits.
+        mask: ``(..., K)`` bool, allowed options (option 0, "none", always is).
+        tau: Temperature of the softmax.
+        generator: RNG of the Gumbel noise (torch's global one if None).
+
+    Returns:
+        ``(..., K)``: exactly one-hot in value, never on a masked option; ``∂/∂logits`` is that of
+        ``softmax((logits + g) / tau)`` restricted to the allowed options.
+    """
+    allowed = mask.to(torch.bool).clone()
+    allowed[..., 0] = True
+    u = torch.rand(logits.shape, generator=generator, dtype=logits.dtype, device=logits.device)
+    exponential = -torch.log(u.clamp(min=1e-20))
+    gumbel = -torch.log(exponential.clamp(min=1e-20))
+    noisy = ((logits + gumbel) / tau).masked_fill(~allowed, torch.finfo(logits.dtype).min)
+    soft = torch.softmax(noisy, dim=-1)
+    hard = F.one_hot(soft.argmax(-1), logits.shape[-1]).to(soft.dtype)
+    return hard - soft.detach() + soft
