@@ -269,11 +269,29 @@ def relabel(own, feats, move, targets, learners: torch.Tensor, others: torch.Ten
     return own[:, learners], feats[:, learners][:, :, old_of_new], move[:, learners], t
 
 
-@pytest.fixture(scope="module")
-def joint_q():
+@pytest.fixture(scope="module", params=[None, 4], ids=["full_H_tran", "factorised_H_tran"])
+def joint_q(request):
     torch.manual_seed(0)
-    critic = build_joint_q_critic("hgap", obs_space(6), embed_dim=12, hyper_hidden_dim=6, hidden_dim=16, num_heads=2)
+    critic = build_joint_q_critic("hgap", obs_space(6), embed_dim=12, hyper_hidden_dim=6, hidden_dim=16, num_heads=2,
+                                  hyper_rank=request.param)
     return randomise_parameters(critic.double(), seed=2)  # zero biases at init would hide leaks
+
+
+def test_an_older_checkpoints_critic_without_a_newer_key_still_matches_for_init_from() -> None:
+    """``hyper_rank`` joined the critic's config later: a checkpoint without it was made with its default (the
+    full ``H_tran``), so it matches a default critic and no factorised one."""
+    from hgap_mj.algos.checkpoint import same_critic
+
+    def critic(**kw):
+        return build_joint_q_critic("hgap", obs_space(6), embed_dim=12, hyper_hidden_dim=6, hidden_dim=16, **kw)
+
+    saved = {k: v for k, v in critic().config.items() if k not in ("feature_names", "hyper_rank")}
+    older = {"critic": {"name": "hgap", "config": saved}}
+    assert same_critic(older, critic())
+    assert not same_critic(older, critic(hyper_rank=4))
+    assert same_critic({"critic": {"name": "hgap", "config": {**saved, "hyper_rank": 4}}}, critic(hyper_rank=4))
+    assert not same_critic({"critic": {"name": "hgap", "config": {**saved, "hidden_dim": 32}}}, critic())
+    assert not same_critic({"critic": {"name": "mlp", "config": saved}}, critic())
 
 
 @pytest.mark.parametrize("seed", range(4))

@@ -27,6 +27,7 @@ architecture sizes (``MAX_ARCH_SIZE``) before any network is built from them.
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import hashlib
 from collections.abc import Iterator
 from pathlib import Path
@@ -273,9 +274,11 @@ def load_weights(module: torch.nn.Module, state: dict[str, Any], path: str | Pat
 
 def same_critic(ckpt: dict[str, Any], critic: torch.nn.Module) -> bool:
     """Whether the checkpoint's critic has ``critic``'s name and config (its feature names aside), so that
-    ``init_from`` can load its weights."""
-    return ckpt["critic"] == {"name": critic.name,
-                              "config": {k: v for k, v in critic.config.items() if k != "feature_names"}}
+    ``init_from`` can load its weights. A key that an older checkpoint lacks has its default value."""
+    mine = {k: v for k, v in critic.config.items() if k != "feature_names"}
+    defaults = {f.name: f.default for f in dataclasses.fields(critic.config_cls) if f.name in mine}
+    return (ckpt["critic"]["name"] == critic.name
+            and {**defaults, **ckpt["critic"]["config"]} == mine)
 
 
 def observation_space(own_dim: int, num_entities: int, entity_dim: int) -> Any:

@@ -44,6 +44,10 @@ class HGAPCriticConfig(NetConfig):
     """Attention heads per layer."""
     hyper_hidden_dim: int = 16
     """Hidden width of ``H_tran`` and ``H_atten`` (as the HGAP agent)."""
+    hyper_rank: int | None = None
+    """None: ``H_tran``'s full output layer (the paper's form); ``r``: its factorised form of rank at most ``r``
+    (as ``HGAPConfig.hyper_rank``). The joint-action critic's rows carry the actions too, so its full ``H_tran`` is
+    most of MADDPG's update cost."""
     hidden_dim: int = 128
     """Width of the value MLP."""
 
@@ -117,7 +121,7 @@ class _HGAPCriticCore(nn.Module):
     def __init__(self, own_dim: int, entity_dim: int, cfg: HGAPCriticConfig) -> None:
         super().__init__()
         self.encoder = EntityGraphEncoder(
-            own_dim, entity_dim, cfg.embed_dim, cfg.num_layers, cfg.num_heads, cfg.hyper_hidden_dim
+            own_dim, entity_dim, cfg.embed_dim, cfg.num_layers, cfg.num_heads, cfg.hyper_hidden_dim, cfg.hyper_rank
         )
         self.head = mlp(
             [2 * cfg.embed_dim, cfg.hidden_dim, cfg.hidden_dim, 1], out_gain=VALUE_HEAD_GAIN, activate_last=False
