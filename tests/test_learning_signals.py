@@ -24,6 +24,8 @@ from hgap_mj.algos.buffers import Rollout
 from hgap_mj.algos.mappo import MAPPOConfig, policy_distribution, ppo_update
 from hgap_mj.algos.optimisers import Optimisers
 from hgap_mj.algos.value_targets import critic_values, n_step_targets
+from hgap_mj.nets import HybridActionDist
+from hgap_mj.nets.base import unroll_steps
 from hgap_mj.nets.distributions import gumbel_softmax_st
 
 
@@ -240,11 +242,14 @@ def _td_errors(nets: maddpg.Nets, batch, cfg) -> torch.Tensor:
     trained, following = slice(K, S), slice(K + 1, S + 1)
     torch.manual_seed(5)
     with torch.no_grad():
-        move_next, engage_next, _ = maddpg.unroll_actions(nets.target_actor, batch, following, cfg.gumbel_tau)
+        move_next, engage_next, _ = maddpg.unroll_actions(nets.target_actor, batch, following, cfg.gumbel_tau,
+                                                          greedy=cfg.target_engage == "greedy")
+        if cfg.target_noise > 0:
+            move_next = maddpg.smoothed(move_next, cfg.target_noise, cfg.target_noise_clip)
         q_next = maddpg.q_values(nets.target_critic, batch, following, move_next, engage_next)
         target, valid = n_step_targets(cfg.reward_scale * batch["reward"][:, trained],
-                                              batch["terminated"][:, trained], batch["truncated"][:, trained],
-                                              q_next, cfg.gamma, cfg.n_step)
+                                       batch["terminated"][:, trained], batch["truncated"][:, trained],
+                                       q_next, cfg.gamma, cfg.n_step)
         engage = torch.nn.functional.one_hot(batch["engage"][:, trained], batch["engage_mask"].shape[-1])
         q = maddpg.q_values(nets.critic, batch, trained, batch["move"][:, trained], engage.to(q_next.dtype))
         learn = batch["active"][:, trained] & valid.unsqueeze(-1)
@@ -277,6 +282,58 @@ def test_the_maddpg_critic_loss_is_the_huber_loss_of_its_td_errors_at_huber_delt
     d = huber_delta
     expected = torch.where(err <= d, 0.5 * err.square(), d * (err - 0.5 * d)).mean()
     assert out["loss/critic"] == pytest.approx(float(expected), rel=1e-5)
+
+
+@pytest.mark.parametrize("target_engage,target_noise", [("greedy", 0.0), ("sampled", 0.3), ("greedy", 0.3)])
+def test_the_maddpg_td_targets_take_greedy_engagements_and_smoothed_moves_when_asked(maddpg_batch, target_engage: str,
+                                                                                     target_noise: float) -> None:
+    """``target_engage=greedy`` and ``target_noise`` change the targets the critic's loss is measured against, and
+    only them: the loss equals the Huber loss of the TD errors against targets built that way."""
+    cfg, nets, batch = maddpg_batch
+    batch = {**batch, "engage_mask": torch.ones_like(batch["engage_mask"])}  # every target allowed: choices to differ
+    cfg = dataclasses.replace(cfg, target_engage=target_engage, target_noise=target_noise, target_noise_clip=0.4)
+    err = _td_errors(nets, batch, cfg).abs().double()
+    default = _td_errors(nets, batch, dataclasses.replace(cfg, target_engage="sampled", target_noise=0.0))
+    assert not torch.equal(err, default.abs().double())
+    opt = Optimisers(torch.optim.Adam(nets.actor.parameters(), lr=0.0), torch.optim.Adam(nets.critic.parameters(), lr=0.0))
+    torch.manual_seed(5)
+    out = maddpg.maddpg_update(nets, opt, batch, cfg)
+    d = cfg.huber_delta
+    expected = torch.where(err <= d, 0.5 * err.square(), d * (err - 0.5 * d)).mean()
+    assert out["loss/critic"] == pytest.approx(float(expected), rel=1e-5)
+
+
+def test_greedy_target_engagements_are_the_one_hot_of_the_deterministic_choice(maddpg_batch) -> None:
+    cfg, nets, batch = maddpg_batch
+    mask = torch.rand(batch["engage_mask"].shape, generator=torch.Generator().manual_seed(0)) < 0.6
+    batch = {**batch, "engage_mask": mask | (torch.arange(mask.shape[-1]) == 0)}  # some targets allowed, "none" always
+    steps = slice(cfg.burn_in, batch["move"].shape[1])
+    with torch.no_grad():
+        move, engage, mean = maddpg.unroll_actions(nets.target_actor, batch, steps, cfg.gumbel_tau, greedy=True)
+        again = maddpg.unroll_actions(nets.target_actor, batch, steps, cfg.gumbel_tau, greedy=True)[1]
+        sampled = maddpg.unroll_actions(nets.target_actor, batch, steps, cfg.gumbel_tau)[0]
+    torch.testing.assert_close(move, sampled, rtol=0, atol=0)  # the move is the same tanh(mean) either way
+    assert torch.equal(engage, again)  # no noise
+    assert torch.equal(engage.sum(-1), torch.ones_like(engage.sum(-1)))
+    assert not (engage.bool() & ~batch["engage_mask"][:, steps]).any()
+    K = cfg.burn_in + engage.shape[1]
+    obs_entities = batch["entities"][:, :K] * batch["entity_mask"][:, :K].unsqueeze(-1)
+    with torch.no_grad():
+        mu, log_std, logits = unroll_steps(nets.target_actor, batch["own"][:, :K], obs_entities,
+                                           batch["entity_mask"][:, :K], batch["starts"][:, :K], batch["hidden"][:, 0])
+    mode = HybridActionDist(mu[:, steps], log_std[:, steps], logits[:, steps], batch["engage_mask"][:, steps]).mode()
+    assert torch.equal(engage.argmax(-1), mode.engage) and (mode.engage > 0).any() and (mode.engage == 0).any()
+
+
+def test_target_smoothing_perturbs_each_move_by_at_most_its_clip_and_stays_a_valid_command() -> None:
+    torch.manual_seed(0)
+    move = torch.rand(20000, 2) * 2 - 1
+    out = maddpg.smoothed(move, std=0.3, clip=0.2)
+    assert ((out - move).abs() <= 0.2 + 1e-7).all() and (out.abs() <= 1).all()
+    inside = (move.abs() < 0.5).all(-1)  # far from the bounds: the clip binds ((0.2 / 0.3) std: 50% clipped)
+    assert ((out - move)[inside].abs() > 0.2 - 1e-6).float().mean() == pytest.approx(0.505, abs=0.02)
+    wide = maddpg.smoothed(torch.zeros(20000, 2), std=0.1, clip=10.0)
+    assert float(wide.std()) == pytest.approx(0.1, rel=0.03)
 
 
 def test_the_action_regulariser_pulls_the_actors_pre_squash_means_towards_zero(maddpg_batch) -> None:

@@ -389,7 +389,10 @@ def test_bad_config_values_fail_before_any_work(tmp_path: Path) -> None:
     run = tmp_path / "never"
     for bad, match in (({"critic": {"name": "mlp"}}, "critic must be hgap"), ({"tau": 0.0}, "tau"),
                        ({"batch_size": 64}, "batch_size"), ({"burn_in": -1}, "burn_in"),
-                       ({"reward_scale": 0.0}, "reward_scale must be > 0"), ({"rollout_length": 5}, "rollout_length")):
+                       ({"reward_scale": 0.0}, "reward_scale must be > 0"), ({"rollout_length": 5}, "rollout_length"),
+                       ({"target_engage": "argmax"}, "target_engage must be one of \\('sampled', 'greedy'\\)"),
+                       ({"target_noise": -0.1}, "target_noise must be >= 0"),
+                       ({"target_noise_clip": 0.0}, "target_noise_clip must be > 0")):
         with pytest.raises(ValueError, match=match):
             train(MADDPG, tiny_config(run, **bad))
         assert not run.exists()

@@ -67,7 +67,7 @@ from hgap_mj.algos.normalizers import masked_mean
 from hgap_mj.algos.optimisers import Optimisers
 from hgap_mj.algos.value_targets import n_step_targets
 from hgap_mj.env import VecEnv
-from hgap_mj.nets import AgentNet, JointQCritic, build_joint_q_critic
+from hgap_mj.nets import AgentNet, HybridActionDist, JointQCritic, build_joint_q_critic
 from hgap_mj.nets.base import unroll_steps
 from hgap_mj.nets.distributions import gumbel_softmax_st
 
@@ -185,17 +185,26 @@ class SequenceCollection:
 
 
 # ============================================================================ update
-def unroll_actions(actor: AgentNet, batch: dict[str, Tensor], steps: slice, tau: float
+def unroll_actions(actor: AgentNet, batch: dict[str, Tensor], steps: slice, tau: float, greedy: bool = False
                    ) -> tuple[Tensor, Tensor, Tensor]:
     """Unrolls ``actor`` over a batch of sequences from their recorded hidden state; returns, for ``steps``,
-    the move ``tanh(mean) (U, l, N, 2)``, a straight-through Gumbel-softmax engagement ``(U, l, N, M+1)``, and
-    the pre-tanh mean."""
+    the move ``tanh(mean) (U, l, N, 2)``, the engagement ``(U, l, N, M+1)`` (a straight-through Gumbel-softmax
+    sample, or with ``greedy`` the one-hot of the policy's deterministic choice), and the pre-tanh mean."""
     end = steps.stop
     obs_entities = batch["entities"][:, :end] * batch["entity_mask"][:, :end].unsqueeze(-1)
-    mean, _, logits = unroll_steps(actor, batch["own"][:, :end], obs_entities, batch["entity_mask"][:, :end],
-                                   batch["starts"][:, :end], batch["hidden"][:, 0])
-    mean = mean[:, steps]
-    return torch.tanh(mean), gumbel_softmax_st(logits[:, steps], batch["engage_mask"][:, steps], tau), mean
+    mean, log_std, logits = unroll_steps(actor, batch["own"][:, :end], obs_entities, batch["entity_mask"][:, :end],
+                                         batch["starts"][:, :end], batch["hidden"][:, 0])
+    mean, logits, mask = mean[:, steps], logits[:, steps], batch["engage_mask"][:, steps]
+    if greedy:
+        engage = HybridActionDist(mean, log_std[:, steps], logits, mask).mode().engage
+        return torch.tanh(mean), F.one_hot(engage, logits.shape[-1]).to(mean.dtype), mean
+    return torch.tanh(mean), gumbel_softmax_st(logits, mask, tau), mean
+
+
+def smoothed(move: Tensor, std: float, clip: float) -> Tensor:
+    """TD3's target policy smoothing: ``move`` plus Gaussian noise of ``std`` clipped to ``±clip``, kept in
+    [-1, 1], so that the target does not follow a sharp peak of the critic."""
+    return (move + (torch.randn_like(move) * std).clamp(-clip, clip)).clamp(-1.0, 1.0)
 
 
 def q_values(critic: JointQCritic, batch: dict[str, Tensor], steps: slice, move: Tensor, engage: Tensor) -> Tensor:
@@ -222,7 +231,10 @@ def maddpg_update(nets: Nets, opt: Optimisers, batch: dict[str, Tensor], cfg: MA
 
     # ---- critic: Q(s_t, a_t) towards Σ γ^j r_{t+j} + γ^m Q'(s_{t+m}, μ'(o_{t+m}))
     with torch.no_grad():
-        move_next, engage_next, _ = unroll_actions(nets.target_actor, batch, following, cfg.gumbel_tau)
+        move_next, engage_next, _ = unroll_actions(nets.target_actor, batch, following, cfg.gumbel_tau,
+                                                   greedy=cfg.target_engage == "greedy")
+        if cfg.target_noise > 0:
+            move_next = smoothed(move_next, cfg.target_noise, cfg.target_noise_clip)
         q_next = q_values(nets.target_critic, batch, following, move_next, engage_next)
         target, valid = n_step_targets(cfg.reward_scale * batch["reward"][:, trained], batch["terminated"][:, trained],
                                        batch["truncated"][:, trained], q_next, cfg.gamma, cfg.n_step)

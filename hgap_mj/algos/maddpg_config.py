@@ -8,6 +8,9 @@ from typing import Any
 
 from hgap_mj.algos.config import ExperimentConfig
 
+TARGET_ENGAGE = ("sampled", "greedy")
+"""``MADDPGConfig.target_engage`` choices."""
+
 
 @dataclass
 class MADDPGConfig(ExperimentConfig):
@@ -59,6 +62,13 @@ class MADDPGConfig(ExperimentConfig):
     """θ of the AR(1) noise, ``n ← θ n + sqrt(1 − θ²) ε`` per control step (0: white noise)."""
     gumbel_tau: float = 1.0
     """Temperature of the straight-through Gumbel-softmax (the gradient's softmax)."""
+    target_engage: str = "sampled"
+    """The target actor's engagement in the TD target: ``sampled``, a Gumbel-softmax sample as in the actor's
+    update, or ``greedy``, the one-hot of its deterministic choice (EPyMARL's MADDPG takes greedy one-hot targets)."""
+    target_noise: float = 0.0
+    """Std of TD3's target policy smoothing on the target actor's moves (0: none)."""
+    target_noise_clip: float = 0.5
+    """The smoothing noise is clipped to plus or minus this."""
     action_reg: float = 1e-3
     """Weight of ``mean(move_mean²)`` in the actor loss: keeps the pre-tanh move off tanh's flat tails."""
 
@@ -81,7 +91,10 @@ class MADDPGConfig(ExperimentConfig):
         need(0.0 < self.tau <= 1.0, f"tau must be in (0, 1], got {self.tau}")
         for name in ("lr_actor", "lr_critic", "adam_eps", "max_grad_norm", "huber_delta", "gumbel_tau", "reward_scale"):
             need(getattr(self, name) > 0, f"{name} must be > 0, got {getattr(self, name)}")
-        for name in ("noise_start", "noise_end", "action_reg"):
+        need(self.target_engage in TARGET_ENGAGE,
+             f"target_engage must be one of {TARGET_ENGAGE}, got {self.target_engage!r}")
+        need(self.target_noise_clip > 0, f"target_noise_clip must be > 0, got {self.target_noise_clip}")
+        for name in ("noise_start", "noise_end", "action_reg", "target_noise"):
             need(getattr(self, name) >= 0, f"{name} must be >= 0, got {getattr(self, name)}")
         need(self.critic["name"] == "hgap", f"critic must be hgap (the joint-action Q critic), got "
              f"{self.critic['name']!r}")
