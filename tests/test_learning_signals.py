@@ -203,7 +203,7 @@ def maddpg_batch():
     cfg = maddpg.MADDPGConfig.from_any({
         "task": {"name": "arena_3v3"}, "num_envs": 4, "sequence_length": 6, "burn_in": 2, "batch_size": 4,
         "model": {"name": "hgap", "embed_dim": 16, "hidden_dim": 16, "hyper_hidden_dim": 8},
-        "critic": {"name": "hgap", "embed_dim": 16, "hidden_dim": 16, "hyper_hidden_dim": 8},
+        "critic": {"name": "hgap", "embed_dim": 16, "hidden_dim": 16, "hyper_hidden_dim": 8, "hyper_rank": None},
         "action_reg": 0.0, "n_step": 3})
     torch.manual_seed(0)
     algo = maddpg.MADDPG(cfg, env)

@@ -410,6 +410,7 @@ def test_hydra_config_equals_dataclass_defaults() -> None:
     defaults = algo_config.to_plain(dataclasses.asdict(MADDPGConfig()))
     assert {k: v for k, v in cfg.items() if k not in GROUPS} == {k: v for k, v in defaults.items() if k not in GROUPS}
     assert cfg["critic"]["name"] == "hgap" and cfg["model"]["name"] == "gru" and cfg["task"]["name"] == "arena_3v3"
+    assert cfg["critic"]["hyper_rank"] == defaults["critic"]["hyper_rank"] == 32  # the CLI and the dataclass agree
 
 
 # ------------------------------------------------------------------------------ bounded learning check
@@ -420,7 +421,7 @@ LEARNING_CONFIG = {
     "num_envs": 16, "sequence_length": 20, "burn_in": 10, "batch_size": 32, "updates_per_iteration": 4,
     "buffer_size": 2048, "learning_starts": 64, "noise_decay_steps": 64_000,
     "model": {"name": "hgap", "embed_dim": 32, "hidden_dim": 32},
-    "critic": {"name": "hgap", "embed_dim": 32, "hidden_dim": 64},
+    "critic": {"name": "hgap", "embed_dim": 32, "hidden_dim": 64, "hyper_rank": None},  # measured with the full H_tran
     "seed": 0, "total_steps": LEARNING_BUDGET, "torch_threads": 1, "env_threads": 1, "progress": False,
     "tensorboard": False, "checkpoint_every": 50, "eval": {"every": 32_000, "episodes": 100, "num_envs": 50, "stop_at": None},
 }

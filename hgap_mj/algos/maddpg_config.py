@@ -17,8 +17,10 @@ class MADDPGConfig(ExperimentConfig):
     """MADDPG's hyperparameters, after the fields every trainer shares (``ExperimentConfig``). The Hydra CLI
     sets the same names (``python -m train.maddpg tau=0.005``)."""
 
-    critic: Any = field(default_factory=lambda: {"name": "hgap"})
-    """Joint-action Q critic and its config: ``{"name": hgap, <HGAP critic key>: value}`` (the only one)."""
+    critic: Any = field(default_factory=lambda: {"name": "hgap", "hyper_rank": 32})
+    """Joint-action Q critic and its config: ``{"name": hgap, <HGAP critic key>: value}`` (the only one). Its
+    ``H_tran`` is factorised (``hyper_rank=32``): the critic's rows carry the joint action, so the full form made
+    each update about 1.8x dearer end to end on arena_5v5 (docs/maddpg.md); ``critic.hyper_rank=null`` restores it."""
     sequence_length: int = 20
     """L, env steps per arena per iteration, and the trained steps of every replayed sequence."""
     burn_in: int = 10
